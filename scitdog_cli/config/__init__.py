@@ -1,0 +1,152 @@
+"""Configuration: where the YAML files live, loading, overrides and controller-name resolution."""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ConfigError, ScitdogError
+from .schema import (CONTROLLER, ROBOT, _check_controllers, _check_robot, load_controllers,
+                     load_experiment, load_robot, read_yaml, to_plain, validate_experiment, CONTROLLERS)
+
+
+def project_root() -> Path:
+    """The directory holding ``configs/`` and ``experiments/``.
+
+    ``$SCITDOG_HOME`` if set, else the current directory if it has ``configs/``, else the
+    source checkout this package was installed from (``pip install -e .``).
+    """
+    env = os.environ.get("SCITDOG_HOME")
+    if env:
+        return Path(env)
+    cwd = Path.cwd()
+    if (cwd / "configs" / "robot.yaml").exists():
+        return cwd
+    return Path(__file__).resolve().parents[2]
+
+
+def configs_dir() -> Path:
+    return project_root() / "configs"
+
+
+def experiments_dir() -> Path:
+    return project_root() / "experiments"
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``key.path=value`` with the value read as YAML (so ``1e3``, ``true``, ``[1, 2]`` work)."""
+    if "=" not in item:
+        raise ScitdogError(f"--set {item!r}: expected key=value (e.g. --set inputs.peak_N=800)")
+    key, _, raw = item.partition("=")
+    from .schema import _Loader
+
+    try:
+        value = yaml.load(raw, Loader=_Loader) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key.strip(), value
+
+
+def apply_override(data: dict, key: str, value: Any, file: str) -> None:
+    parts = key.split(".")
+    node = data
+    for i, p in enumerate(parts[:-1]):
+        if not isinstance(node, dict) or p not in node or not isinstance(node[p], dict):
+            if isinstance(node, dict) and p not in node:
+                node[p] = {}
+            else:
+                raise ConfigError(file, ".".join(parts[: i + 1]), "expected a mapping to set a key in (--set)")
+        node = node[p]
+    node[parts[-1]] = value
+
+
+def config_hash(obj: Any) -> str:
+    """Stable short hash of a resolved config (used to name and reuse runs)."""
+    blob = json.dumps(to_plain(obj), sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:12]
+
+
+@dataclass
+class Project:
+    """Everything loaded and validated: robot, controllers, experiment files."""
+
+    root: Path
+    robot: Any
+    controllers: Any
+    robot_raw: dict
+    controllers_raw: dict
+
+    @classmethod
+    def load(cls, root: Path | None = None, overrides: list[tuple[str, Any]] = ()) -> "Project":
+        root = Path(root) if root else project_root()
+        rpath, cpath = root / "configs" / "robot.yaml", root / "configs" / "controllers.yaml"
+        robot_raw, ctrl_raw = read_yaml(rpath), read_yaml(cpath)
+        robot_raw = copy.deepcopy(robot_raw)
+        for k, v in overrides:
+            if k.startswith("robot."):
+                apply_override(robot_raw, k[len("robot."):], v, f"--set {k}")
+        robot = ROBOT.check(robot_raw, "", str(rpath))
+        _check_robot(robot, str(rpath))
+        controllers = CONTROLLERS.check(ctrl_raw, "", str(cpath))
+        _check_controllers(controllers, str(cpath))
+        return cls(root, robot, controllers, robot_raw, ctrl_raw)
+
+    # ------------------------------------------------------------------ experiments
+    def experiment_files(self) -> dict[str, Path]:
+        d = self.root / "experiments"
+        return {p.stem: p for p in sorted(d.glob("*.yaml"))}
+
+    def experiment_path(self, name: str) -> Path:
+        p = Path(name)
+        if p.suffix in (".yaml", ".yml") and p.exists():
+            return p
+        files = self.experiment_files()
+        if name not in files:
+            raise ScitdogError(f"unknown experiment {name!r}; available: {', '.join(files)} (or a path to a YAML file)")
+        return files[name]
+
+    def experiment(self, name: str, overrides: list[tuple[str, Any]] = ()):
+        path = self.experiment_path(name)
+        data = copy.deepcopy(read_yaml(path))
+        for k, v in overrides:
+            if k.startswith(("robot.", "controller.")):
+                continue
+            apply_override(data, k, v, str(path))
+        return validate_experiment(data, str(path)), data
+
+    # ------------------------------------------------------------------ controllers
+    def resolve_controllers(self, names: list[str], experiment_type: str) -> list[str]:
+        """Expand groups (``linear`` = the linear controllers of this experiment) and check names."""
+        out: list[str] = []
+        for name in names:
+            for n in [s for s in name.split(",") if s]:
+                grp = self.controllers.groups.get(n)
+                if grp is not None and experiment_type in grp:
+                    members = list(grp[experiment_type])
+                elif n in self.controllers.controllers:
+                    members = [n]
+                elif grp is not None:
+                    raise ScitdogError(f"group {n!r} defines no controllers for experiment type {experiment_type!r}")
+                else:
+                    known = ", ".join(list(self.controllers.controllers) + list(self.controllers.groups))
+                    raise ScitdogError(f"unknown controller {n!r}; known controllers and groups: {known}")
+                out.extend(m for m in members if m not in out)
+        return out
+
+    def controller(self, name: str, overrides: list[tuple[str, Any]] = ()):
+        """The named controller config, with ``controller.*`` overrides applied and re-validated."""
+        raw = copy.deepcopy(self.controllers_raw["controllers"][name])
+        for k, v in overrides:
+            if k.startswith("controller."):
+                apply_override(raw, k[len("controller."):], v, f"--set {k}")
+        return CONTROLLER.check(raw, f"controllers.{name}", str(self.root / "configs" / "controllers.yaml"))
+
+
+__all__ = ["Project", "project_root", "configs_dir", "experiments_dir", "parse_override",
+           "config_hash", "load_robot", "load_controllers", "load_experiment", "to_plain"]
