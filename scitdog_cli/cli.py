@@ -170,3 +170,206 @@ def check_cmd(files, as_json):
 
 def run_main():  # pragma: no cover - entry point alias
     main()
+
+
+# ------------------------------------------------------------------------------------ run
+def _overrides(sets, peak=None):
+    from .config import parse_override
+
+    ov = [parse_override(s) for s in sets]
+    if peak is not None:
+        ov.append(("inputs.peak_N", float(peak)))
+    return ov
+
+
+def plan_runs(project, exp_names, controllers, overrides):
+    """(experiment, controller, wire_comp variant) triples for the requested runs."""
+    plan = []
+    for name in exp_names:
+        exp, _ = project.experiment(name, overrides)
+        if exp.type == "pi_torque":
+            plan.append((name, None, None))
+            continue
+        names = project.resolve_controllers(list(controllers) if controllers else list(exp.controllers), exp.type)
+        if not names:
+            raise ScitdogError(f"{name}: no controllers to run (give --controller)")
+        for c in names:
+            if exp.type == "spring_characteristic":
+                for wc in exp.inputs.wire_compensation:
+                    plan.append((name, c, bool(wc)))
+            else:
+                plan.append((name, c, None))
+    return plan
+
+
+KEY_METRICS = {
+    "pi_torque": ["torque_err_rms_Nm", "torque_err_max_Nm", "torque_gain", "torque_phase_deg"],
+    "sine_tracking": ["tracking_err_max_m", "tracking_err_rms_m", "tracking_err_encoder_max_m", "k_vs_mean_Npm"],
+    "spring_characteristic": ["spring_force_err_rel", "spring_k_fit_Npm", "spring_e_max_m", "spring_force_max_N"],
+    "impact": ["knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_max_m", "settling_time_s", "jump_height_m", "upright"],
+}
+
+
+def print_results_table(results, title="results"):
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console(stderr=False)
+    by_type: dict[str, list] = {}
+    for r in results:
+        by_type.setdefault(r.experiment_type, []).append(r)
+    for etype, rs in by_type.items():
+        keys = KEY_METRICS.get(etype) or sorted(rs[0].metrics)[:6]
+        t = Table(title=f"{rs[0].experiment}: {title}")
+        t.add_column("controller")
+        for k in keys:
+            t.add_column(k, justify="right")
+        t.add_column("criteria")
+        for r in rs:
+            label = r.controller + (f" ({r.variant})" if r.variant else "") + (
+                f" @ {r.params['peak']:g} N" if "peak" in r.params else "")
+            vals = [_fmt_metric(r.metrics.get(k)) for k in keys]
+            crit = "[green]pass[/]" if r.passed else "[red]FAIL[/] " + ",".join(k for k, c in r.criteria.items() if not c["pass"])
+            t.add_row(label, *vals, crit)
+        con.print(t)
+        for r in rs:
+            con.print(f"  log: {r.log}  ({r.duration_s:g} s sim in {r.wall_s:.1f} s wall)", style="dim")
+
+
+def _fmt_metric(v):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "nan"
+        return f"{v:.4g}"
+    return str(v)
+
+
+@main.command("run")
+@click.argument("experiment")
+@click.option("--controller", "-c", "controllers", multiple=True,
+              help="controller or group name (repeatable, comma-separated); default: the experiment's list")
+@click.option("--peak", type=float, help="impact: peak force of the push in N (sets inputs.peak_N)")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="override a value: inputs.freq_hz=2, duration_s=1, robot.wire.K_w=2000, controller.damping.k=80")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), help="directory for the MCAP logs (default data/runs)")
+@click.option("--seed", type=int, help="random seed (sensor noise); default from the experiment file")
+@click.option("--ci", is_flag=True, help="use the experiment's shortened ci_duration_s")
+@click.option("--strict", is_flag=True, help="exit with code 1 if a pass criterion fails")
+@click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, as_json):
+    """Run EXPERIMENT (a name from `scitdog experiments`, a YAML path, or `all`) in simulation.
+
+    Writes one MCAP log per (controller, variant) under data/runs/ and prints the metrics.
+    With --json the object holds the first run's `log`, `experiment`, `controller` and
+    `metrics` at the top level and every run under `runs`.
+    """
+    from .runner.run import run_experiment
+
+    ov = _overrides(sets, peak)
+    project = _project(ov)
+    names = list(project.experiment_files()) if experiment == "all" else [experiment]
+    plan = plan_runs(project, names, controllers, ov)
+    results = []
+    for exp_name, cname, wc in plan:
+        if not as_json:
+            click.echo(f"running {exp_name} / {cname or '-'}" + ("" if wc is None else f" / wire compensation {'on' if wc else 'off'}"), err=True)
+        r = run_experiment(project, exp_name, cname, overrides=ov, out_dir=Path(out_dir) if out_dir else None,
+                           seed=seed, ci=ci, progress=not no_progress and not as_json, wire_comp=wc)
+        results.append(r)
+    if as_json:
+        first = results[0].to_dict()
+        emit_json({**first, "experiments": sorted({r.experiment for r in results}),
+                   "runs": [r.to_dict() for r in results],
+                   "passed": all(r.passed for r in results)})
+    else:
+        print_results_table(results)
+    if strict and not all(r.passed for r in results):
+        sys.exit(1)
+
+
+# ------------------------------------------------------------------------------ stability
+@main.command("stability")
+@click.argument("controller")
+@click.option("--joint", type=click.Choice(["knee", "swing", "span", "all"]), default="all", show_default=True)
+@click.option("--undamped-wire", is_flag=True, help="analyse with the paper's undamped wire (c_w = 0)")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def stability_cmd(controller, joint, undamped_wire, as_json):
+    """Stability of CONTROLLER's gain schedule: paper eqs. (13)-(17), Popov, eigenvalues, 1 kHz limit.
+
+    Cartesian gains are mapped to joint space with the leg Jacobian at the nominal stance. The
+    paper's criterion assumes load-side feedback; the robot feeds back motor-side encoders
+    (collocated): both are reported, with the discrete-time limit of the 1 kHz loop. The JSON's
+    top level is the knee (the wire-driven joint); `joints` holds every joint analysed.
+    """
+    from .config import to_plain
+    from .control.gains import make_schedule
+    from .control.stability import analyse_joint
+
+    p = _project()
+    if controller not in p.controllers.controllers:
+        raise ScitdogError(f"unknown controller {controller!r}; known: {', '.join(p.controllers.controllers)}")
+    c = p.controllers.controllers[controller]
+    ks, kd = make_schedule(to_plain(c.stiffness)), make_schedule(to_plain(c.damping))
+    notes = []
+
+    def rng(s, what):
+        lo, hi = (float(x) for x in s.bounds())
+        if not math.isfinite(hi):
+            import numpy as np
+
+            hi = float(s.evaluate(np.array([0.05]))[0])
+            notes.append(f"{what} schedule is unbounded; examined up to its value at |e_r| = 5 cm ({hi:.4g})")
+        return (lo, hi) if hi > lo else (lo,)
+
+    kvs_cart, kd_cart = rng(ks, "stiffness"), rng(kd, "damping")
+    joints = ["knee", "swing", "span"] if joint == "all" else [joint]
+    reports = {}
+    for j in joints:
+        rep = analyse_joint(p.robot, j, kvs_cart=kvs_cart, kd_cart=kd_cart, wire_damping=not undamped_wire)
+        reports[j] = rep.to_dict()
+        reports[j]["messages"] = list(reports[j].get("messages", []))
+    main_j = "knee" if "knee" in reports else joints[0]
+    out = {"controller": controller, "joint": main_j, "kvs_cart_N_per_m": list(kvs_cart),
+           "kd_cart_Ns_per_m": list(kd_cart), **reports[main_j],
+           "stable": all(r["stable"] for r in reports.values()),
+           "joints": reports, "notes": notes}
+    if as_json:
+        emit_json(out)
+        return
+    _print_stability(out)
+
+
+def _print_stability(out):
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    con.print(f"[bold]{out['controller']}[/]: K_vs {'-'.join(f'{x:g}' for x in out['kvs_cart_N_per_m'])} N/m, "
+              f"K_d {'-'.join(f'{x:g}' for x in out['kd_cart_Ns_per_m'])} N s/m (Cartesian)")
+    for j, r in out["joints"].items():
+        pr = r["params"]
+        t = Table(title=f"{j}: J_m={pr['J_m']:.3g} B_m={pr['B_m']:.3g} J_l={pr['J_l']:.3g} B_l={pr['B_l']:.3g} "
+                        f"K_w={'rigid' if pr['K_w'] is None else format(pr['K_w'], 'g')}")
+        t.add_column("K_d [Nm s/rad]", justify="right")
+        t.add_column("K_vs,max eq.(17)", justify="right")
+        t.add_column("Popov", justify="right")
+        t.add_column("Hurwitz", justify="right")
+        t.add_column("motor-side (eig)", justify="right")
+        for i, kd in enumerate(r["kd"]):
+            def g(key):
+                v = r.get(key)
+                v = v[i] if isinstance(v, list) else v
+                return "inf" if v is None else f"{v:.4g}"
+            t.add_row(f"{kd:.4g}", g("kvs_max"), g("kvs_max_popov"), g("kvs_max_hurwitz"), g("kvs_max_motor_side"))
+        con.print(t)
+        con.print(f"  examined K_vs (joint) {', '.join(f'{k:.4g}' for k in r.get('kvs', []))} Nm/rad; "
+                  f"stable: {'[green]yes[/]' if r['stable'] else '[red]NO[/]'}"
+                  f" (paper's load-side eq. 17: {'yes' if r.get('stable_load_side_eq17') else 'no'})")
+        for m in r.get("messages", []):
+            con.print(f"  - {m}")
+    for n in out["notes"]:
+        con.print(f"note: {n}")
+    con.print(f"overall: {'[green]stable[/]' if out['stable'] else '[red]NOT stable[/]'} (robot's motor-side feedback, 1 kHz)")
