@@ -44,7 +44,7 @@ motor:
   # Load inertia about each joint axis at the standing pose, consistent with the link masses
   # above (tests compare with MuJoCo's mass matrix): span = whole leg about x, swing = thigh +
   # shank + foot about y, knee = shank + translating foot about the knee.
-  J_l: [0.030, 0.016, 0.0023]
+  J_l: [0.021, 0.016, 0.0023]
   B_l: [0.02, 0.02, 0.01]         # joint bearing viscous friction, Nm s/rad
   tau_cfl_Nm: [0.05, 0.05, 0.05]  # joint bearing Coulomb friction
   # Motor torque constant at the output (K_t x ratio): 33 Nm at 30 A.

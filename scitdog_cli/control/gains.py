@@ -1,0 +1,245 @@
+"""Gain schedules of the active compliance/impedance controller (paper Sec. 3.C).
+
+Each schedule is a frozen dataclass with
+
+* ``evaluate(x, out=None)``: the gain at ``x`` (any shape; vectorised). With ``out`` given the
+  computation runs in place in ``out`` and allocates nothing (the 1 kHz hot path);
+* ``bounds() -> (lo, hi)``: the range of the gain (the sector used by the stability analysis);
+* ``kind``: the schedule's name in the controllers config (``type:`` key).
+
+Stiffness schedules take the radial position error ``e_r = x_des^r - x^r`` (m), damping
+schedules the radial rate error ``edot_r`` (m/s). Gains are Cartesian: N/m and N s/m, the
+diagonal of ``K_vs,m`` and ``K_d,m`` in paper eq. (9).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from scipy import special
+
+__all__ = ["ConstantGain", "SechStiffness", "ErfDamping", "ExponentialSpring", "wire_compensation",
+           "make_schedule", "SCHEDULES"]
+
+_SECH_ARG_MAX = 700.0  # cosh(700) ~ 5e303 < float max: 1/cosh is 0 to double precision beyond
+
+
+def _check(name: str, **vals) -> None:
+    for k, v in vals.items():
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}.{k}: expected a finite number >= 0, got {v!r}")
+
+
+def _out_like(x, out):
+    x = np.asarray(x, dtype=float)
+    if out is None:
+        return x, np.empty_like(x), True
+    return x, out, False
+
+
+def _ret(out, fresh):
+    return out[()] if (fresh and out.ndim == 0) else out
+
+
+@dataclass(frozen=True)
+class ConstantGain:
+    """Linear spring or damper: ``K = k``."""
+
+    k: float
+    kind: ClassVar[str] = "constant"
+
+    def __post_init__(self):
+        _check("ConstantGain", k=self.k)
+
+    def evaluate(self, x, out=None):
+        x, out, fresh = _out_like(x, out)
+        out.fill(self.k)
+        return _ret(out, fresh)
+
+    def bounds(self):
+        return (float(self.k), float(self.k))
+
+
+@dataclass(frozen=True)
+class SechStiffness:
+    """Nonlinear stiffness, paper eq. (11).
+
+    ``K_vs = k1 + 2 k2 / (exp(kc e) + exp(-kc e)) = k1 + k2 sech(kc e)``: ``k1 + k2`` at zero
+    error (swing: stiff, accurate tracking), falling toward ``k1`` as the radial error grows
+    after an impact (soft), rising again as the body recovers. Computed as ``1/cosh`` of the
+    argument clipped to 700 (``cosh`` overflows past ~710; ``sech(700)`` is ~2e-304, already 0
+    for the gain), so any finite or infinite error is safe.
+    """
+
+    k1: float
+    k2: float
+    kc: float
+    kind: ClassVar[str] = "sech"
+
+    def __post_init__(self):
+        _check("SechStiffness", k1=self.k1, k2=self.k2, kc=self.kc)
+
+    def evaluate(self, x, out=None):
+        x, out, fresh = _out_like(x, out)
+        np.multiply(x, self.kc, out=out)
+        np.abs(out, out=out)
+        np.minimum(out, _SECH_ARG_MAX, out=out)
+        np.cosh(out, out=out)
+        np.reciprocal(out, out=out)
+        out *= self.k2
+        out += self.k1
+        return _ret(out, fresh)
+
+    def bounds(self):
+        return (float(self.k1), float(self.k1 + self.k2))
+
+
+@dataclass(frozen=True)
+class ErfDamping:
+    """Nonlinear damping, paper eq. (12).
+
+    ``K_d = k1 + k2 (1 + erf(-kc edot)) / 2``: ``k1 + k2/2`` at zero rate error (swing),
+    low (toward ``k1``) while the leg is compressed (``edot_r = xdot_des^r - xdot^r > 0``:
+    the foot moves toward the hip faster than planned), high (toward ``k1 + k2``) while it
+    extends. ``erf`` saturates smoothly: no overflow for any input.
+    """
+
+    k1: float
+    k2: float
+    kc: float
+    kind: ClassVar[str] = "erf"
+
+    def __post_init__(self):
+        _check("ErfDamping", k1=self.k1, k2=self.k2, kc=self.kc)
+
+    def evaluate(self, x, out=None):
+        x, out, fresh = _out_like(x, out)
+        np.multiply(x, -self.kc, out=out)
+        special.erf(out, out=out)
+        out += 1.0
+        out *= 0.5 * self.k2
+        out += self.k1
+        return _ret(out, fresh)
+
+    def bounds(self):
+        return (float(self.k1), float(self.k1 + self.k2))
+
+    @property
+    def midpoint(self) -> float:
+        """``k1 + k2/2``: the gain at zero rate error (paper: ``K_d ~ K_d1 + K_d2/2`` in swing)."""
+        return float(self.k1 + 0.5 * self.k2)
+
+
+@dataclass(frozen=True)
+class ExponentialSpring:
+    """Exponential virtual spring of paper Fig. 6(b): ``K_vs = k (exp(|e| / e_unit_m) - 1)``.
+
+    The paper writes ``125 (e^{|x_des^r - x^r|} - 1) N/m`` without the unit of the error.
+    ``e_unit_m`` makes it explicit; our configs use 0.01 m (the error in centimetres): read in
+    metres, the spring stays below 7 N/m over the whole leg stroke (125 (e^0.05 - 1) = 6.4 N/m
+    at 5 cm) and could not even hold the leg's own weight, so Fig. 6's characteristic could not
+    have been measured. Zero stiffness at zero error. ``e_max_m`` (optional) caps ``|e|`` so
+    the gain has a finite upper bound for the stability analysis; without it ``bounds()``
+    returns ``hi = inf`` and the argument is clipped at 700 only to avoid overflow.
+    """
+
+    k: float
+    e_unit_m: float
+    e_max_m: float | None = None
+    kind: ClassVar[str] = "exponential"
+
+    def __post_init__(self):
+        _check("ExponentialSpring", k=self.k)
+        if not (math.isfinite(self.e_unit_m) and self.e_unit_m > 0):
+            raise ValueError(f"ExponentialSpring.e_unit_m: expected a finite length > 0 m, got {self.e_unit_m!r}")
+        if self.e_max_m is not None and not (math.isfinite(self.e_max_m) and self.e_max_m > 0):
+            raise ValueError(f"ExponentialSpring.e_max_m: expected a length > 0 m or None, got {self.e_max_m!r}")
+
+    @property
+    def _arg_max(self) -> float:
+        if self.e_max_m is None:
+            return _SECH_ARG_MAX
+        return min(self.e_max_m / self.e_unit_m, _SECH_ARG_MAX)
+
+    def evaluate(self, x, out=None):
+        x, out, fresh = _out_like(x, out)
+        np.abs(x, out=out)
+        out *= 1.0 / self.e_unit_m
+        np.minimum(out, self._arg_max, out=out)
+        np.expm1(out, out=out)
+        out *= self.k
+        return _ret(out, fresh)
+
+    def bounds(self):
+        hi = math.inf if self.e_max_m is None else float(self.k * math.expm1(self._arg_max))
+        return (0.0, hi)
+
+
+SCHEDULES = {cls.kind: cls for cls in (ConstantGain, SechStiffness, ErfDamping, ExponentialSpring)}
+
+
+def wire_compensation(K_des, K_w_cart, out=None):
+    """Wire compensation, paper eq. (10): ``K_vs = K_des K_w / (K_w - K_des)``.
+
+    The virtual spring ``K_vs`` in series with the wire ``K_w`` (``1/K_des = 1/K_vs + 1/K_w``)
+    gives the desired stiffness ``K_des``. ``K_w_cart`` is the wire stiffness in the same
+    (Cartesian, N/m) units (see :func:`scitdog_cli.control.compliance.radial_wire_stiffness`).
+    Raises ValueError if any ``K_des >= K_w_cart`` (no finite virtual spring can do it).
+    With ``out`` the result is computed in place (``out`` may be ``K_des`` itself).
+    """
+    K_des_a = np.asarray(K_des, dtype=float)
+    K_w = np.asarray(K_w_cart, dtype=float)
+    if np.any(K_des_a >= K_w):
+        bad = np.broadcast_arrays(K_des_a, K_w)
+        i = int(np.argmax((bad[0] >= bad[1]).ravel()))
+        raise ValueError(f"wire_compensation: desired stiffness {bad[0].ravel()[i]:g} N/m is not below the "
+                         f"wire's {bad[1].ravel()[i]:g} N/m (paper eq. (10) needs K_des < K_w)")
+    if out is None:
+        res = K_des_a * K_w / (K_w - K_des_a)
+        return res[()] if res.ndim == 0 else res
+    # in place (out may alias K_des), no division by K_des (it may be 0): with x = K_des/K_w,
+    # K_vs = K_w x / (1 - x) = K_w (1/(1 - x) - 1)
+    np.divide(K_des_a, K_w, out=out)
+    np.subtract(1.0, out, out=out)
+    np.reciprocal(out, out=out)
+    out -= 1.0
+    out *= K_w
+    return out
+
+
+def make_schedule(spec):
+    """Build a schedule from a config entry, e.g. ``{"type": "sech", "k1": 500, "k2": 500, "kc": 30}``.
+
+    ``spec`` may be a dict, a dataclass or an attribute namespace (the validated config's
+    objects); an already-built schedule is returned as is. Unknown types or keys raise ValueError.
+    """
+    if isinstance(spec, tuple(SCHEDULES.values())):
+        return spec
+    if isinstance(spec, Mapping):
+        d = dict(spec)
+    elif dataclasses.is_dataclass(spec):
+        d = dataclasses.asdict(spec)
+    elif hasattr(spec, "__dict__"):
+        d = dict(vars(spec))
+    else:
+        raise ValueError(f"make_schedule: expected a mapping with a 'type' key, got {spec!r}")
+    kind = d.pop("type", None)
+    if kind not in SCHEDULES:
+        raise ValueError(f"make_schedule: unknown schedule type {kind!r}; expected one of {sorted(SCHEDULES)}")
+    cls = SCHEDULES[kind]
+    names = [f.name for f in dataclasses.fields(cls)]
+    required = [f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    extra = sorted(set(d) - set(names))
+    missing = [n for n in required if n not in d]
+    if extra or missing:
+        raise ValueError(f"make_schedule: {kind!r} takes {names}" + (f"; unknown {extra}" if extra else "")
+                         + (f"; missing {missing}" if missing else ""))
+    try:
+        return cls(**{k: (None if v is None else float(v)) for k, v in d.items()})
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"make_schedule: {kind!r}: {exc}") from None

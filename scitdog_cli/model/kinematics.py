@@ -1,0 +1,465 @@
+"""Leg kinematics: hip span + the equivalent two-link leg (foot kept parallel to the thigh).
+
+Conventions (docs/ARCHITECTURE.md): legs ``FL, FR, RL, RR``; joints ``span, swing, knee``;
+body frame x forward, y left, z up; the span joint rotates about +x, swing and knee about +y;
+``side = +1`` for left legs, ``-1`` for right legs. The foot position relative to the hip
+(the span-axis origin on the trunk), in the body frame, is
+
+    p = Rx(q0) @ ([0, side*d, 0] + Ry(q1) @ [0, 0, -l1] + Ry(q1 + q2) @ [0, 0, -l2])
+
+with ``Ry(a) @ [0, 0, -l] = [-l sin a, 0, -l cos a]``. Writing the in-plane vector
+``v = [-l1 s1 - l2 s12, side d, -l1 c1 - l2 c12]`` gives ``p = Rx(q0) v``.
+
+The *radial* coordinate of a leg (paper Sec. 3.C, ``x^r``) is the distance from the swing
+axis (after the span offset, the point ``o = Rx(q0) [0, side d, 0]``) to the foot:
+``r = |p - o| = sqrt(l1^2 + l2^2 + 2 l1 l2 cos q2)``.
+
+Every function is vectorised over the four legs: ``q`` is ``(4, 3)``, Cartesian arrays are
+``(4, 3)``, Jacobians ``(4, 3, 3)`` with ``J[leg] = d p[leg] / d q[leg]``. Functions allocate
+their (small) results unless ``out=`` is given; the hot path uses :class:`LegKinematics`,
+which preallocates every buffer and computes FK, Jacobian, foot velocity and radial
+coordinates of a whole cycle without allocating arrays.
+
+The point kernel is generic: a point at ``a`` along the thigh direction and ``b`` along the
+shank direction (``p = Rx(q0)([0, side d, 0] + a Ry(q1)[0,0,-1] + b Ry(q1+q2)[0,0,-1])``) has
+the same formula with ``(l1, l2) -> (a, b)``; the foot is ``(a, b) = (l1, l2)``.
+:mod:`scitdog_cli.model.leg_dynamics` uses the same kernel for the link centres of mass.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import LEGS, N_LEGS
+
+__all__ = [
+    "LegGeometry",
+    "LegKinematics",
+    "foot_position",
+    "foot_jacobian",
+    "foot_velocity",
+    "foot_acceleration_bias",
+    "inverse_kinematics",
+    "swing_origin",
+    "radial",
+    "radial_of_point",
+    "dr_dq",
+    "joint_velocity_from_foot",
+    "joint_acceleration_from_foot",
+]
+
+_SIDE = np.array([1.0, -1.0, 1.0, -1.0])  # FL, FR, RL, RR
+_HIP_SIGN = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])  # (x, y) signs
+
+# Rows of the trig buffer: sin/cos of q0, q1, q2 and q1 + q2.
+_S0, _C0, _S1, _C1, _S2, _C2, _S12, _C12 = range(8)
+
+
+def _readonly(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class LegGeometry:
+    """Geometry of the four legs (m).
+
+    ``hip_pos_m`` (4, 3): hip (span-axis origin) positions in the trunk frame, FL (+x, +y),
+    FR (+x, -y), RL (-x, +y), RR (-x, -y), z = 0. ``side`` (4,): +1 left, -1 right.
+    ``span_offset_m`` (d): lateral offset from the span axis to the swing/knee plane.
+    """
+
+    l1_m: float
+    l2_m: float
+    span_offset_m: float
+    hip_pos_m: np.ndarray
+    side: np.ndarray = (1.0, -1.0, 1.0, -1.0)  # FL, FR, RL, RR
+
+    def __post_init__(self):
+        hip = _readonly(self.hip_pos_m)
+        side = _readonly(self.side)
+        if hip.shape != (N_LEGS, 3):
+            raise ValueError(f"LegGeometry.hip_pos_m: expected shape (4, 3), got {hip.shape}")
+        if side.shape != (N_LEGS,) or not np.all(np.abs(side) == 1.0):
+            raise ValueError(f"LegGeometry.side: expected 4 entries of +1/-1, got {side}")
+        if not (self.l1_m > 0 and self.l2_m > 0 and self.span_offset_m >= 0):
+            raise ValueError("LegGeometry: expected l1_m > 0, l2_m > 0, span_offset_m >= 0, got "
+                             f"{self.l1_m}, {self.l2_m}, {self.span_offset_m}")
+        object.__setattr__(self, "hip_pos_m", hip)
+        object.__setattr__(self, "side", side)
+        object.__setattr__(self, "l1_m", float(self.l1_m))
+        object.__setattr__(self, "l2_m", float(self.l2_m))
+        object.__setattr__(self, "span_offset_m", float(self.span_offset_m))
+
+    @classmethod
+    def from_hip_offset(cls, l1_m: float, l2_m: float, span_offset_m: float, hip_offset_m) -> "LegGeometry":
+        """Hips at (+-x, +-y, 0) from ``hip_offset_m = [x, y]``, in the order FL FR RL RR."""
+        xy = np.asarray(hip_offset_m, dtype=float)
+        if xy.shape != (2,):
+            raise ValueError(f"hip_offset_m: expected [x, y], got {hip_offset_m!r}")
+        hip = np.zeros((N_LEGS, 3))
+        hip[:, :2] = _HIP_SIGN * xy
+        return cls(l1_m=l1_m, l2_m=l2_m, span_offset_m=span_offset_m, hip_pos_m=hip, side=_SIDE)
+
+    @classmethod
+    def from_robot(cls, robot) -> "LegGeometry":
+        """From the robot config (``robot.leg.l1_m``, ``robot.body.hip_offset_m``, ...)."""
+        return cls.from_hip_offset(robot.leg.l1_m, robot.leg.l2_m, robot.body.span_offset_m,
+                                   robot.body.hip_offset_m)
+
+    @property
+    def side_d_m(self) -> np.ndarray:
+        """``side * d`` (4,): the signed lateral offset of each leg's swing plane."""
+        return self.side * self.span_offset_m
+
+    @property
+    def r_min_m(self) -> float:
+        return abs(self.l1_m - self.l2_m)
+
+    @property
+    def r_max_m(self) -> float:
+        return self.l1_m + self.l2_m
+
+
+# ----------------------------------------------------------------------------- kernels
+def _trig_full(q: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """Fill ``out`` (8, *batch) with sin/cos of q0, q1, q2 and q1 + q2; ``tmp`` is (*batch,)."""
+    np.sin(q[..., 0], out=out[_S0])
+    np.cos(q[..., 0], out=out[_C0])
+    np.sin(q[..., 1], out=out[_S1])
+    np.cos(q[..., 1], out=out[_C1])
+    np.sin(q[..., 2], out=out[_S2])
+    np.cos(q[..., 2], out=out[_C2])
+    np.add(q[..., 1], q[..., 2], out=tmp)
+    np.sin(tmp, out=out[_S12])
+    np.cos(tmp, out=out[_C12])
+    return out
+
+
+def _point_kernel(T, a, b, sd, pos, jac, w):
+    """Position (and Jacobian) of the point ``(a, b)`` of every leg, written in place.
+
+    ``T`` (8, *batch) trig rows, ``a``, ``b``, ``sd`` broadcastable to *batch, ``pos``
+    (*batch, 3), ``jac`` (*batch, 3, 3) or None, ``w`` scratch (3, *batch).
+    With ``v = [-a s1 - b s12, sd, -a c1 - b c12]``: ``p = [v0, c0 sd - s0 v2, s0 sd + c0 v2]``;
+    ``dp/dq0 = [0, -p_z, p_y]``, ``dp/dq1 = Rx(q0) [v2, 0, -v0]``,
+    ``dp/dq2 = Rx(q0) [-b c12, 0, b s12]`` and ``Rx(q0) [x, 0, z] = [x, -s0 z, c0 z]``.
+    """
+    s0, c0, s1, c1, s12, c12 = T[_S0], T[_C0], T[_S1], T[_C1], T[_S12], T[_C12]
+    v0, v2, t = w[0], w[1], w[2]
+    np.multiply(s1, a, out=v0)
+    np.multiply(s12, b, out=t)
+    np.add(v0, t, out=v0)
+    np.negative(v0, out=v0)
+    np.multiply(c1, a, out=v2)
+    np.multiply(c12, b, out=t)
+    np.add(v2, t, out=v2)
+    np.negative(v2, out=v2)
+    px, py, pz = pos[..., 0], pos[..., 1], pos[..., 2]
+    np.copyto(px, v0)
+    np.multiply(c0, sd, out=py)
+    np.multiply(s0, v2, out=t)
+    np.subtract(py, t, out=py)
+    np.multiply(s0, sd, out=pz)
+    np.multiply(c0, v2, out=t)
+    np.add(pz, t, out=pz)
+    if jac is None:
+        return
+    jac[..., 0, 0] = 0.0
+    np.negative(pz, out=jac[..., 1, 0])
+    np.copyto(jac[..., 2, 0], py)
+    # swing column: Rx(q0) [v2, 0, -v0]
+    np.copyto(jac[..., 0, 1], v2)
+    np.multiply(s0, v0, out=jac[..., 1, 1])
+    np.multiply(c0, v0, out=jac[..., 2, 1])
+    np.negative(jac[..., 2, 1], out=jac[..., 2, 1])
+    # knee column: Rx(q0) [-b c12, 0, b s12]
+    np.multiply(c12, b, out=jac[..., 0, 2])
+    np.negative(jac[..., 0, 2], out=jac[..., 0, 2])
+    np.multiply(s12, b, out=t)  # b s12
+    np.multiply(s0, t, out=jac[..., 1, 2])
+    np.negative(jac[..., 1, 2], out=jac[..., 1, 2])
+    np.multiply(c0, t, out=jac[..., 2, 2])
+
+
+def _radial_kernel(T, dq2, l1, l2, r, rdot):
+    """``r = sqrt(l1^2 + l2^2 + 2 l1 l2 c2)``, ``rdot = -l1 l2 s2 dq2 / r`` in place."""
+    np.multiply(T[_C2], 2.0 * l1 * l2, out=r)
+    r += l1 * l1 + l2 * l2
+    np.maximum(r, 0.0, out=r)  # round-off at full fold-back (l1 != l2 so r > 0 really)
+    np.sqrt(r, out=r)
+    if rdot is not None:
+        np.multiply(T[_S2], -l1 * l2, out=rdot)
+        rdot *= dq2
+        rdot /= r
+
+
+def _radial_of_point_kernel(p, pdot, s0, c0, dq0, sd, r, rdot, d, ddot):
+    """Distance of ``p`` from the swing origin ``o = [0, c0 sd, s0 sd]`` and its rate.
+
+    ``do/dt = [0, -s0 sd, c0 sd] dq0``; ``rdot = (p - o) . (pdot - do/dt) / r``.
+    ``d``, ``ddot`` are (4, 3) scratch arrays.
+    """
+    np.copyto(d, p)
+    np.copyto(ddot, pdot)
+    t = r  # use r as scratch before it is written
+    np.multiply(c0, sd, out=t)
+    d[:, 1] -= t
+    np.multiply(s0, sd, out=t)
+    d[:, 2] -= t
+    if rdot is not None:
+        np.multiply(s0, sd, out=t)
+        t *= dq0
+        ddot[:, 1] += t
+        np.multiply(c0, sd, out=t)
+        t *= dq0
+        ddot[:, 2] -= t
+        np.einsum("ij,ij->i", d, ddot, out=rdot)
+    np.einsum("ij,ij->i", d, d, out=r)
+    np.sqrt(r, out=r)
+    if rdot is not None:
+        rdot /= r
+
+
+# ----------------------------------------------------------------------------- helpers
+def _as_q(q) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape == (3 * N_LEGS,):
+        q = q.reshape(N_LEGS, 3)
+    if q.shape != (N_LEGS, 3):
+        raise ValueError(f"expected joint angles of shape (4, 3) or (12,), got {q.shape}")
+    return q
+
+
+def _as_cart(p, name="p") -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    if p.shape != (N_LEGS, 3):
+        raise ValueError(f"expected {name} of shape (4, 3), got {p.shape}")
+    return p
+
+
+def _trig_of(q: np.ndarray) -> np.ndarray:
+    T = np.empty((8,) + q.shape[:-1])
+    return _trig_full(q, T, np.empty(q.shape[:-1]))
+
+
+# ----------------------------------------------------------------------------- public API
+def foot_position(q, geom: LegGeometry, out=None) -> np.ndarray:
+    """Foot positions (4, 3) relative to each hip, body frame (ARCHITECTURE.md formula)."""
+    q = _as_q(q)
+    out = np.empty((N_LEGS, 3)) if out is None else out
+    _point_kernel(_trig_of(q), geom.l1_m, geom.l2_m, geom.side_d_m, out, None, np.empty((3, N_LEGS)))
+    return out
+
+
+def foot_jacobian(q, geom: LegGeometry, out=None) -> np.ndarray:
+    """Analytic foot Jacobian (4, 3, 3): ``J[leg, i, j] = d p_i / d q_j``."""
+    q = _as_q(q)
+    out = np.empty((N_LEGS, 3, 3)) if out is None else out
+    _point_kernel(_trig_of(q), geom.l1_m, geom.l2_m, geom.side_d_m, np.empty((N_LEGS, 3)), out,
+                  np.empty((3, N_LEGS)))
+    return out
+
+
+def foot_velocity(q, dq, geom: LegGeometry, out=None) -> np.ndarray:
+    """Foot velocities (4, 3): ``J(q) dq``."""
+    J = foot_jacobian(q, geom)
+    out = np.empty((N_LEGS, 3)) if out is None else out
+    np.matmul(J, _as_q(dq)[..., None], out=out[..., None])
+    return out
+
+
+def _point_acceleration_bias(q, dq, a, b, sd) -> np.ndarray:
+    """``Jdot(q, dq) dq`` of the point ``(a, b)``: its acceleration when ``ddq = 0``.
+
+    ``q``, ``dq`` (*batch, 3); ``a``, ``b``, ``sd`` broadcast to *batch. With ``p = Rx(q0) v``,
+    ``Rx' = Rx S`` (S the cross-product matrix of +x):
+    ``pddot = Rx(q0) [vddot + 2 dq0 S vdot + dq0^2 S^2 v]``, ``w1 = dq1``, ``w12 = dq1 + dq2``,
+    ``vdot = [-a c1 w1 - b c12 w12, 0, a s1 w1 + b s12 w12]``,
+    ``vddot = [a s1 w1^2 + b s12 w12^2, 0, a c1 w1^2 + b c12 w12^2]``.
+    """
+    s0, c0 = np.sin(q[..., 0]), np.cos(q[..., 0])
+    s1, c1 = np.sin(q[..., 1]), np.cos(q[..., 1])
+    s12, c12 = np.sin(q[..., 1] + q[..., 2]), np.cos(q[..., 1] + q[..., 2])
+    w0, w1 = dq[..., 0], dq[..., 1]
+    w12 = dq[..., 1] + dq[..., 2]
+    v2 = -a * c1 - b * c12
+    vd2 = a * s1 * w1 + b * s12 * w12
+    u0 = a * s1 * w1 ** 2 + b * s12 * w12 ** 2
+    u1 = -2.0 * w0 * vd2 - w0 ** 2 * sd
+    u2 = a * c1 * w1 ** 2 + b * c12 * w12 ** 2 - w0 ** 2 * v2
+    out = np.empty(np.broadcast(u0, u1, u2).shape + (3,))
+    out[..., 0] = u0
+    out[..., 1] = c0 * u1 - s0 * u2
+    out[..., 2] = s0 * u1 + c0 * u2
+    return out
+
+
+def foot_acceleration_bias(q, dq, geom: LegGeometry) -> np.ndarray:
+    """``Jdot(q, dq) dq`` (4, 3): the foot acceleration produced by joint velocities alone."""
+    return _point_acceleration_bias(_as_q(q), _as_q(dq), geom.l1_m, geom.l2_m, geom.side_d_m)
+
+
+def inverse_kinematics(p, geom: LegGeometry) -> np.ndarray:
+    """Closed-form inverse kinematics: joint angles (4, 3) that put each foot at ``p`` (4, 3).
+
+    Branch: knee ``q2 <= 0`` (bent backward, as in the standing pose) and the foot below the
+    swing axis in the leg plane (``v_z < 0``; the other span solution flips the leg over).
+    Span: with ``rho = |(p_y, p_z)| >= d`` and ``phi = atan2(p_z, p_y)``,
+    ``q0 = phi + acos(side d / rho)`` (wrapped to (-pi, pi]); then ``v = Rx(q0)^T p``,
+    ``cos q2 = (r^2 - l1^2 - l2^2) / (2 l1 l2)`` with ``r^2 = v_x^2 + v_z^2``, and
+    ``q1 = atan2(-v_x, -v_z) - atan2(l2 sin q2, l1 + l2 cos q2)``.
+    Raises ValueError naming the leg when a target is out of reach.
+    """
+    p = _as_cart(p)
+    l1, l2, d = geom.l1_m, geom.l2_m, geom.span_offset_m
+    side = geom.side
+    rho = np.hypot(p[:, 1], p[:, 2])
+    tol = 1e-12
+    for i in range(N_LEGS):
+        if not np.all(np.isfinite(p[i])):
+            raise ValueError(f"inverse_kinematics: leg {LEGS[i]}: target {p[i].tolist()} is not finite")
+        if rho[i] < d - tol:
+            raise ValueError(f"inverse_kinematics: leg {LEGS[i]}: target {p[i].tolist()} m is closer to the "
+                             f"span axis ({rho[i]:.4f} m) than the span offset d = {d:.4f} m: unreachable")
+    cphi = np.clip(side * d / np.maximum(rho, 1e-300), -1.0, 1.0)
+    q0 = np.arctan2(p[:, 2], p[:, 1]) + np.arccos(cphi)
+    q0 = np.mod(q0 + np.pi, 2.0 * np.pi) - np.pi
+    s0, c0 = np.sin(q0), np.cos(q0)
+    vx = p[:, 0]
+    vz = -s0 * p[:, 1] + c0 * p[:, 2]
+    r2 = vx * vx + vz * vz
+    c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    for i in range(N_LEGS):
+        if not (-1.0 - 1e-9 <= c2[i] <= 1.0 + 1e-9):
+            r = float(np.sqrt(r2[i]))
+            raise ValueError(f"inverse_kinematics: leg {LEGS[i]}: target {p[i].tolist()} m is at radial distance "
+                             f"{r:.4f} m from the swing axis, outside the reachable "
+                             f"[{geom.r_min_m:.4f}, {geom.r_max_m:.4f}] m")
+    q2 = -np.arccos(np.clip(c2, -1.0, 1.0))
+    q1 = np.arctan2(-vx, -vz) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
+    q1 = np.mod(q1 + np.pi, 2.0 * np.pi) - np.pi
+    return np.stack([q0, q1, q2], axis=1)
+
+
+def swing_origin(q0, geom: LegGeometry, out=None) -> np.ndarray:
+    """Point on each leg's swing axis (4, 3): ``Rx(q0) @ [0, side d, 0]`` relative to the hip."""
+    q0 = np.asarray(q0, dtype=float).reshape(N_LEGS)
+    out = np.empty((N_LEGS, 3)) if out is None else out
+    sd = geom.side_d_m
+    out[:, 0] = 0.0
+    out[:, 1] = np.cos(q0) * sd
+    out[:, 2] = np.sin(q0) * sd
+    return out
+
+
+def radial(q, dq, geom: LegGeometry):
+    """Radial coordinate ``r`` (4,) (swing axis to foot) and its rate ``rdot`` (4,).
+
+    ``r = sqrt(l1^2 + l2^2 + 2 l1 l2 cos q2)`` (depends on the knee only),
+    ``rdot = -l1 l2 sin(q2) dq2 / r``. ``dq`` may be None (then ``rdot`` is None).
+    """
+    q = _as_q(q)
+    T = _trig_of(q)
+    r = np.empty(N_LEGS)
+    rdot = None if dq is None else np.empty(N_LEGS)
+    _radial_kernel(T, None if dq is None else _as_q(dq)[:, 2], geom.l1_m, geom.l2_m, r, rdot)
+    return r, rdot
+
+
+def radial_of_point(p, pdot, q0, dq0, geom: LegGeometry):
+    """Radial distance (4,) and rate (4,) of Cartesian points ``p`` (4, 3) moving at ``pdot``.
+
+    Distance from the swing origin ``o(q0) = Rx(q0) [0, side d, 0]`` (with span angle ``q0``
+    (4,) moving at ``dq0``): ``r = |p - o|``, ``rdot = (p - o).(pdot - do/dt) / r``. For the
+    foot itself this equals :func:`radial`; for a desired foot position it gives the desired
+    radial coordinate ``x_des^r`` of paper eqs. (11)-(12). ``pdot`` may be None.
+    """
+    p = _as_cart(p)
+    q0 = np.asarray(q0, dtype=float).reshape(N_LEGS)
+    r = np.empty(N_LEGS)
+    if pdot is None:
+        rdot, pdot_a, dq0_a = None, np.zeros((N_LEGS, 3)), np.zeros(N_LEGS)
+    else:
+        rdot = np.empty(N_LEGS)
+        pdot_a = _as_cart(pdot, "pdot")
+        dq0_a = np.broadcast_to(np.asarray(dq0, dtype=float), (N_LEGS,)) if dq0 is not None else np.zeros(N_LEGS)
+    _radial_of_point_kernel(p, pdot_a, np.sin(q0), np.cos(q0), dq0_a, geom.side_d_m, r, rdot,
+                            np.empty((N_LEGS, 3)), np.empty((N_LEGS, 3)))
+    return r, rdot
+
+
+def dr_dq(q, geom: LegGeometry, out=None) -> np.ndarray:
+    """Gradient of the radial coordinate wrt the joints (4, 3), m/rad.
+
+    Only the knee entry is non-zero: ``dr/dq2 = -l1 l2 sin(q2) / r``.
+    """
+    q = _as_q(q)
+    out = np.zeros((N_LEGS, 3)) if out is None else out
+    out[:, :2] = 0.0
+    r, _ = radial(q, None, geom)
+    out[:, 2] = -geom.l1_m * geom.l2_m * np.sin(q[:, 2]) / r
+    return out
+
+
+def joint_velocity_from_foot(q, pdot, geom: LegGeometry) -> np.ndarray:
+    """Joint velocities (4, 3) that move the feet at ``pdot`` (4, 3): ``dq = J^-1 pdot``.
+
+    Raises numpy.linalg.LinAlgError at a singular pose (knee fully extended).
+    """
+    J = foot_jacobian(q, geom)
+    return np.linalg.solve(J, _as_cart(pdot, "pdot")[..., None])[..., 0]
+
+
+def joint_acceleration_from_foot(q, dq, pddot, geom: LegGeometry) -> np.ndarray:
+    """Joint accelerations (4, 3) for foot accelerations ``pddot``: ``J^-1 (pddot - Jdot dq)``.
+
+    Used to turn the CPG's planned foot acceleration into ``alpha_ref`` (paper Fig. 3).
+    """
+    J = foot_jacobian(q, geom)
+    rhs = _as_cart(pddot, "pddot") - foot_acceleration_bias(q, dq, geom)
+    return np.linalg.solve(J, rhs[..., None])[..., 0]
+
+
+class LegKinematics:
+    """Allocation-free per-cycle kinematics of the four legs.
+
+    ``update(q, dq)`` fills the public arrays ``p`` (4, 3) foot positions, ``J`` (4, 3, 3),
+    ``pdot`` (4, 3) = J dq, ``r``, ``rdot`` (4,) radial coordinate and rate, and the trig
+    rows used by :meth:`radial_of_point`. Same kernels as the functions above.
+    """
+
+    def __init__(self, geom: LegGeometry):
+        self.geom = geom
+        self._sd = np.array(geom.side_d_m)
+        self.q = np.zeros((N_LEGS, 3))
+        self.dq = np.zeros((N_LEGS, 3))
+        self.p = np.zeros((N_LEGS, 3))
+        self.J = np.zeros((N_LEGS, 3, 3))
+        self.pdot = np.zeros((N_LEGS, 3))
+        self.r = np.zeros(N_LEGS)
+        self.rdot = np.zeros(N_LEGS)
+        self._T = np.zeros((8, N_LEGS))
+        self._w = np.zeros((3, N_LEGS))
+        self._tmp = np.zeros(N_LEGS)
+        self._d = np.zeros((N_LEGS, 3))
+        self._ddot = np.zeros((N_LEGS, 3))
+        self._pdot_col = self.pdot[..., None]
+        self._dq_col = self.dq[..., None]
+
+    def update(self, q, dq) -> None:
+        """Compute FK, Jacobian, foot velocity and radial coordinates for ``q``, ``dq`` (4, 3)."""
+        np.copyto(self.q, np.reshape(q, (N_LEGS, 3)))
+        np.copyto(self.dq, np.reshape(dq, (N_LEGS, 3)))
+        g = self.geom
+        _trig_full(self.q, self._T, self._tmp)
+        _point_kernel(self._T, g.l1_m, g.l2_m, self._sd, self.p, self.J, self._w)
+        np.matmul(self.J, self._dq_col, out=self._pdot_col)
+        _radial_kernel(self._T, self.dq[:, 2], g.l1_m, g.l2_m, self.r, self.rdot)
+
+    def radial_of_point(self, p, pdot, r_out, rdot_out) -> None:
+        """:func:`radial_of_point` of targets ``p``, ``pdot`` at the current span angle/rate."""
+        _radial_of_point_kernel(p, pdot, self._T[_S0], self._T[_C0], self.dq[:, 0], self._sd,
+                                r_out, rdot_out, self._d, self._ddot)

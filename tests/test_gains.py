@@ -1,0 +1,166 @@
+"""Gain schedules: limits, symmetry, closed forms of paper eqs. (10)-(12) and Fig. 6, overflow
+safety, in-place evaluation, and the config-dict factory."""
+import math
+
+import numpy as np
+import pytest
+from scipy import special
+
+from scitdog_cli.control import gains as gs
+
+E = np.linspace(-0.3, 0.3, 2001)
+
+
+# ---------------------------------------------------------------- sech stiffness, eq. (11)
+def test_sech_matches_paper_formula_and_limits():
+    s = gs.SechStiffness(k1=500, k2=500, kc=30)
+    k = s.evaluate(E)
+    paper = 500 + 2 * 500 / (np.exp(30 * E) + np.exp(-30 * E))  # eq. (11) as printed
+    np.testing.assert_allclose(k, paper, rtol=1e-14)
+    lo, hi = s.bounds()
+    assert (lo, hi) == (500, 1000)
+    assert np.all((k >= lo) & (k <= hi))
+    assert s.evaluate(0.0) == 1000.0
+    np.testing.assert_allclose(s.evaluate(1.0), 500.0, atol=1e-9)  # kc e = 30: sech ~ 2e-13
+    np.testing.assert_array_equal(s.evaluate(-E), k)  # even (exactly: |kc e|)
+    # strictly decreasing in |e|
+    assert np.all(np.diff(k[E >= 0]) < 0)
+    # the half-way point: sech(kc e) = 1/2 at kc e = acosh(2)
+    np.testing.assert_allclose(s.evaluate(math.acosh(2) / 30), 750.0, rtol=1e-12)
+
+
+def test_sech_no_overflow_for_huge_errors():
+    s = gs.SechStiffness(k1=500, k2=500, kc=30)
+    with np.errstate(all="raise"):
+        k = s.evaluate(np.array([1e6, -1e6, 1e300, -np.inf, np.inf]))
+    np.testing.assert_array_equal(k, 500.0)
+
+
+# ---------------------------------------------------------------- erf damping, eq. (12)
+def test_erf_matches_paper_formula_and_limits():
+    d = gs.ErfDamping(k1=50, k2=100, kc=5)
+    ed = np.linspace(-3, 3, 2001)
+    k = d.evaluate(ed)
+    np.testing.assert_allclose(k, 50 + 100 * (1 + special.erf(-5 * ed)) / 2, rtol=1e-15)
+    assert d.bounds() == (50, 150)
+    assert np.all((k >= 50) & (k <= 150))
+    assert d.evaluate(0.0) == pytest.approx(100.0, abs=1e-12)
+    assert d.midpoint == 100.0
+    assert np.all(np.diff(k) <= 0) and np.all(np.diff(k[np.abs(ed) < 0.5]) < 0)  # decreasing
+    # antisymmetric about the midpoint: K(x) + K(-x) = 2 (k1 + k2/2)
+    np.testing.assert_allclose(k + d.evaluate(-ed), 200.0, rtol=1e-14)
+    np.testing.assert_allclose(d.evaluate([10.0, -10.0]), [50.0, 150.0], rtol=1e-15)
+    # compression (edot_r > 0) gives low damping, extension high
+    assert d.evaluate(0.2) < 100 < d.evaluate(-0.2)
+    with np.errstate(all="raise"):
+        np.testing.assert_array_equal(d.evaluate(np.array([1e6, -1e6, np.inf, -np.inf])), [50, 150, 50, 150])
+
+
+# ---------------------------------------------------------------- exponential spring, Fig. 6
+def test_exponential_spring_closed_form_and_unit():
+    s = gs.ExponentialSpring(k=125, e_unit_m=0.01)
+    e = np.linspace(-0.05, 0.05, 101)
+    np.testing.assert_allclose(s.evaluate(e), 125 * (np.exp(np.abs(e) / 0.01) - 1), rtol=1e-12, atol=1e-12)
+    assert s.evaluate(0.0) == 0.0
+    assert s.evaluate(0.01) == pytest.approx(125 * (math.e - 1))
+    assert s.bounds() == (0.0, math.inf)
+    # why the unit matters: read in metres the spring is below 7 N/m over a 5 cm stroke
+    metres = gs.ExponentialSpring(k=125, e_unit_m=1.0)
+    assert metres.evaluate(0.05) < 7.0
+    # capped error: finite upper bound that evaluate respects
+    capped = gs.ExponentialSpring(k=125, e_unit_m=0.01, e_max_m=0.03)
+    lo, hi = capped.bounds()
+    assert hi == pytest.approx(125 * (math.exp(3) - 1))
+    assert capped.evaluate(0.1) == pytest.approx(hi)
+    with np.errstate(all="raise"):
+        assert np.isfinite(s.evaluate(1e6))
+
+
+def test_constant_gain():
+    c = gs.ConstantGain(750)
+    np.testing.assert_array_equal(c.evaluate(E), 750.0)
+    assert c.evaluate(np.zeros((4, 3))).shape == (4, 3)
+    assert c.bounds() == (750.0, 750.0)
+
+
+# ---------------------------------------------------------------- in-place evaluation
+@pytest.mark.parametrize("sched", [gs.ConstantGain(3.0), gs.SechStiffness(500, 500, 30),
+                                   gs.ErfDamping(50, 100, 5), gs.ExponentialSpring(125, 0.01)])
+def test_evaluate_in_place_matches_and_can_alias_input(sched):
+    x = np.random.default_rng(0).normal(scale=0.05, size=4)
+    ref = sched.evaluate(x)
+    out = np.empty(4)
+    assert sched.evaluate(x, out=out) is out
+    np.testing.assert_array_equal(out, ref)
+    y = x.copy()
+    sched.evaluate(y, out=y)  # in place over the input
+    np.testing.assert_array_equal(y, ref)
+    assert isinstance(sched.kind, str) and gs.SCHEDULES[sched.kind] is type(sched)
+    with pytest.raises(Exception):
+        sched.k = 1.0  # frozen (ConstantGain) / no such field (others): never mutable
+
+
+def test_negative_or_nonfinite_parameters_refused():
+    with pytest.raises(ValueError):
+        gs.SechStiffness(-1, 500, 30)
+    with pytest.raises(ValueError):
+        gs.ErfDamping(50, float("nan"), 5)
+    with pytest.raises(ValueError):
+        gs.ExponentialSpring(125, 0.0)
+
+
+# ---------------------------------------------------------------- wire compensation, eq. (10)
+def test_wire_compensation_series_springs_give_back_k_des():
+    K_w = np.array([2.8e5, 2.8e5, 1.0e4, 3.0e3])
+    K_des = np.array([500.0, 1000.0, 5e3, 2999.0])
+    K_vs = gs.wire_compensation(K_des, K_w)
+    np.testing.assert_allclose(1 / (1 / K_vs + 1 / K_w), K_des, rtol=1e-12)
+    assert np.all(K_vs > K_des)
+    # series deformation: the same force through both springs, deformations add up
+    F = 10.0
+    np.testing.assert_allclose(F / K_vs + F / K_w, F / K_des, rtol=1e-12)
+    # in place over the input, and zero stays zero
+    x = np.array([0.0, 1000.0, 5e3, 2999.0])
+    gs.wire_compensation(x, K_w, out=x)
+    np.testing.assert_allclose(x, [0.0, *gs.wire_compensation(K_des[1:], K_w[1:])], rtol=1e-10)
+    assert gs.wire_compensation(500.0, 3e5) == pytest.approx(500 * 3e5 / (3e5 - 500))
+
+
+def test_wire_compensation_refuses_k_des_at_or_above_k_w():
+    with pytest.raises(ValueError, match="not below the wire"):
+        gs.wire_compensation(np.array([500.0, 3000.0]), 3000.0)
+    with pytest.raises(ValueError, match="4000"):
+        gs.wire_compensation(np.array([500.0, 4000.0]), np.array([1e5, 3000.0]))
+
+
+# ---------------------------------------------------------------- factory
+def test_make_schedule_from_config_dicts():
+    assert gs.make_schedule({"type": "constant", "k": 750}) == gs.ConstantGain(750.0)
+    assert gs.make_schedule({"type": "sech", "k1": 500, "k2": 500, "kc": 30}) == gs.SechStiffness(500, 500, 30)
+    assert gs.make_schedule({"type": "erf", "k1": 50, "k2": 100, "kc": 5}) == gs.ErfDamping(50, 100, 5)
+    assert gs.make_schedule({"type": "exponential", "k": 125, "e_unit_m": 0.01}) == gs.ExponentialSpring(125, 0.01)
+    from types import SimpleNamespace
+    assert gs.make_schedule(SimpleNamespace(type="constant", k=5)) == gs.ConstantGain(5.0)
+    s = gs.SechStiffness(1, 2, 3)
+    assert gs.make_schedule(s) is s
+
+
+def test_make_schedule_errors():
+    with pytest.raises(ValueError, match="unknown schedule type 'cubic'"):
+        gs.make_schedule({"type": "cubic", "k": 1})
+    with pytest.raises(ValueError, match="unknown"):
+        gs.make_schedule({"type": "sech", "k1": 1, "k2": 1, "kc": 1, "kd": 2})
+    with pytest.raises(ValueError, match="missing"):
+        gs.make_schedule({"type": "erf", "k1": 1, "k2": 1})
+    with pytest.raises(ValueError):
+        gs.make_schedule({"type": "constant", "k": -3})
+
+
+def test_all_config_controllers_build():
+    import yaml
+    d = yaml.safe_load(open('/work/main/configs/controllers.yaml'))
+    for name, c in d["controllers"].items():
+        for key in ("stiffness", "damping"):
+            sched = gs.make_schedule(c[key])
+            lo, hi = sched.bounds()
+            assert 0 <= lo <= hi, name
