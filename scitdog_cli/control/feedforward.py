@@ -1,0 +1,77 @@
+"""Model-based feed-forward torque, paper eq. (7).
+
+    tau_alpha = (J_m + J_l) alpha_ref + tau_cfm + B_m omega_m + tau_cfl + B_l omega_l
+                + tau_cor + tau_g
+
+(the paper writes ``theta_ref`` where the desired joint acceleration ``alpha_ref`` is meant).
+The acceleration comes from the planned (CPG) trajectory, never from differentiated encoders
+(paper Sec. 2.B). The friction terms are paper eqs. (3) and (4), evaluated by
+:mod:`scitdog_cli.model.motor_leg` (Coulomb terms with the smooth sign, against the motion):
+the motor friction at the measured motor velocity, the load friction at the estimated load
+velocity (paper eq. (8), :class:`scitdog_cli.control.estimator.LoadVelocityEstimator`).
+``tau_cor`` and ``tau_g`` (Coriolis/centrifugal and gravity torques in joint space) are
+computed by the caller from the leg model and passed in.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from scitdog_cli.model.motor_leg import MotorLegParams, load_friction, motor_friction
+
+__all__ = ["FeedForward"]
+
+
+class FeedForward:
+    """Paper eq. (7), vectorised over joints, writing into preallocated public arrays.
+
+    After :meth:`compute`: ``inertia_Nm``, ``friction_motor_Nm``, ``friction_load_Nm``,
+    ``coriolis_Nm``, ``gravity_Nm`` and their sum ``total_Nm`` (all shape (n,)).
+    """
+
+    def __init__(self, params: MotorLegParams, n: int | None = None):
+        """``n`` defaults to ``params.n`` (12 for the robot); a mismatch is an error."""
+        n = params.n if n is None else int(n)
+        if params.n != n:
+            raise ValueError(f"FeedForward: params have {params.n} joints, n={n}")
+        self.params = params
+        self.n = int(n)
+        self._J = np.asarray(params.J_m + params.J_l, float)
+        self.inertia_Nm = np.zeros(n)
+        self.friction_motor_Nm = np.zeros(n)
+        self.friction_load_Nm = np.zeros(n)
+        self.coriolis_Nm = np.zeros(n)
+        self.gravity_Nm = np.zeros(n)
+        self.total_Nm = np.zeros(n)
+        self._work = np.zeros(n)
+        # friction functions with an array eps avoid a scalar allocation per ufunc call
+        eps = params.coulomb_eps_radps
+        self._fparams = params if eps <= 0 else _ArrayEpsParams(params)
+
+    def compute(self, alpha_ref, omega_m, omega_l_hat, tau_cor=0.0, tau_g=0.0) -> np.ndarray:
+        """Feed-forward torque ``tau_alpha`` (n,) of paper eq. (7); returns ``total_Nm``.
+
+        alpha_ref [rad/s^2] planned joint acceleration; omega_m [rad/s] measured motor
+        velocity; omega_l_hat [rad/s] estimated load velocity; tau_cor, tau_g [Nm]
+        Coriolis and gravity compensation torques (scalars or (n,); ``None`` means 0).
+        """
+        np.multiply(self._J, alpha_ref, out=self.inertia_Nm)
+        motor_friction(omega_m, self._fparams, out=self.friction_motor_Nm, work=self._work)
+        load_friction(omega_l_hat, self._fparams, out=self.friction_load_Nm, work=self._work)
+        self.coriolis_Nm[...] = 0.0 if tau_cor is None else tau_cor
+        self.gravity_Nm[...] = 0.0 if tau_g is None else tau_g
+        tot = self.total_Nm
+        np.add(self.inertia_Nm, self.friction_motor_Nm, out=tot)
+        tot += self.friction_load_Nm
+        tot += self.coriolis_Nm
+        tot += self.gravity_Nm
+        return tot
+
+
+class _ArrayEpsParams:
+    """View of MotorLegParams whose Coulomb eps is an (n,) array (allocation-free ufuncs)."""
+
+    __slots__ = ("tau_cfm", "tau_cfl", "B_m", "B_l", "coulomb_eps_radps")
+
+    def __init__(self, p: MotorLegParams):
+        self.tau_cfm, self.tau_cfl, self.B_m, self.B_l = p.tau_cfm, p.tau_cfl, p.B_m, p.B_l
+        self.coulomb_eps_radps = np.full(p.n, p.coulomb_eps_radps)
