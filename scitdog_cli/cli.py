@@ -59,6 +59,15 @@ class ScitdogGroup(click.Group):
         except KeyboardInterrupt:
             err("interrupted")
             ctx.exit(130)
+        except (click.exceptions.Exit, click.ClickException, click.exceptions.Abort, SystemExit):
+            raise
+        except Exception as e:  # a bug, not a user error: one line, traceback on request
+            import os
+
+            if os.environ.get("SCITDOG_DEBUG"):
+                raise
+            err(f"internal error: {type(e).__name__}: {e} (set SCITDOG_DEBUG=1 for the traceback)")
+            ctx.exit(1)
 
 
 def _project(overrides=()):

@@ -50,7 +50,7 @@ def test_from_robot_reads_config():
     assert (KNEE.B_m, KNEE.J_l, KNEE.B_l, KNEE.K_w) == (0.05, 0.0023, 0.01, 3000.0)
     assert KNEE.c_w == 0.0 and not KNEE.rigid
     assert SWING.rigid and SWING.J_l == 0.016 and SWING.B_l == 0.02
-    assert JointPlant.from_robot(ROBOT, 0).J_l == 0.030
+    assert JointPlant.from_robot(ROBOT, 0).J_l == ROBOT.motor.J_l[0]
     damped = JointPlant.from_robot(ROBOT, "knee", wire_damping=True)
     J_red = KNEE.J_m * KNEE.J_l / (KNEE.J_m + KNEE.J_l)
     assert damped.c_w == pytest.approx(2 * 0.05 * math.sqrt(3000.0 * J_red))

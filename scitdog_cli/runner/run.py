@@ -1,0 +1,472 @@
+"""Run one experiment with one controller on a backend, record everything to MCAP, measure.
+
+The loop is the same for every backend: ``obs -> controller.step -> backend.apply_action``.
+Signals are copied into preallocated MCAP rows (batched writes, periodic flushes); the file is
+finished on normal exit, errors, SIGINT and SIGTERM. Metrics are then computed from the
+finished file itself, by the same function ``scitdog replay`` uses.
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import JOINT_NAMES, LEGS, N_LEGS, __version__
+from ..config import Project, config_hash, to_plain
+from ..errors import ScitdogError, SimulationDiverged
+from ..logs.schema import ChannelSpec, Field
+from ..logs.writer import RunLogWriter
+from .experiments import METRICS, ImpactPush, LogView, evaluate_criteria, make_trajectory
+
+_UNIT_SUFFIX = re.compile(r"_(A|Nm|N|m|mps|rad|radps|radps2|Npm|Nspm|kgm2)$")
+_UNITS = {"A": "A", "Nm": "Nm", "N": "N", "m": "m", "mps": "m/s", "rad": "rad", "radps": "rad/s",
+          "radps2": "rad/s^2", "Npm": "N/m", "Nspm": "N s/m", "kgm2": "kg m^2"}
+
+
+def log_field_name(name: str) -> tuple[str, str]:
+    """Backend signal name -> (ROS 2 field name, unit): ``tau_out_Nm`` -> (``tau_out``, ``Nm``)."""
+    m = _UNIT_SUFFIX.search(name)
+    if m:
+        return name[: m.start()].lower(), _UNITS[m.group(1)]
+    return name.lower(), ""
+
+
+class Terminated(ScitdogError):
+    """SIGTERM received: the run stopped and its log was finished."""
+
+    exit_code = 143
+
+
+@dataclass
+class RunResult:
+    experiment: str
+    experiment_type: str
+    controller: str
+    log: Path
+    metrics: dict[str, float]
+    criteria: dict[str, dict]
+    params: dict
+    duration_s: float
+    wall_s: float
+    config_hash: str
+    variant: str = ""
+    events: list = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(c["pass"] for c in self.criteria.values())
+
+    def to_dict(self) -> dict:
+        return {"experiment": self.experiment, "type": self.experiment_type, "controller": self.controller,
+                "variant": self.variant, "log": str(self.log), "params": self.params,
+                "duration_s": self.duration_s, "wall_s": round(self.wall_s, 3),
+                "realtime_factor": round(self.duration_s / self.wall_s, 3) if self.wall_s > 0 else None,
+                "config_hash": self.config_hash, "metrics": self.metrics, "criteria": self.criteria,
+                "passed": self.passed}
+
+
+def git_commit(root: Path) -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=2)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=2)
+        if out.returncode == 0:
+            return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except Exception:
+        pass
+    return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for p in ("numpy", "scipy", "mujoco", "mcap", "python-can", "click", "pyyaml"):
+        try:
+            out[p] = version(p)
+        except PackageNotFoundError:
+            out[p] = "missing"
+    return out
+
+
+def _slug(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.\-]+", "-", s).strip("-")
+
+
+# ------------------------------------------------------------------------------- setup
+def build_setup(exp, robot):
+    from ..backends.sim.mjcf import SimSetup
+
+    s = exp.setup
+    kw: dict[str, Any] = {"base": s.base, "lock_load_joints": bool(s.lock_load_joints)}
+    if s.base_height_m > 0:
+        kw["base_height_m"] = float(s.base_height_m)
+    if s.press_leg >= 0:
+        kw["press_leg"] = int(s.press_leg)
+    return SimSetup(**kw)
+
+
+def build_controller(project: Project, exp, controller_name: str | None, robot, overrides, wire_comp=None):
+    from ..control.leg_controller import ControllerSpec, LegController, TorqueSineController
+
+    if exp.type == "pi_torque":
+        i = exp.inputs
+        return TorqueSineController(i.joint, i.freq_hz, i.amplitude_Nm, i.offset_Nm), None
+    cfg = project.controller(controller_name, overrides)
+    spec = ControllerSpec.from_config(cfg)
+    if wire_comp is not None:
+        spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
+    t0 = float(getattr(exp.inputs, "settle_s", 0.0))
+    traj = make_trajectory(robot, exp.trajectory, t0_s=t0)
+    task = ImpactPush(robot, exp.inputs) if exp.type == "impact" and exp.inputs.mode == "feedforward" else None
+    return LegController(robot, spec, traj, task_force=task), spec
+
+
+# ------------------------------------------------------------------------------- running
+def default_out_path(out_dir: Path, exp_name: str, controller: str, params: dict, chash: str) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    ptxt = "_".join(f"{k}{v:g}" if isinstance(v, float) else f"{k}{v}" for k, v in params.items())
+    name = "_".join(x for x in (stamp, exp_name, controller, ptxt, chash) if x)
+    return out_dir / f"{_slug(name)}.mcap"
+
+
+def run_experiment(project: Project, exp_name: str, controller: str | None, *, overrides=(),
+                   out_dir: Path | None = None, out_path: Path | None = None, seed: int | None = None,
+                   ci: bool = False, progress: bool = True, wire_comp: bool | None = None,
+                   log_inner: bool | None = None, log_enabled: bool = True) -> RunResult:
+    """Run ``exp_name`` with ``controller``; write one MCAP; return metrics read back from it."""
+    from ..backends.base import make_backend
+    from ..backends.sim import backend as _sim  # noqa: F401  (registers 'sim')
+    from ..model.kinematics import LegGeometry, LegKinematics
+
+    exp, exp_raw = project.experiment(exp_name, overrides)
+    robot = project.robot
+    if exp.backend != "sim":
+        raise ScitdogError(f"{exp_name}: backend {exp.backend!r} is run with --backend can (see `scitdog run --help`)")
+    duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
+    seed = exp.seed if seed is None else seed
+    ctrl, spec = build_controller(project, exp, controller, robot, overrides, wire_comp)
+    cname = controller or "none"
+    variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
+    resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
+                "robot": to_plain(robot), "seed": seed, "duration_s": duration}
+    chash = config_hash(resolved)
+    params = {}
+    if exp.type == "impact":
+        params["peak"] = exp.inputs.peak_N
+    if variant:
+        params["wc"] = int(bool(wire_comp))
+    out_dir = Path(out_dir) if out_dir else project.root / "data" / "runs"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = Path(out_path) if out_path else default_out_path(out_dir, exp.name, cname, params, chash)
+
+    setup = build_setup(exp, robot)
+    backend = make_backend("sim", robot=robot, setup=setup, seed=seed)
+    dt = backend.dt_outer_s
+    n_ticks = int(round(duration / dt))
+    n_sub = backend.n_sub
+    geom = LegGeometry.from_robot(robot)
+    kin_true = LegKinematics(geom)
+
+    writer = None
+    t_wall0 = time.perf_counter()
+    old_term = signal.getsignal(signal.SIGTERM)
+
+    def _on_term(signum, frame):
+        raise Terminated("terminated by SIGTERM; the log was finished")
+
+    try:
+        signal.signal(signal.SIGTERM, _on_term)
+    except ValueError:  # not in the main thread
+        old_term = None
+    log_inner = exp.log.inner if log_inner is None else log_inner
+    events: list[tuple[float, str, str]] = []
+    try:
+        obs = backend.initialize()
+        ctrl.reset(obs)
+        truth0 = backend.truth()
+        if log_enabled:
+            writer = RunLogWriter(path, flush_every_s=exp.log.flush_every_s)
+            ch = _open_channels(writer, backend, truth0, ctrl, log_inner)
+            _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant)
+        else:
+            ch = None
+
+        def event(t, level, msg):
+            events.append((t, level, msg))
+            if writer is not None:
+                writer.log_event(writer.time_ns(t), level, msg)
+
+        event(0.0, "INFO", f"start: {exp.name} / {cname}{' / ' + variant if variant else ''}, "
+                           f"{duration:g} s, seed {seed}, config {chash}")
+        hooks = _Hooks(exp, backend, robot, event)
+        tf_every = max(1, int(round(1.0 / (exp.log.tf_rate_hz * dt))))
+        bar = _Progress(progress, f"{exp.name}/{cname}", n_ticks)
+        period_ns = int(round(dt * 1e9))
+        sub_ns = period_ns // n_sub
+        for k in range(n_ticks):
+            t = k * dt
+            hooks.before(t, obs)
+            action = ctrl.step(obs, t)
+            applied = backend.apply_action(action)
+            ctrl.record_applied(applied)
+            obs = backend.get_latest_observation()
+            hooks.after(t, obs)
+            if ch is not None:
+                truth = backend.truth()
+                kin_true.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
+                t_ns = writer.t0_epoch_ns + k * period_ns
+                _write_rows(ch, ctrl.sig, truth, kin_true, backend, t_ns, sub_ns, t)
+                if k % tf_every == 0:
+                    writer.log_transforms(t_ns, _transforms(truth, kin_true, geom))
+            if k % 100 == 0:
+                bar.update(k)
+        bar.close()
+        event(n_ticks * dt, "INFO", "end of run")
+    except SimulationDiverged as e:
+        if writer is not None:
+            writer.log_event(writer.latest_log_time_ns(), "FATAL", f"simulation diverged: {e}")
+        raise
+    except KeyboardInterrupt:
+        if writer is not None:
+            writer.log_event(writer.latest_log_time_ns(), "ERROR", "interrupted (SIGINT): run stopped early")
+        raise
+    except Terminated:
+        if writer is not None:
+            writer.log_event(writer.latest_log_time_ns(), "ERROR", "terminated (SIGTERM): run stopped early")
+        raise
+    except Exception as e:
+        if writer is not None:
+            writer.log_event(writer.latest_log_time_ns(), "FATAL", f"run failed: {type(e).__name__}: {e}")
+        raise
+    finally:
+        backend.shutdown()
+        if writer is not None:
+            writer.close()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    wall = time.perf_counter() - t_wall0
+    if not log_enabled:
+        return RunResult(exp.name, exp.type, cname, path, {}, {}, params, duration, wall, chash, variant)
+    metrics, crit, _ = metrics_from_log(path)
+    return RunResult(exp.name, exp.type, cname, path, metrics, crit, params, duration, wall, chash, variant,
+                     events=[{"t_s": t, "level": lv, "message": m} for t, lv, m in events])
+
+
+class _Hooks:
+    """Experiment-specific actions on the plant each tick (press plate, impact detection)."""
+
+    def __init__(self, exp, backend, robot, event):
+        self.exp, self.backend, self.event = exp, backend, event
+        self.type = exp.type
+        self.impact_seen = False
+        self.airborne = False
+        self.push_logged = [False, False]
+        if self.type == "spring_characteristic":
+            i = exp.inputs
+            leg = int(i.leg)
+            foot = backend.truth()["foot_pos_world_m"][leg]
+            self.z0 = float(foot[2]) - float(robot.leg.foot_radius_m)  # plate top touching the foot
+            self.start_z = self.z0 - 0.005
+            self.t0 = float(i.settle_s)
+            self.speed = float(i.speed_mps)
+            self.stroke = float(i.compression_m) + 0.005
+            backend.set_mocap_z(self.start_z)
+
+    def before(self, t, obs):
+        if self.type == "spring_characteristic":
+            d = min(max(t - self.t0, 0.0) * self.speed, self.stroke)
+            self.backend.set_mocap_z(self.start_z + d)
+        elif self.type == "impact":
+            i = self.exp.inputs
+            if not self.push_logged[0] and t >= i.settle_s:
+                self.push_logged[0] = True
+                self.event(t, "INFO", f"push start: {i.profile} {i.peak_N:g} N peak for {i.push_duration_s:g} s")
+                if i.mode == "external":
+                    pass
+            if i.mode == "external":
+                from .experiments import half_sine
+
+                F = half_sine(t, i.settle_s, i.push_duration_s, i.peak_N, i.profile)
+                self.backend.set_external_force(np.array([0.0, 0.0, F]), through_com=True)
+            if not self.push_logged[1] and t >= i.settle_s + i.push_duration_s:
+                self.push_logged[1] = True
+                self.event(t, "INFO", "push end")
+
+    def after(self, t, obs):
+        if self.type == "impact" and not self.impact_seen:
+            i = self.exp.inputs
+            if t > i.settle_s and not obs.foot_contact.any():
+                if not self.airborne:
+                    self.event(t, "INFO", "flight: all feet off the ground")
+                self.airborne = True
+            if self.airborne and obs.foot_contact.all() and t >= i.settle_s + i.push_duration_s:
+                self.impact_seen = True
+                self.event(t, "WARNING", "impact detected: all four feet touch")
+
+
+def _open_channels(writer, backend, truth0, ctrl, log_inner):
+    from ..control.leg_controller import OUTER_FIELDS
+
+    ch = {}
+    units = {}
+    ofields = tuple(Field(n, "float64", c) for n, c, _ in OUTER_FIELDS)
+    ch["outer"] = writer.add_channel(ChannelSpec("/outer", "scitdog_msgs/msg/OuterLoop", ofields, 1000.0),
+                                     metadata={"units": json.dumps({n: u for n, _, u in OUTER_FIELDS}),
+                                               "joint_order": ",".join(JOINT_NAMES),
+                                               "description": "1 kHz outer loop: references, errors, gains, every torque term"})
+    tfields, tunits, tmap = [Field("t_s", "float64", 1)], {"t_s": "s"}, []
+    for name, arr in truth0.items():
+        fname, unit = log_field_name(name)
+        tfields.append(Field(fname, "float64", int(np.size(arr))))
+        tunits[fname] = unit
+        tmap.append((fname, name))
+    tfields.append(Field("r_true", "float64", 4))
+    tunits["r_true"] = "m"
+    ch["truth"] = writer.add_channel(ChannelSpec("/truth", "scitdog_msgs/msg/SimTruth", tuple(tfields), 1000.0),
+                                     metadata={"units": json.dumps(tunits),
+                                               "description": "simulator ground truth (never seen by the controller)"})
+    ch["truth_map"] = tmap
+    if log_inner:
+        ifields, iunits, imap = [], {}, []
+        for name, count in backend.inner_fields:
+            fname, unit = log_field_name(name)
+            ifields.append(Field(fname, "float64", int(count)))
+            iunits[fname] = unit
+            imap.append(fname)
+        rate = 1.0 / backend.dt_outer_s * backend.n_sub
+        ch["inner"] = writer.add_channel(ChannelSpec("/inner", "scitdog_msgs/msg/InnerLoop", tuple(ifields), rate),
+                                         metadata={"units": json.dumps(iunits),
+                                                   "description": "5 kHz motor firmware loop: currents, filter, saturation, motor/load states"})
+        ch["inner_names"] = imap
+    return ch
+
+
+def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
+    row = ch["outer"].row()
+    for name, v in sig.items():
+        row[name] = v if v.shape[0] > 1 else v[0]
+    ch["outer"].commit(t_ns)
+    row = ch["truth"].row()
+    row["t_s"] = t
+    for fname, name in ch["truth_map"]:
+        row[fname] = np.ravel(truth[name])
+    row["r_true"] = kin_true.r
+    ch["truth"].commit(t_ns)
+    inner = ch.get("inner")
+    if inner is not None:
+        buf = backend.inner_buf
+        names = ch["inner_names"]
+        for i in range(buf.shape[0]):
+            r = inner.row()
+            off = 0
+            for fname, (_, count) in zip(names, backend.inner_fields):
+                r[fname] = buf[i, off:off + count] if count > 1 else buf[i, off]
+                off += count
+            inner.commit(t_ns + i * sub_ns)
+
+
+def _quat_mul_axis(axis: int, angle: float) -> list[float]:
+    h = 0.5 * angle
+    q = [0.0, 0.0, 0.0, math.cos(h)]
+    q[axis] = math.sin(h)
+    return q
+
+
+def _transforms(truth, kin_true, geom):
+    pos = np.ravel(truth["trunk_pos_m"])
+    qw = np.ravel(truth["trunk_quat_wxyz"])
+    out = [("world", "trunk", pos.tolist(), [qw[1], qw[2], qw[3], qw[0]])]
+    hip = geom.hip_pos_m
+    q = kin_true.q
+    for i, leg in enumerate(LEGS):
+        out.append(("trunk", f"{leg}_hip", hip[i].tolist(), _quat_mul_axis(0, float(q[i, 0]))))
+        out.append(("trunk", f"{leg}_foot", (hip[i] + kin_true.p[i]).tolist(), [0.0, 0.0, 0.0, 1.0]))
+    return out
+
+
+def _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant):
+    root = project.root
+    run_meta = {
+        "experiment": exp.name, "experiment_type": exp.type, "controller": cname, "variant": variant,
+        "seed": str(seed), "config_hash": chash, "duration_s": repr(resolved["duration_s"]),
+        "code_version": f"scitdog {__version__} ({git_commit(root)})",
+        "host": platform.node(), "platform": platform.platform(),
+        "joint_order": ",".join(JOINT_NAMES), "legs": ",".join(LEGS),
+        "backend": backend.name, "outer_rate_hz": repr(1.0 / backend.dt_outer_s),
+        "inner_rate_hz": repr(backend.n_sub / backend.dt_outer_s),
+    }
+    writer.add_metadata("scitdog.run", run_meta)
+    writer.add_metadata("scitdog.versions", package_versions())
+    writer.add_metadata("scitdog.config", {k: json.dumps(v, default=str) for k, v in resolved.items()})
+    try:
+        writer.add_metadata("scitdog.contact", {k: str(v) for k, v in backend.contact_params().items()})
+    except Exception:
+        pass
+    for rel in ("configs/robot.yaml", "configs/controllers.yaml"):
+        p = root / rel
+        if p.exists():
+            writer.add_attachment(rel, "application/yaml", p.read_bytes())
+    writer.add_attachment(f"experiments/{exp.name}.yaml", "application/yaml",
+                          json.dumps(exp_raw, indent=1).encode())
+    try:
+        writer.add_attachment("model.xml", "application/xml", backend.mjcf_xml.encode())
+    except Exception:
+        pass
+
+
+# ------------------------------------------------------------------------------- metrics
+def log_view(run) -> LogView:
+    cfg = run.metadata.get("scitdog.config", {})
+    exp = json.loads(cfg.get("experiment", "{}"))
+    ctrl = json.loads(cfg.get("controller", "null"))
+    robot = json.loads(cfg.get("robot", "{}"))
+    channels = {topic: dict(c.fields) for topic, c in run.channels.items()}
+    return LogView(channels, exp, ctrl, robot)
+
+
+def metrics_from_log(path: Path):
+    """Read a finished (or salvaged) scitdog MCAP and recompute its metrics and criteria."""
+    from ..logs.reader import read_run
+
+    run = read_run(path)
+    view = log_view(run)
+    etype = view.experiment.get("type")
+    if etype not in METRICS:
+        raise ScitdogError(f"{path}: not a scitdog experiment log (no experiment type in metadata)")
+    metrics = METRICS[etype](view)
+    crit = evaluate_criteria(view.experiment.get("criteria", {}), metrics)
+    return metrics, crit, run
+
+
+class _Progress:
+    def __init__(self, enabled: bool, label: str, total: int):
+        self.p = None
+        if enabled and sys.stderr.isatty():
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.p = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                              TimeRemainingColumn(), transient=True)
+            self.p.start()
+            self.task = self.p.add_task(label, total=total)
+        elif enabled:
+            self.label, self.total, self.last = label, total, -1
+
+    def update(self, k):
+        if self.p is not None:
+            self.p.update(self.task, completed=k)
+
+    def close(self):
+        if self.p is not None:
+            self.p.stop()
