@@ -49,6 +49,7 @@ OUTER_FIELDS: tuple[tuple[str, int, str], ...] = (
     ("tau_ff_coriolis", 12, "Nm"), ("tau_ff_gravity", 12, "Nm"), ("tau_task", 12, "Nm"), ("tau_ff", 12, "Nm"),
     ("tau_ref", 12, "Nm"), ("tau_applied", 12, "Nm"),
     ("f_task", 12, "N"), ("contact", 4, "1"), ("stance_start", 4, "1"),
+    ("imu_quat", 4, "1"), ("imu_gyro", 3, "rad/s"),
 )
 
 
@@ -206,6 +207,7 @@ class LegController:
         s["tau_ff_friction_load"][:] = ff.friction_load_Nm; s["tau_ff_coriolis"][:] = ff.coriolis_Nm
         s["tau_ff_gravity"][:] = ff.gravity_Nm; s["tau_ff"][:] = ff.total_Nm
         s["contact"][:] = contact; s["stance_start"][:] = start
+        s["imu_quat"][:] = obs.imu_quat; s["imu_gyro"][:] = obs.imu_gyro
         return self._action
 
     def record_applied(self, applied: Action) -> None:
@@ -234,6 +236,8 @@ class TorqueSineController:
         self.sig["q_motor"][:] = obs.q_motor
         self.sig["dq_motor"][:] = obs.dq_motor
         self.sig["contact"][:] = obs.foot_contact
+        self.sig["imu_quat"][:] = obs.imu_quat
+        self.sig["imu_gyro"][:] = obs.imu_gyro
         return self._action
 
     def record_applied(self, applied: Action) -> None:
