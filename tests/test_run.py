@@ -1,0 +1,126 @@
+"""End to end: every experiment runs in simulation and leaves a log that explains itself.
+
+The MCAP files are checked with independent readers: mcap's own indexed reader (summary,
+statistics) and mcap-ros2-support's CDR decoder (every message of every ros2msg channel
+decodes with the schema stored in the file), the same decoding Foxglove does.
+"""
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from scitdog_cli.config import Project
+from scitdog_cli.runner.run import metrics_from_log, run_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class JsonDecoderFactory:
+    """Decodes the JSON channels (foxglove.Log, foxglove.FrameTransforms) with json.loads."""
+
+    def decoder_for(self, message_encoding, schema):
+        if message_encoding == "json":
+            return lambda data: json.loads(data)
+        return None
+
+
+@pytest.fixture(scope="module")
+def project():
+    return Project.load(ROOT)
+
+
+@pytest.fixture(scope="module")
+def runs(project, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    res = {}
+    res["pi_torque"] = run_experiment(project, "pi_torque", None, out_dir=out, ci=True, progress=False)
+    res["sine_tracking"] = run_experiment(project, "sine_tracking", "nonlinear-500-500", out_dir=out, ci=True,
+                                          progress=False)
+    res["spring"] = run_experiment(project, "spring_characteristic", "spring-linear-75", out_dir=out, ci=True,
+                                   progress=False, wire_comp=True)
+    res["impact"] = run_experiment(project, "impact", "nonlinear", out_dir=out, ci=True, progress=False,
+                                   overrides=[("inputs.peak_N", 800.0)])
+    return res
+
+
+def _indexed_check(path: Path):
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, "file has no summary (not finished)"
+        counts = {}
+        topics = {ch.id: ch.topic for ch in summary.channels.values()}
+        n = 0
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            n += 1
+            if channel.topic == "/outer" and counts[channel.topic] == 1:
+                assert len(decoded.tau_ref) == 12 and len(decoded.k_vs) == 4
+            if channel.topic == "/events":
+                assert decoded["message"] and decoded["level"] in range(6)
+            if channel.topic == "/tf":
+                assert {"world", "trunk"} <= {v for t in decoded["transforms"] for v in (t["parent_frame_id"], t["child_frame_id"])}
+        assert n == summary.statistics.message_count
+        for cid, c in summary.statistics.channel_message_counts.items():
+            assert counts[topics[cid]] == c
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        attach = {a.name for a in reader.iter_attachments()}
+    return counts, meta, attach
+
+
+@pytest.mark.parametrize("key", ["pi_torque", "sine_tracking", "spring", "impact"])
+def test_log_is_indexed_decodes_and_explains_itself(runs, key):
+    r = runs[key]
+    counts, meta, attach = _indexed_check(r.log)
+    dur = r.duration_s
+    assert counts["/outer"] == pytest.approx(dur * 1000, abs=1)
+    assert counts["/truth"] == counts["/outer"]
+    assert counts["/inner"] == 5 * counts["/outer"]          # 5 kHz firmware channel
+    assert counts["/events"] >= 2 and counts["/tf"] >= dur * 40
+    run = meta["scitdog.run"]
+    assert run["experiment"] and run["controller"] == r.controller and run["config_hash"] == r.config_hash
+    assert run["joint_order"].split(",")[:3] == ["FL_span", "FL_swing", "FL_knee"]
+    cfg = meta["scitdog.config"]
+    assert json.loads(cfg["robot"])["wire"]["K_w"] > 0 and "seed" in cfg
+    assert "numpy" in meta["scitdog.versions"] and "solref" in " ".join(meta["scitdog.contact"])
+    assert {"configs/robot.yaml", "configs/controllers.yaml", "model.xml"} <= attach
+
+
+def test_metrics_are_read_back_from_the_log(runs):
+    for r in runs.values():
+        m, crit, _ = metrics_from_log(r.log)
+        assert m == r.metrics
+
+
+def test_pi_torque_tracks(runs):
+    m = runs["pi_torque"].metrics
+    # closed loop of the configured PI + 20 Hz filter: kp*f_c = 60 Hz bandwidth -> at 5 Hz
+    # gain ~0.997 and phase ~ -atan(5/60) = -4.8 deg (plus the 1 kHz hold of the reference)
+    assert 0.97 < m["torque_gain"] < 1.02
+    assert -8.0 < m["torque_phase_deg"] < -3.0
+
+
+def test_tracking_error_millimetres(runs):
+    m = runs["sine_tracking"].metrics
+    assert 0 < m["tracking_err_max_m"] < 0.01
+
+
+def test_impact_lands_upright(runs):
+    m = runs["impact"].metrics
+    assert m["upright"] == 1.0 and m["flight"] == 1.0
+    assert m["knee_load_peak_Nm"] > m["knee_load_mean_Nm"] > 0
+    assert 0 < m["com_deviation_max_m"] < 0.2
+    assert all(math.isfinite(v) for v in m.values())
+
+
+def test_same_seed_same_metrics(project, tmp_path):
+    a = run_experiment(project, "impact", "linear-hs-ld", out_dir=tmp_path, progress=False,
+                       overrides=[("duration_s", 1.2), ("inputs.peak_N", 200.0)])
+    b = run_experiment(project, "impact", "linear-hs-ld", out_dir=tmp_path / "b", progress=False,
+                       overrides=[("duration_s", 1.2), ("inputs.peak_N", 200.0)])
+    assert a.metrics == b.metrics
+    assert a.config_hash == b.config_hash
