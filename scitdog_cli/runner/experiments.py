@@ -139,7 +139,11 @@ def metrics_spring(log: LogView) -> dict[str, float]:
     f = truth["grf"][:, 3 * leg + 2]        # ground (plate) pushing up on the foot
     e_true = outer["r_des"][:, leg] - truth["r_true"][:, leg]
     e_enc = outer["e_r"][:, leg]
-    sel = (f > 1.0) & (e_true > 0.005)
+    inp = log.experiment["inputs"]
+    t = outer["t_s"].ravel()
+    t_ramp_end = float(inp["settle_s"]) + (float(inp["compression_m"]) + 0.005) / float(inp["speed_mps"])
+    # the quasi-static sweep only: plate moving, foot loaded (the final hold shows static friction)
+    sel = (f > 0.2) & (e_true > 0.005) & (t <= t_ramp_end)
     if sel.sum() < 10:
         return {"spring_force_err_rel": float("nan"), "spring_samples": float(sel.sum())}
     f_des = desired_spring_force(log.controller, e_true[sel])
