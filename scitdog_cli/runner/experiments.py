@@ -218,10 +218,19 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     to = outer["t_s"].ravel()
     wo = (to >= t_imp) & (to < t_imp + win)
     jump = float(np.max(com_z[t >= t_push0]) - z_stand)
+    # what the robot itself would report (paper: "COM height is estimated from leg kinematics"):
+    # hip height above the stance feet from motor-side encoders, rotated by the IMU attitude
+    h_kin = _kinematic_height(outer)
+    ok = np.isfinite(h_kin)
+    pre_o = (to >= max(t_push0 - 0.2, 0.0)) & (to < t_push0) & ok
+    post_o = (to >= t_imp) & ok
+    kin_dev = (float(np.max(np.abs(h_kin[post_o] - np.mean(h_kin[pre_o]))))
+               if pre_o.any() and post_o.any() else float("nan"))
     m = {
         "knee_load_peak_Nm": float(knee[w].max()) if w.any() else float("nan"),
         "knee_load_mean_Nm": float(knee[w].mean()) if w.any() else float("nan"),
         "com_deviation_max_m": float(np.max(np.abs(dev))) if dev.size else float("nan"),
+        "com_deviation_kin_max_m": kin_dev,
         "com_sag_max_m": float(max(0.0, -np.min(dev))) if dev.size else float("nan"),
         "com_steady_offset_m": float(z_final - z_stand),
         "standing_com_height_m": z_stand,
@@ -239,6 +248,22 @@ def metrics_impact(log: LogView) -> dict[str, float]:
         "grf_peak_N": float(np.max(truth["grf"][w][:, 2::3].sum(axis=1))) if w.any() else float("nan"),
     }
     return m
+
+
+def _kinematic_height(outer) -> np.ndarray:
+    """Trunk height above the stance feet estimated from encoders + IMU, per outer tick (NaN in flight)."""
+    x = outer["x"].reshape(-1, N_LEGS, 3)
+    q = outer["imu_quat"]
+    w, a, b, c = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    # third row of R(q): world z of a body-frame vector
+    r20, r21, r22 = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
+    z = r20[:, None] * x[..., 0] + r21[:, None] * x[..., 1] + r22[:, None] * x[..., 2]
+    contact = outer["contact"] > 0.5
+    n = contact.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = -(np.where(contact, z, 0.0).sum(axis=1)) / n
+    h[n == 0] = np.nan
+    return h
 
 
 METRICS: dict[str, Callable[[LogView], dict]] = {
