@@ -1,0 +1,813 @@
+"""The CAN hardware backend: 12 motors on one python-can bus per leg, fail-safe.
+
+Life cycle::
+
+    b = CanBackend(robot, "configs/can.yaml", logger=frame_logger)
+    try:
+        obs = b.initialize()          # preflight (torque off) -> enter motor mode -> soft start armed
+        while running:
+            applied = b.apply_action(controller(obs))   # waits for the 1 ms slot, sends, reads
+            obs = b.get_latest_observation()
+    finally:
+        b.shutdown()                  # zero torque, exit motor mode, every motor, bounded time
+
+**initialize()** runs :meth:`CanBackend.preflight` (exit motor mode to every motor, then
+zero-gain zero-torque queries: every motor must answer exactly once per query with its own id,
+from a plausible pose inside the joint limits, at rest, without an error code). Any problem
+raises :class:`~scitdog_cli.errors.HardwareFault` naming the motors; nothing was enabled. Then
+every motor enters motor mode and must answer; the returned Observation is that measured pose.
+
+**Soft start.** For ``safety.soft_start_s`` after initialize the controller's torque is
+multiplied by a ramp ``s = min(1, k * dt / soft_start_s)`` (``k`` = apply_action cycles since
+initialize, so the first command is exactly zero torque and the ramp is deterministic). The
+controller should take its initial targets from the measured pose initialize() returned.
+
+**Each cycle** (apply_action): wait for the slot (absolute deadlines, missed slots skipped);
+NaN/inf in the action -> latched fault; torque x soft-start ramp; clamp to each motor's
+``torque_limit_Nm``; joint limits: torque pushing further past a limit is set to zero (or to
+``-damping_kd * dq`` capped at zero in ``damping`` mode); pack (the packer clamps again to the
+motor's T range minus 2 LSB); send one frame per motor on every bus; read replies per bus until
+``reply_window_s`` after the slot start; decode into the Observation (joint space).
+
+**Faults latch**: ``max_missed_replies`` consecutive cycles without a reply from any motor, a
+reading out of range (beyond the joint limits + ``position_fault_margin_rad``, ``|dq| >
+max_velocity_radps``, a position jump the velocity limit cannot explain, an error code,
+over-temperature), an undecodable reply, bus-off, or a non-finite action. On latching, the
+motors are stopped at once: ``fault_mode: damping`` sends kd-only damping frames for
+``fault_damping_s``, then (both modes) zero torque and exit motor mode to every motor. The cycle
+that latched returns normally with ``obs.fault = True``; the NEXT apply_action raises
+HardwareFault. Only a new initialize() (with a passing preflight) clears it.
+
+**shutdown()**: ``stop_repeats`` rounds of zero torque then exit motor mode to every motor on
+every bus; each send has ``send_timeout_s`` and every error is ignored, so it finishes within
+``shutdown_timeout_s`` even with dead buses; a KeyboardInterrupt arriving during it is held until
+the stop frames are out. Idempotent. Wrap runs with ``try/finally`` (or ``with backend:``) and
+:func:`sigterm_as_keyboard_interrupt` so SIGTERM takes the same path as Ctrl-C.
+
+Frames: ``logger(kind, t_ns, bus, arbitration_id, data)`` sees every frame, kinds ``tx``,
+``tx_failed``, ``rx``, ``error`` (see :mod:`.bus`). Counters: :meth:`CanBackend.stats`.
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping
+
+import can
+import numpy as np
+
+from ... import JOINT_NAMES, N_JOINTS
+from ...errors import HardwareFault, ScitdogError
+from ..base import Action, Backend, Observation, register_backend
+from .bus import BusSet, FrameLogger
+from .config import BusConfig, CanConfig, can_config_from_dict, load_can_config
+from .faults import FaultInjectingBus
+from .node import SimulatedMotorNode, StepOnReceiveBus
+from .protocol import MotorProtocol, get_protocol
+from .timing import DeadlinePacer, TimingRecorder
+
+__all__ = ["CanBackend", "create_can_backend", "sigterm_as_keyboard_interrupt", "STATS_KEYS"]
+
+_sim_ids = itertools.count()
+
+STATS_KEYS = (
+    "cycles", "late_cycles", "skipped_slots", "overrun_cycles",
+    "wake_p50_us", "wake_p99_us", "wake_max_us", "cycle_p50_us", "cycle_p99_us", "cycle_max_us",
+    "tx_frames", "rx_frames", "tx_errors", "tx_enobufs", "tx_netdown", "rx_errors",
+    "error_frames", "bus_off", "stale_frames", "unexpected_frames", "duplicate_replies",
+    "decode_errors", "logger_errors", "missed_replies_total", "missed_replies",
+    "max_consecutive_missed", "bus_errors", "limit_clamps", "soft_start_factor",
+    "motor_mode", "fault", "faults_latched", "stop_acknowledged",
+)
+
+
+def _as_config(c: CanConfig | Mapping[str, Any] | str | Path | None) -> CanConfig:
+    if isinstance(c, CanConfig):
+        return c
+    if isinstance(c, Mapping):
+        return can_config_from_dict(c)
+    return load_can_config(c)
+
+
+def _tile3(x) -> np.ndarray:
+    return np.tile(np.asarray(x, dtype=float), 4)
+
+
+@register_backend("can")
+class CanBackend(Backend):
+    """Real motors over CAN (or simulated MIT motor boards on python-can virtual buses).
+
+    ``robot``           the robot config (attribute access, mirrors configs/robot.yaml)
+    ``can_config``      a CanConfig, a can.yaml mapping, a path, or None (configs/can.yaml)
+    ``simulate_motors`` False (real buses), True / ``'step_on_receive'`` (deterministic
+                        simulated motors on virtual buses, stepped from the host thread) or
+                        ``'thread'`` (simulated motors in their own threads, real time)
+    ``bus_factory``     ``(BusConfig, index) -> can.BusABC`` instead of ``can.Bus(**config)``
+    ``fault``           fault injection: FaultInjectingBus keyword arguments for every bus
+                        (``seed`` is offset by the bus index), ``{bus_index: kwargs}``, or a
+                        callable ``(index, bus) -> bus``
+    ``logger``          ``logger(kind, t_ns, bus, arbitration_id, data)`` for every frame
+    ``sim_options``     SimulatedMotorNode keyword arguments (q0, load_Nm, seed, reply_dlc, ...)
+    """
+
+    def __init__(self, robot, can_config: CanConfig | Mapping[str, Any] | str | Path | None = None, *,
+                 simulate_motors: bool | str = False,
+                 bus_factory: Callable[[BusConfig, int], can.BusABC] | None = None,
+                 fault: Mapping[Any, Any] | Callable[[int, can.BusABC], can.BusABC] | None = None,
+                 logger: FrameLogger | None = None, sim_options: Mapping[str, Any] | None = None):
+        cfg = _as_config(can_config)
+        cfg.validate_for_robot(robot)
+        if simulate_motors is True:
+            simulate_motors = "step_on_receive"
+        if simulate_motors not in (False, "step_on_receive", "thread"):
+            raise ScitdogError(f"simulate_motors must be False, True, 'step_on_receive' or 'thread', got {simulate_motors!r}")
+        if simulate_motors and bus_factory is not None:
+            raise ScitdogError("simulate_motors and bus_factory are exclusive (the simulation makes its own buses)")
+        self.robot = robot
+        self.cfg = cfg
+        self.dt_outer_s = cfg.period_s
+        self.simulate_motors = simulate_motors
+        self._bus_factory = bus_factory
+        self._fault_spec = fault
+        self._logger = logger
+        self._sim_options = dict(sim_options or {})
+        s = cfg.safety
+        self._s = s
+        n = N_JOINTS
+        self.protocols: list[MotorProtocol] = [get_protocol(m.protocol)(m, cfg.master_id) for m in cfg.motors]
+        self._nb = len(cfg.buses)
+        self._bus_motors = [[k for k, m in enumerate(cfg.motors) if m.bus == b] for b in range(self._nb)]
+        self._routes: list[dict[tuple[type, int], int]] = []
+        self._reply_classes: list[tuple[type, ...]] = []
+        for b in range(self._nb):
+            classes = tuple(dict.fromkeys(type(self.protocols[k]) for k in self._bus_motors[b]))
+            self._reply_classes.append(classes)
+            self._routes.append({(type(self.protocols[k]), self.protocols[k].key): k for k in self._bus_motors[b]})
+        # send order: first motor of every bus, then the second of every bus, ... (buses in parallel)
+        width = max(len(x) for x in self._bus_motors)
+        self._send_order = [(b, self._bus_motors[b][j]) for j in range(width) for b in range(self._nb)
+                            if j < len(self._bus_motors[b])]
+        m = cfg.motors
+        self._dir = np.array([float(x.direction) for x in m])
+        self._gear = np.array([x.gear_ratio for x in m])
+        self._off = np.array([x.zero_offset_rad for x in m])
+        self._tlim = np.array([x.torque_limit_Nm for x in m])
+        self._effort_is_current = np.array([x.reply_effort == "current" for x in m])
+        self._qmin = _tile3(robot.leg.q_min_rad)
+        self._qmax = _tile3(robot.leg.q_max_rad)
+        self._K_I = float(robot.motor.K_I_NmPerA)
+        self._any_current = bool(self._effort_is_current.any())
+        self._dir_over_gear = self._dir / self._gear
+        self._dir_times_gear = self._dir * self._gear
+        self._fault_lo = self._qmin - s.position_fault_margin_rad
+        self._fault_hi = self._qmax + s.position_fault_margin_rad
+        self._jq, self._jdq, self._jtau, self._jcur = (np.zeros(n) for _ in range(4))
+        self.obs = Observation()
+        # per-collection raw readings (motor units)
+        self._rx_count = np.zeros(n, dtype=int)
+        self._raw = np.zeros((3, n))
+        self._temp = np.full(n, np.nan)
+        self._err = np.zeros(n, dtype=int)
+        self._have_reading = np.zeros(n, dtype=bool)
+        self._last_reply_cycle = np.zeros(n, dtype=int)
+        self._applied = np.zeros(n)
+        # state
+        self.buses: BusSet | None = None
+        self.node: SimulatedMotorNode | None = None
+        self.fault_buses: dict[int, FaultInjectingBus] = {}
+        self._initialized = False
+        self._motor_mode = False
+        self._fault: str | None = None
+        self.last_preflight: dict | None = None
+        t = cfg.timing
+        self._pace = t.pace
+        self._pacer = DeadlinePacer(cfg.period_s, late_tolerance_s=t.late_tolerance_s, spin_s=t.spin_s,
+                                    capacity=t.stats_capacity)
+        self._cycle_rec = TimingRecorder(t.stats_capacity)
+        self._reply_window_ns = int(round(s.reply_window_s * 1e9))
+        self._period_ns = int(round(cfg.period_s * 1e9))
+        self._reset_counters()
+
+    # ================================================================== helpers
+    def _reset_counters(self) -> None:
+        n = N_JOINTS
+        self._cycle = 0
+        self._ramp_cycle = 0
+        self._missed = np.zeros(n, dtype=int)
+        self._consecutive = np.zeros(n, dtype=int)
+        self._max_consecutive = np.zeros(n, dtype=int)
+        self._stale = self._unexpected = self._duplicates = self._decode_errors = 0
+        self._limit_clamps = self._overruns = 0
+        self._faults_latched = getattr(self, "_faults_latched", 0)
+        self._pacer.reset()
+        self._cycle_rec.reset()
+        self._have_reading[:] = False
+        self._stop_acked = np.zeros(N_JOINTS, dtype=bool)
+
+    @property
+    def fault(self) -> str | None:
+        """The latched fault's reason, or None."""
+        return self._fault
+
+    def get_error(self) -> str | None:     # ODRI-style name
+        return self._fault
+
+    def _wrap_fault(self, b: int, bus: can.BusABC) -> can.BusABC:
+        spec = self._fault_spec
+        if spec is None:
+            return bus
+        if callable(spec):
+            out = spec(b, bus)
+        else:
+            if spec and all(isinstance(k, int) for k in spec):
+                kw = spec.get(b)
+                if kw is None:
+                    return bus
+                kw = dict(kw)
+            else:
+                kw = dict(spec)
+                kw["seed"] = int(kw.get("seed", 0)) + b
+            kw.setdefault("seed", b)
+            out = FaultInjectingBus(bus, **kw)
+        if isinstance(out, FaultInjectingBus):
+            self.fault_buses[b] = out
+        return out
+
+    def _open(self) -> None:
+        if self.buses is not None and not self.buses.closed:
+            return
+        cfg = self.cfg
+        self.fault_buses = {}
+        if self.simulate_motors:
+            tag = f"scitdog-sim-{next(_sim_ids)}-{id(self):x}"
+            host, node_side = [], {}
+            for b, bc in enumerate(cfg.buses):
+                ch = f"{tag}-{bc.name}"
+                host.append(can.Bus(interface="virtual", channel=ch, receive_own_messages=False))
+                node_side[b] = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+            opts = dict(self._sim_options)
+            opts.setdefault("mode", self.simulate_motors)
+            self.node = SimulatedMotorNode(self.robot, cfg, node_side, **opts)
+            if self.node.mode == "step_on_receive":
+                host = [StepOnReceiveBus(h, self.node, b) for b, h in enumerate(host)]
+            wrapped = [self._wrap_fault(b, h) for b, h in enumerate(host)]
+            self.buses = BusSet(wrapped, [bc.name for bc in cfg.buses], logger=self._logger,
+                                send_timeout_s=self._s.send_timeout_s)
+            if self.node.mode == "thread":
+                self.node.start()
+        else:
+            self.buses = BusSet.open(cfg.buses, self._bus_factory, wrap=self._wrap_fault,
+                                     logger=self._logger, send_timeout_s=self._s.send_timeout_s)
+
+    def _close(self) -> None:
+        if self.node is not None:
+            self.node.close()
+            self.node = None
+        if self.buses is not None:
+            self.buses.close()
+        self._initialized = False
+        self._motor_mode = False
+
+    def _send(self, b: int, k: int, frame) -> bool:
+        return self.buses.send(b, frame.arbitration_id, frame.data, extended=frame.is_extended_id)
+
+    def _route(self, b: int, msg: can.Message) -> int | None:
+        data = msg.data
+        for cls in self._reply_classes[b]:
+            key = cls.reply_key(msg.arbitration_id, data, self.cfg.master_id)
+            if key is not None:
+                return self._routes[b].get((cls, key))
+        return None
+
+    def _take_frame(self, b: int, msg: can.Message, unexpected: list | None = None) -> int | None:
+        """Decode one received data frame into the raw readings; returns the motor index."""
+        k = self._route(b, msg)
+        if k is None:
+            self._unexpected += 1
+            if unexpected is not None:
+                unexpected.append((b, msg.arbitration_id, bytes(msg.data)))
+            return None
+        try:
+            r = self.protocols[k].decode_reply(bytes(msg.data))
+        except ValueError:
+            self._decode_errors += 1
+            return None
+        if self._rx_count[k]:
+            self._duplicates += 1
+        self._rx_count[k] += 1
+        raw = self._raw
+        raw[0, k] = r.position
+        raw[1, k] = r.velocity
+        raw[2, k] = r.effort
+        if r.temperature_C is not None:
+            self._temp[k] = r.temperature_C
+            self._err[k] = r.error
+        return k
+
+    def _collect(self, deadline_ns: int, expect: np.ndarray, unexpected: list | None = None) -> None:
+        """Read replies on every bus until each expected motor answered or the deadline."""
+        for b in range(self._nb):
+            want = sum(1 for k in self._bus_motors[b] if expect[k] and not self._rx_count[k])
+            while want > 0:
+                left = (deadline_ns - time.perf_counter_ns()) / 1e9
+                msg = self.buses.recv(b, left if left > 0 else 0.0)
+                if msg is None:
+                    break
+                k = self._take_frame(b, msg, unexpected)
+                if k is not None and expect[k] and self._rx_count[k] == 1:
+                    want -= 1
+
+    def _drain_stale(self, count: bool = True) -> None:
+        """Read (and log) whatever is queued; replies arriving after their cycle's window."""
+        for b in range(self._nb):
+            n = len(self.buses.drain(b))
+            if count:
+                self._stale += n
+
+    def _linger(self, until_ns: int, unexpected: list | None) -> None:
+        """Take every frame arriving on any bus until ``until_ns`` (duplicate-id detection)."""
+        for b in range(self._nb):
+            while True:
+                left = (until_ns - time.perf_counter_ns()) / 1e9
+                msg = self.buses.recv(b, left if left > 0 else 0.0)
+                if msg is None:
+                    break
+                self._take_frame(b, msg, unexpected)
+
+    def _joint_readings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Raw motor-unit readings -> joint space (q, dq, tau, current), into preallocated arrays."""
+        p, v, e = self._raw
+        q, dq, tau, cur = self._jq, self._jdq, self._jtau, self._jcur
+        np.multiply(p, self._dir_over_gear, out=q)
+        q += self._off
+        np.multiply(v, self._dir_over_gear, out=dq)
+        if self._any_current:
+            np.copyto(tau, np.where(self._effort_is_current, self._K_I * self._dir * e, self._dir * e * self._gear))
+            np.copyto(cur, np.where(self._effort_is_current, self._dir * e, tau / self._K_I))
+        else:
+            np.multiply(e, self._dir_times_gear, out=tau)
+            np.multiply(tau, 1.0 / self._K_I, out=cur)
+        return q, dq, tau, cur
+
+    def _update_obs(self, got: np.ndarray, readings=None) -> None:
+        q, dq, tau, cur = readings if readings is not None else self._joint_readings()
+        o = self.obs
+        o.q_motor[got] = q[got]
+        o.dq_motor[got] = dq[got]
+        o.tau_measured_Nm[got] = tau[got]
+        o.current_A[got] = cur[got]
+        temp_ok = got & np.isfinite(self._temp)
+        o.temperature_C[temp_ok] = self._temp[temp_ok]
+        self._have_reading |= got
+
+    def _reading_problems(self, got: np.ndarray, check_jump: bool, readings=None) -> list[str]:
+        """Out-of-range readings among the motors that answered (vectorised; text only if bad)."""
+        s = self._s
+        q, dq, _, _ = readings if readings is not None else self._joint_readings()
+        bad_q = got & ~((q >= self._fault_lo) & (q <= self._fault_hi))          # NaN-safe
+        bad_v = got & ~(np.abs(dq) <= s.max_velocity_radps)
+        if check_jump:
+            n_cyc = np.maximum(1, self._cycle - self._last_reply_cycle)
+            jlim = s.max_velocity_radps * self.dt_outer_s * n_cyc + s.max_position_jump_rad
+            jump = q - self.obs.q_motor
+            bad_j = got & self._have_reading & ~(np.abs(jump) <= jlim)
+        else:
+            bad_j = np.zeros_like(got)
+        bad_e = got & (self._err != 0)
+        bad_t = got & (self._temp > s.max_temperature_C)    # NaN (6-byte replies) compares False
+        if not (bad_q.any() or bad_v.any() or bad_j.any() or bad_e.any() or bad_t.any()):
+            return []
+        out = []
+        for k in range(N_JOINTS):
+            name = JOINT_NAMES[k]
+            if bad_q[k]:
+                out.append(f"{name}: position {q[k]:+.3f} rad outside the joint limits "
+                           f"[{self._qmin[k]:g}, {self._qmax[k]:g}] + {s.position_fault_margin_rad:g} rad")
+            if bad_v[k]:
+                out.append(f"{name}: velocity {dq[k]:+.2f} rad/s beyond {s.max_velocity_radps:g} rad/s")
+            if bad_j[k]:
+                out.append(f"{name}: position jumped {jump[k]:+.3f} rad in {n_cyc[k]} cycle(s) (limit {jlim[k]:.3f})")
+            if bad_e[k]:
+                out.append(f"{name}: motor error code {self._err[k]}")
+            if bad_t[k]:
+                out.append(f"{name}: temperature {self._temp[k]:.0f} C above {s.max_temperature_C:g} C")
+        return out
+
+    def _motor_label(self, k: int) -> str:
+        m = self.cfg.motors[k]
+        return f"{m.joint} (bus {self.cfg.buses[m.bus].name}, id {m.can_id})"
+
+    # ================================================================== stop sequence
+    def _stop_motors(self, damping: bool) -> None:
+        """Damping phase (optional), then zero torque + exit motor mode to every motor.
+
+        Never raises for bus errors; a KeyboardInterrupt during it is re-raised at the end.
+        """
+        if self.buses is None or self.buses.closed:
+            return
+        s = self._s
+        interrupted: BaseException | None = None
+        if damping and self._motor_mode and s.fault_damping_s > 0:
+            try:
+                frames = [(b, k, self.protocols[k].damping(s.damping_kd / self._gear[k] ** 2))
+                          for b, k in self._send_order]
+                n_cycles = max(1, int(round(s.fault_damping_s / self.dt_outer_s)))
+                next_t = time.perf_counter_ns()
+                for _ in range(n_cycles):
+                    for b, k, f in frames:
+                        self._send(b, k, f)
+                    self._drain_stale(count=False)
+                    next_t += self._period_ns
+                    rest = (next_t - time.perf_counter_ns()) / 1e9
+                    if rest > 0:
+                        time.sleep(rest)
+            except KeyboardInterrupt as e:
+                interrupted = e
+            except Exception:
+                pass
+        end = time.perf_counter() + s.shutdown_timeout_s
+        for rep in range(s.stop_repeats):
+            if rep > 0 and time.perf_counter() > end:
+                break
+            sent = np.zeros(N_JOINTS, dtype=bool)
+            self._rx_count[:] = 0
+            for phase in ("zero", "exit"):
+                for b, k in self._send_order:
+                    try:
+                        p = self.protocols[k]
+                        sent[k] = self._send(b, k, p.zero_torque() if phase == "zero" else p.exit())
+                    except KeyboardInterrupt as e:
+                        interrupted = interrupted or e
+                    except Exception:
+                        pass
+            try:
+                # let the motors answer the stop frames (bounded: two periods, within the budget)
+                wait_ns = min(2 * self._period_ns, int(max(0.0, end - time.perf_counter()) * 1e9))
+                self._collect(time.perf_counter_ns() + wait_ns, sent)
+                self._stop_acked = self._rx_count > 0
+                self._drain_stale(count=False)            # log what else already arrived
+            except KeyboardInterrupt as e:
+                interrupted = interrupted or e
+            except Exception:
+                pass
+        self._motor_mode = False
+        if interrupted is not None:
+            raise interrupted
+
+    def _latch(self, reason: str) -> None:
+        if self._fault is not None:
+            return
+        self._fault = reason
+        self._faults_latched += 1
+        self.obs.fault = True
+        self._applied[:] = 0.0
+        self._stop_motors(damping=self._s.fault_mode == "damping")
+
+    # ================================================================== preflight
+    def preflight(self) -> dict:
+        """Torque-off check of every motor; a report dict (also kept as ``last_preflight``).
+
+        ``{'ok': bool, 'problems': [str], 'unexpected': [str], 'motors': {joint: {'bus', 'can_id',
+        'answered', 'replies', 'position_rad', 'velocity_radps', 'torque_Nm', 'temperature_C',
+        'error', 'plausible', 'reason'}}}``. Sends only exit-motor-mode and zero-gain zero-torque
+        frames; never enables a motor.
+        """
+        self._open()
+        pf = self.cfg.preflight
+        n = N_JOINTS
+        answered = np.zeros(n, dtype=bool)
+        dup = np.zeros(n, dtype=bool)
+        unexpected: list = []
+        self._rx_count[:] = 0
+        self._drain_stale(count=False)
+        # torque off first (a crashed earlier run may have left motors enabled)
+        for b, k in self._send_order:
+            self._send(b, k, self.protocols[k].exit())
+        all_ = np.ones(n, dtype=bool)
+        self._collect(time.perf_counter_ns() + int(pf.timeout_s * 1e9), all_, unexpected)
+        self._motor_mode = False
+        for attempt in range(pf.attempts):
+            targets = all_ if attempt == 0 else ~answered
+            if not targets.any():
+                break
+            self._rx_count[:] = 0
+            for b, k in self._send_order:
+                if targets[k]:
+                    self._send(b, k, self.protocols[k].query())
+            deadline = time.perf_counter_ns() + int(pf.timeout_s * 1e9)
+            self._collect(deadline, targets, unexpected)
+            # linger briefly for a second reply (two motors sharing an id answer twice)
+            self._linger(min(deadline, time.perf_counter_ns() + 2_000_000), unexpected)
+            got = self._rx_count > 0
+            dup |= targets & (self._rx_count > 1)
+            answered |= targets & got
+            if got.any():
+                self._update_obs(got)
+        if pf.scan_max_id and not answered.all():
+            self._scan_ids(answered, unexpected)
+        q, dq, tau = self.obs.q_motor, self.obs.dq_motor, self.obs.tau_measured_Nm
+        problems: list[str] = []
+        motors = {}
+        for k, mc in enumerate(self.cfg.motors):
+            reason = ""
+            plausible = False
+            if not answered[k]:
+                reason = "no reply (power, wiring, CAN id or bus?)"
+            elif dup[k]:
+                reason = "more than one reply per query (two motors with the same CAN id?)"
+            elif not self._qmin[k] - pf.margin_rad <= q[k] <= self._qmax[k] + pf.margin_rad:
+                reason = (f"position {q[k]:+.3f} rad outside the joint limits [{self._qmin[k]:g}, {self._qmax[k]:g}] "
+                          f"+- {pf.margin_rad:g} (direction, zero offset or encoder turn ambiguity?)")
+            elif abs(dq[k]) > pf.max_velocity_radps:
+                reason = f"moving at {dq[k]:+.2f} rad/s (expected at rest)"
+            elif self._err[k]:
+                reason = f"motor error code {self._err[k]}"
+            elif np.isfinite(self._temp[k]) and self._temp[k] > self._s.max_temperature_C:
+                reason = f"temperature {self._temp[k]:.0f} C"
+            else:
+                plausible = True
+            if reason:
+                problems.append(f"{self._motor_label(k)}: {reason}")
+            motors[mc.joint] = {
+                "bus": self.cfg.buses[mc.bus].name, "can_id": mc.can_id, "answered": bool(answered[k]),
+                "replies": int(self._rx_count[k]), "position_rad": float(q[k]) if answered[k] else None,
+                "velocity_radps": float(dq[k]) if answered[k] else None,
+                "torque_Nm": float(tau[k]) if answered[k] else None,
+                "temperature_C": float(self._temp[k]) if answered[k] and np.isfinite(self._temp[k]) else None,
+                "error": int(self._err[k]) if answered[k] else None,
+                "plausible": plausible, "reason": reason,
+            }
+        unexp_txt = []
+        for b, arb, data in unexpected:
+            txt = f"bus {self.cfg.buses[b].name}: unexpected frame id 0x{arb:03X} data {data.hex()}"
+            if arb == self.cfg.master_id and len(data) in (6, 8):
+                elsewhere = [f"{m.joint} on bus {self.cfg.buses[m.bus].name}" for m in self.cfg.motors if m.can_id == data[0]]
+                txt = (f"bus {self.cfg.buses[b].name}: reply from motor id {data[0]}, not configured on this bus"
+                       + (f" (id {data[0]} is {', '.join(elsewhere)}: cables swapped?)" if elsewhere else ""))
+            if txt not in unexp_txt:
+                unexp_txt.append(txt)
+        problems.extend(unexp_txt)
+        bus_off = self.buses.take_bus_off()
+        for b in bus_off:
+            problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({self.buses.counters[b].last_error})")
+        report = {"ok": not problems, "problems": problems, "unexpected": unexp_txt, "motors": motors,
+                  "buses": [{"name": bc.name, "interface": bc.interface, "channel": bc.channel,
+                             "bitrate": bc.bitrate, **{k: getattr(self.buses.counters[b], k) for k in
+                                                       ("tx_frames", "rx_frames", "tx_errors", "error_frames")}}
+                            for b, bc in enumerate(self.cfg.buses)],
+                  "config": self.cfg.file}
+        self.last_preflight = report
+        return report
+
+    def _scan_ids(self, answered: np.ndarray, unexpected: list) -> None:
+        """Probe unconfigured ids on buses with a missing motor; answers land in ``unexpected``."""
+        pf = self.cfg.preflight
+        for b in range(self._nb):
+            if all(answered[k] for k in self._bus_motors[b]):
+                continue
+            proto = self.protocols[self._bus_motors[b][0]]
+            configured = {self.cfg.motors[k].can_id for k in self._bus_motors[b]}
+            for cid in range(1, pf.scan_max_id + 1):
+                if cid in configured or cid == self.cfg.master_id:
+                    continue
+                f = proto.scan_frame(cid)
+                if f is None:
+                    break
+                self.buses.send(b, f.arbitration_id, f.data, extended=f.is_extended_id)
+        self._linger(time.perf_counter_ns() + int(pf.timeout_s * 1e9), unexpected)
+
+    # ================================================================== Backend API
+    def initialize(self) -> Observation:
+        self._open()
+        self._fault = None
+        self.obs.fault = False
+        self._initialized = False
+        self._reset_counters()
+        report = self.preflight()
+        if not report["ok"]:
+            self._stop_motors(damping=False)
+            raise HardwareFault("CAN preflight failed: " + "; ".join(report["problems"]))
+        # enable: enter motor mode (the firmware zeroes its command), every motor must answer
+        n = N_JOINTS
+        self._rx_count[:] = 0
+        self._motor_mode = True
+        for b, k in self._send_order:
+            self._send(b, k, self.protocols[k].enter())
+        self._collect(time.perf_counter_ns() + int(self.cfg.preflight.timeout_s * 1e9), np.ones(n, dtype=bool))
+        got = self._rx_count > 0
+        if not got.all():
+            missing = [self._motor_label(k) for k in np.flatnonzero(~got)]
+            self._stop_motors(damping=False)
+            raise HardwareFault("no reply to enter-motor-mode from " + ", ".join(missing))
+        problems = self._reading_problems(got, check_jump=False)
+        if problems:
+            self._stop_motors(damping=False)
+            raise HardwareFault("after enter-motor-mode: " + "; ".join(problems))
+        self._update_obs(got)
+        self._applied[:] = 0.0
+        self._last_reply_cycle[:] = 0
+        self._t0_ns = time.perf_counter_ns()
+        self.obs.t_s = 0.0
+        self._initialized = True
+        return self.obs
+
+    def soft_start_factor(self) -> float:
+        T = self._s.soft_start_s
+        return 1.0 if T <= 0 else min(1.0, self._ramp_cycle * self.dt_outer_s / T)
+
+    def _check_ready(self) -> None:
+        if self._fault is not None:
+            raise HardwareFault(f"CAN backend fault (latched; motors stopped): {self._fault}")
+        if not self._initialized:
+            raise HardwareFault("CAN backend not initialized (call initialize())")
+
+    def apply_action(self, action: Action) -> Action:
+        self._check_ready()
+        tau_in = np.asarray(action.tau_ref_Nm, dtype=float)
+        if tau_in.shape != (N_JOINTS,):
+            raise ValueError(f"tau_ref_Nm must have shape ({N_JOINTS},), got {tau_in.shape}")
+        return self._cycle_once(tau_in, None)
+
+    def apply_pd(self, q_des, dq_des, kp, kd, tau_ff=None) -> Action:
+        """Joint PD mode: the motors run ``kp (q_des - q) + kd (dq_des - dq) + tau_ff`` themselves.
+
+        Joint-side arrays (12,) or scalars. ``q_des`` is clipped to the joint limits, gains to
+        ``safety.max_kp``/``max_kd``; soft start scales gains and feed-forward. Returns the
+        applied feed-forward torque.
+        """
+        self._check_ready()
+        shape = (N_JOINTS,)
+        pd = [np.broadcast_to(np.asarray(x, dtype=float), shape) for x in (q_des, dq_des, kp, kd)]
+        ff = np.zeros(shape) if tau_ff is None else np.broadcast_to(np.asarray(tau_ff, dtype=float), shape)
+        return self._cycle_once(np.array(ff), pd)
+
+    def _cycle_once(self, tau_in: np.ndarray, pd) -> Action:
+        s = self._s
+        if not np.all(np.isfinite(tau_in)) or (pd is not None and not all(np.all(np.isfinite(x)) for x in pd)):
+            self._latch("non-finite value (NaN/inf) in the action")
+            return Action(tau_ref_Nm=self._applied.copy())
+        if self._pace:
+            self._pacer.wait()
+        t_start = time.perf_counter_ns()
+        deadline = t_start + self._reply_window_ns
+        ramp = self.soft_start_factor()
+        self._ramp_cycle += 1
+        tau = tau_in * ramp
+        np.clip(tau, -self._tlim, self._tlim, out=tau)
+        q, dq = self.obs.q_motor, self.obs.dq_motor
+        if pd is None:
+            over = (q > self._qmax) & (tau > 0.0)
+            under = (q < self._qmin) & (tau < 0.0)
+            lim = over | under
+            if lim.any():
+                self._limit_clamps += int(lim.sum())
+                if s.joint_limit_mode == "zero":
+                    tau[lim] = 0.0
+                else:
+                    brake = -s.damping_kd * dq
+                    tau[over] = np.minimum(0.0, brake[over])
+                    tau[under] = np.maximum(0.0, brake[under])
+                    np.clip(tau, -self._tlim, self._tlim, out=tau)
+            gains = None
+        else:
+            q_des = np.clip(pd[0], self._qmin, self._qmax)
+            gains = (q_des, pd[1], np.clip(pd[2], 0.0, s.max_kp) * ramp, np.clip(pd[3], 0.0, s.max_kd) * ramp)
+        # send
+        self._drain_stale()
+        self._rx_count[:] = 0
+        t_motor = (tau * self._dir_over_gear).tolist()        # Python floats: no numpy scalars
+        to_joint = self._dir_times_gear.tolist()
+        applied = self._applied
+        protos, send = self.protocols, self.buses.send
+        if gains is None:
+            for b, k in self._send_order:
+                frame, t_applied = protos[k].torque(t_motor[k])
+                if send(b, frame.arbitration_id, frame.data):
+                    applied[k] = to_joint[k] * t_applied
+        else:
+            d, g, off = self._dir, self._gear, self._off
+            for b, k in self._send_order:
+                gk = g[k]
+                frame, t_applied = protos[k].command(gk * d[k] * (gains[0][k] - off[k]), gk * d[k] * gains[1][k],
+                                                     gains[2][k] / gk ** 2, gains[3][k] / gk ** 2, t_motor[k])
+                if send(b, frame.arbitration_id, frame.data, extended=frame.is_extended_id):
+                    applied[k] = to_joint[k] * t_applied
+        # receive
+        expect = np.ones(N_JOINTS, dtype=bool)
+        self._collect(deadline, expect)
+        got = self._rx_count > 0
+        miss = ~got
+        self._missed += miss
+        self._consecutive[miss] += 1
+        self._consecutive[got] = 0
+        np.maximum(self._max_consecutive, self._consecutive, out=self._max_consecutive)
+        readings = self._joint_readings()
+        problems = self._reading_problems(got, check_jump=True, readings=readings)
+        self._update_obs(got, readings)
+        self._last_reply_cycle[got] = self._cycle
+        for k in np.flatnonzero(self._consecutive >= s.max_missed_replies):
+            problems.append(f"{self._motor_label(k)}: no reply for {self._consecutive[k]} consecutive cycles")
+        for b in self.buses.take_bus_off():
+            problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({self.buses.counters[b].last_error})")
+        self.obs.t_s = (t_start - self._t0_ns) / 1e9
+        self._cycle += 1
+        work = time.perf_counter_ns() - t_start
+        self._cycle_rec.record(work)
+        if work > self._period_ns:
+            self._overruns += 1
+        if problems:
+            self._latch("; ".join(problems))
+        return Action(tau_ref_Nm=self._applied.copy())
+
+    def get_latest_observation(self) -> Observation:
+        return self.obs
+
+    def shutdown(self) -> None:
+        """Zero torque + exit motor mode to every motor, bounded in time; then close. Idempotent."""
+        if self.buses is None or self.buses.closed:
+            self._initialized = False
+            return
+        try:
+            self._stop_motors(damping=False)
+        finally:
+            self._close()
+
+    def truth(self) -> dict[str, np.ndarray]:
+        """Hardware: nothing. Simulated motors: the node's plant state (joint order, 12)."""
+        if self.node is None:
+            return {}
+        full = getattr(self.node.actuator, "full_truth", None)
+        if full is not None:                      # the MuJoCo robot behind the boards
+            return full()
+        out = {}
+        for key, val in self.node.truth().items():
+            full = np.full(N_JOINTS, np.nan)
+            full[self.node.joint_idx] = val
+            out[key] = full
+        return out
+
+    def __enter__(self) -> "CanBackend":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+    # ================================================================== stats
+    def stats(self) -> dict[str, Any]:
+        """Counters and timing (keys: ``STATS_KEYS``; plus ``injected``/``node`` when present)."""
+        ps = self._pacer.stats()
+        cs = self._cycle_rec.percentiles_us()
+        bt = self.buses.totals() if self.buses is not None else dict.fromkeys(
+            ("tx_frames", "rx_frames", "tx_errors", "tx_enobufs", "tx_netdown", "rx_errors", "error_frames", "bus_off"), 0)
+        out: dict[str, Any] = {
+            "cycles": self._cycle, "late_cycles": int(ps["late"]), "skipped_slots": int(ps["skipped"]),
+            "overrun_cycles": self._overruns,
+            "wake_p50_us": ps["p50_us"], "wake_p99_us": ps["p99_us"], "wake_max_us": ps["max_us"],
+            "cycle_p50_us": cs["p50_us"], "cycle_p99_us": cs["p99_us"], "cycle_max_us": cs["max_us"],
+            **bt,
+            "stale_frames": self._stale, "unexpected_frames": self._unexpected,
+            "duplicate_replies": self._duplicates, "decode_errors": self._decode_errors,
+            "logger_errors": self.buses.logger_errors if self.buses is not None else 0,
+            "missed_replies_total": int(self._missed.sum()),
+            "missed_replies": {JOINT_NAMES[k]: int(v) for k, v in enumerate(self._missed)},
+            "max_consecutive_missed": {JOINT_NAMES[k]: int(v) for k, v in enumerate(self._max_consecutive)},
+            "bus_errors": ({bc.name: c.tx_errors + c.rx_errors + c.error_frames
+                            for bc, c in zip(self.cfg.buses, self.buses.counters)} if self.buses is not None
+                           else {bc.name: 0 for bc in self.cfg.buses}),
+            "limit_clamps": self._limit_clamps, "soft_start_factor": self.soft_start_factor(),
+            "motor_mode": self._motor_mode, "fault": self._fault, "faults_latched": self._faults_latched,
+            "stop_acknowledged": {JOINT_NAMES[k]: bool(v) for k, v in enumerate(self._stop_acked)},
+        }
+        if self.fault_buses:
+            out["injected"] = {self.cfg.buses[b].name: dict(fb.counts) for b, fb in self.fault_buses.items()}
+        if self.node is not None:
+            out["node"] = dict(self.node.stats)
+        return out
+
+
+def create_can_backend(robot, can_config: CanConfig | Mapping[str, Any] | str | Path | None = None,
+                       **kwargs) -> CanBackend:
+    """The CAN backend from the robot config and configs/can.yaml (or ``can_config``)."""
+    return CanBackend(robot, can_config, **kwargs)
+
+
+@contextlib.contextmanager
+def sigterm_as_keyboard_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt (main thread only), so ``finally:
+    backend.shutdown()`` runs for ``kill`` as for Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

@@ -1,0 +1,457 @@
+"""Simulated MIT-protocol motor boards on python-can buses (for tests and hardware-free runs).
+
+:class:`SimulatedMotorNode` serves the motors of one or several buses of the CAN map with the
+firmware semantics of bgkatz ``motorcontrol`` (Mini Cheetah):
+
+* every frame addressed to a motor's CAN id is answered with a reply to the master id
+  (byte 0 = motor id) carrying the state *at reception* (position, velocity, measured torque;
+  8-byte replies add temperature and error code);
+* state machine: ``FF..FC`` enters motor mode (command zeroed), ``FF..FD`` exits (power stage
+  off), ``FF..FE`` re-zeroes the encoder; impedance commands are ignored and the torque is
+  zero unless in motor mode;
+* every frame resets the command watchdog; ``watchdog_s`` (25 ms) without a frame zeroes the
+  command (kp = kd = t_ff = 0) but stays in motor mode;
+* firmware torque ``kp (p_des - p) + kd (v_des - v) + t_ff`` evaluated at every inner-loop
+  tick from the motor-side encoder, saturated to the motor's T range, then the paper's inner
+  PI current loop (:class:`scitdog_cli.control.inner_loop.InnerLoop`, which saturates at the
+  robot's 33 Nm) driving the motor-wire-load plant
+  (:class:`scitdog_cli.model.motor_leg.MotorLegPlant`) at ``robot.inner_loop.rate_hz``
+  (5 kHz). The load is gravity-free, or a constant torque ``load_Nm`` per joint.
+
+Two clocks (``mode``):
+
+``'step_on_receive'`` (deterministic; tests): no thread. The host-side wrapper
+    :class:`StepOnReceiveBus` calls :meth:`SimulatedMotorNode.poll` after every frame it sends,
+    in the host's thread. Simulated time advances in lock-step with the host loop: when a frame
+    arrives for a motor that already received one since the last advance, a new host cycle has
+    begun and the whole plant advances by one host period (``inner_rate / outer_rate`` = 5
+    sub-steps of 0.2 ms) under the commands held from the previous cycle (zero-order hold),
+    then the frame is processed and answered. So the reply to cycle k's command reports the
+    state at t_k and the command acts over [t_k, t_k+1], as on hardware. This is exact when the
+    host sends one frame per motor per cycle (the backend does); :meth:`advance` moves time on
+    explicitly (e.g. to trip the watchdog). Same inputs -> bit-identical outputs.
+``'thread'`` (real-time; timing studies): one service thread, like a firmware main loop,
+    answers every queued frame with the latest state, advances the plant to wall time in 0.2 ms
+    sub-steps (at most ``max_catchup_steps`` at once; beyond that simulated time is dropped and
+    counted) and sleeps to the next sub-step. A command takes effect at the next sub-step; a
+    reply leaves within about one sub-step (+ sleep overshoot) of its command. Stop with
+    :meth:`stop`.
+
+Measured on the project's 2-core machine (12 motors, 4 virtual buses, 3000 cycles paced at
+1 kHz, other jobs running): the backend's own host work is ~0.22-0.27 ms a cycle (instant
+in-process bus). ``step_on_receive`` takes ~0.86-0.95 ms of wall time a cycle (python-can
+``virtual`` deep-copies each of the 24 frames, and the node's firmware and 5 kHz plant run in the
+same thread): deterministic, but not real time, so tests run it unpaced. ``thread`` cycles take
+~0.9-1.0 ms median with 3-6 % of replies missing the 0.8 ms window: host, node and plant share
+one GIL at ~90 % of a core. Simulated motors cannot be real-time at 1 kHz inside one CPython
+process; use ``thread`` mode for plumbing and timing-robustness runs (with a larger
+``max_missed_replies``), and ``step_on_receive`` for everything that checks behaviour.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, Mapping, Protocol, Sequence
+
+import can
+import numpy as np
+
+from . import mit
+from .config import CanConfig
+
+__all__ = ["SimulatedMotorNode", "StepOnReceiveBus", "PaperActuator", "IdealActuator", "Actuator",
+           "ACTUATORS"]
+
+
+class Actuator(Protocol):
+    """What the node drives: vectorised over its motors, joint space at the gearbox output."""
+
+    theta_m: np.ndarray
+    omega_m: np.ndarray
+
+    def step(self, tau_ref_Nm: np.ndarray, tau_ext_Nm: np.ndarray | None,
+             enabled: np.ndarray) -> np.ndarray:
+        """One firmware tick; ``enabled`` (0/1 per motor) is the power stage; returns the
+        torque applied to the plant."""
+        ...
+
+    def reset(self, q0: np.ndarray) -> None: ...
+
+
+class PaperActuator:
+    """Inner PI current loop (paper Sec. 3.A) + motor-wire-load plant (eqs. (1)-(6)).
+
+    ``step`` is one firmware tick (``1 / robot.inner_loop.rate_hz``); it returns the torque the
+    motor produced (``K_I x`` the current), which is what the firmware reports as torque.
+    """
+
+    def __init__(self, robot, joint_idx: Sequence[int], dt_s: float, rng: np.random.Generator):
+        from ...control.inner_loop import InnerLoop, InnerLoopParams
+        from ...model.motor_leg import MotorLegParams, MotorLegPlant
+
+        idx = np.asarray(joint_idx, dtype=int)
+        self.inner = InnerLoop(InnerLoopParams.from_robot(robot), len(idx), rng)
+        self.plant = MotorLegPlant(MotorLegParams.from_robot(robot).select(idx), dt_s)
+        self.theta_m = self.plant.theta_m
+        self.omega_m = self.plant.omega_m
+        self._applied = np.zeros(len(idx))
+
+    def reset(self, q0: np.ndarray) -> None:
+        self.inner.reset()
+        self.plant.reset(q0)
+
+    def step(self, tau_ref_Nm, tau_ext_Nm, enabled):
+        # A disabled board (not in motor mode) drives no current: the plant gets 0 there. Its
+        # inner loop keeps running on tau_ref = 0, so its state has decayed (60 Hz current
+        # bandwidth) long before motor mode is entered again.
+        tau = self.inner.step(tau_ref_Nm)
+        np.multiply(tau, enabled, out=self._applied)
+        self.plant.step(self._applied, tau_ext_Nm)
+        return self._applied
+
+    def truth(self) -> dict[str, np.ndarray]:
+        p = self.plant
+        return {"theta_m": p.theta_m.copy(), "omega_m": p.omega_m.copy(), "theta_l": p.theta_l.copy(),
+                "omega_l": p.omega_l.copy(), "tau_wire": p.tau_wire.copy()}
+
+
+class IdealActuator:
+    """A cheap stand-in: rigid joint ``(J_m + J_l) domega = tau - (B_m + B_l) omega + tau_ext``,
+    torque applied exactly (no current loop), semi-implicit Euler. For timing studies where the
+    paper plant's cost (~35 us per 0.2 ms tick for 12 joints) would dominate the measurement."""
+
+    def __init__(self, robot, joint_idx: Sequence[int], dt_s: float, rng: np.random.Generator):
+        idx = np.asarray(joint_idx, dtype=int)
+        m = robot.motor
+        J_m = float(m.rotor_inertia_kgm2) * float(m.gear_ratio) ** 2
+        self._J = (J_m + np.tile(np.asarray(m.J_l, float), 4))[idx]
+        self._B = (np.tile(np.asarray(m.B_m, float), 4) + np.tile(np.asarray(m.B_l, float), 4))[idx]
+        self._dt = float(dt_s)
+        self.theta_m = np.zeros(len(idx))
+        self.omega_m = np.zeros(len(idx))
+        self._acc = np.zeros(len(idx))
+        self._applied = np.zeros(len(idx))
+
+    def reset(self, q0: np.ndarray) -> None:
+        self.theta_m[:] = q0
+        self.omega_m[:] = 0.0
+
+    def step(self, tau_ref_Nm, tau_ext_Nm, enabled):
+        np.multiply(tau_ref_Nm, enabled, out=self._applied)
+        np.multiply(self.omega_m, self._B, out=self._acc)
+        np.subtract(self._applied, self._acc, out=self._acc)
+        if tau_ext_Nm is not None:
+            self._acc += tau_ext_Nm
+        self._acc /= self._J
+        self._acc *= self._dt
+        self.omega_m += self._acc
+        np.multiply(self.omega_m, self._dt, out=self._acc)
+        self.theta_m += self._acc
+        return self._applied
+
+
+ActuatorFactory = Callable[[object, Sequence[int], float, np.random.Generator], Actuator]
+ACTUATORS: dict[str, ActuatorFactory] = {"paper": PaperActuator, "ideal": IdealActuator}
+
+
+class SimulatedMotorNode:
+    """MIT-firmware motor boards of the CAN map's motors on ``buses`` (see module docstring).
+
+    ``buses``      ``{bus index in can_config: node-side can.BusABC}``
+    ``mode``       ``'step_on_receive'`` or ``'thread'``
+    ``q0``         initial joint angles (12, joint order; default: the robot's stand pose)
+    ``load_Nm``    constant load-side torque per joint (12,), default none (gravity-free)
+    ``reply_dlc``  6 (bgkatz) or 8 (temperature + error code)
+    ``actuator``   ``'paper'`` (default: InnerLoop + MotorLegPlant), ``'ideal'`` (rigid, exact
+                   torque; cheap) or a factory ``(robot, joint_idx, dt_s, rng) -> Actuator``
+    """
+
+    def __init__(self, robot, can_config: CanConfig, buses: Mapping[int, can.BusABC], *,
+                 mode: str = "step_on_receive", q0: Sequence[float] | None = None,
+                 load_Nm: Sequence[float] | None = None, seed: int = 0, reply_dlc: int = 6,
+                 temperature_C: float = 35.0, watchdog_s: float | None = None,
+                 actuator: str | ActuatorFactory | None = None, max_catchup_steps: int = 25):
+        if mode not in ("step_on_receive", "thread"):
+            raise ValueError(f"mode must be 'step_on_receive' or 'thread', got {mode!r}")
+        if reply_dlc not in (6, 8):
+            raise ValueError("reply_dlc must be 6 or 8")
+        self.mode = mode
+        self.cfg = can_config
+        self.buses = dict(buses)
+        self.master_id = can_config.master_id
+        motors = [m for m in can_config.motors if m.bus in self.buses]
+        if not motors:
+            raise ValueError("no motors of the CAN map on the given buses")
+        for m in motors:
+            if m.protocol != "mit":
+                raise ValueError(f"SimulatedMotorNode speaks 'mit' only, {m.joint} is {m.protocol!r}")
+        self.motors = motors
+        n = self.n = len(motors)
+        self.joint_idx = np.array([m.joint_index for m in motors])
+        self._index = {(m.bus, m.can_id): k for k, m in enumerate(motors)}
+        self._ranges = [mit.MitRanges.from_mapping(m.ranges) for m in motors]
+        self._i_range = [tuple(m.ranges["i"]) if m.reply_effort == "current" else None for m in motors]
+        self._dir = np.array([float(m.direction) for m in motors])
+        self._gear = np.array([m.gear_ratio for m in motors])
+        self._off = np.array([m.zero_offset_rad for m in motors])
+        self._t_lo = np.array([r.t_min for r in self._ranges])
+        self._t_hi = np.array([r.t_max for r in self._ranges])
+        self._ki_nm_per_a = float(robot.motor.K_I_NmPerA)
+        self.dt_sub_s = 1.0 / float(robot.inner_loop.rate_hz)
+        self.period_s = can_config.period_s
+        self.substeps_per_cycle = max(1, int(round(self.period_s / self.dt_sub_s)))
+        self.watchdog_s = can_config.safety.watchdog_s if watchdog_s is None else float(watchdog_s)
+        self.reply_dlc = reply_dlc
+        self.temperature_C = float(temperature_C)
+        self.error_code = np.zeros(n, dtype=int)
+        self.max_catchup_steps = int(max_catchup_steps)
+        # firmware state
+        self.motor_mode = np.zeros(n, dtype=bool)
+        self.cmd = np.zeros((5, n))             # p, v, kp, kd, t_ff (motor units)
+        self.last_frame_t = np.zeros(n)
+        self.p_zero = np.zeros(n)               # encoder re-zero offset (motor units)
+        self.t_s = 0.0
+        self._seen: set[int] = set()
+        self._load = None if load_Nm is None else np.asarray(load_Nm, float)[self.joint_idx].copy()
+        self.stats = {"frames": 0, "replies": 0, "commands": 0, "ignored_commands": 0,
+                      "watchdog_trips": 0, "substeps": 0, "dropped_substeps": 0, "reply_errors": 0}
+        self._rng = np.random.default_rng(seed)
+        make = ACTUATORS[actuator] if isinstance(actuator, str) else (actuator or PaperActuator)
+        self.actuator = make(robot, self.joint_idx, self.dt_sub_s, self._rng)
+        if q0 is None:
+            stand = np.tile(np.asarray(robot.leg.stand_q_rad, float), 4)
+            q0 = stand
+        self.actuator.reset(np.asarray(q0, float)[self.joint_idx].copy())
+        # scratch
+        self._tau = np.zeros(n)
+        self._tmp = np.zeros(n)
+        self._pm = np.zeros(n)
+        self._vm = np.zeros(n)
+        self._enabled_f = np.zeros(n)
+        self.tau_out = np.zeros(n)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._wall0 = 0.0
+
+    # ------------------------------------------------------------------ addressing
+    def index(self, bus: int, can_id: int) -> int:
+        """Node-local index of the motor at ``(bus, can_id)``."""
+        return self._index[(bus, can_id)]
+
+    def joint_positions(self) -> np.ndarray:
+        """Motor-side joint angles (12,), NaN for joints this node does not serve."""
+        q = np.full(12, np.nan)
+        q[self.joint_idx] = self.actuator.theta_m
+        return q
+
+    def set_pose(self, q0: Sequence[float]) -> None:
+        """Put the (resting) plant at joint angles ``q0`` (12,)."""
+        with self._lock:
+            self.actuator.reset(np.asarray(q0, float)[self.joint_idx].copy())
+
+    def truth(self) -> dict[str, np.ndarray]:
+        t = getattr(self.actuator, "truth", None)
+        return t() if t else {}
+
+    # ------------------------------------------------------------------ physics
+    def _motor_state(self) -> None:
+        np.subtract(self.actuator.theta_m, self._off, out=self._pm)
+        self._pm *= self._gear
+        self._pm *= self._dir
+        self._pm -= self.p_zero
+        np.multiply(self.actuator.omega_m, self._gear, out=self._vm)
+        self._vm *= self._dir
+
+    def _substep(self) -> None:
+        """One firmware tick for every motor of the node (caller holds the lock)."""
+        mm = self.motor_mode
+        if self.t_s - self.last_frame_t.min() > self.watchdog_s:      # cheap scalar test first
+            expired = mm & ((self.t_s - self.last_frame_t) > self.watchdog_s) & (self.cmd != 0.0).any(axis=0)
+            if expired.any():
+                self.cmd[:, expired] = 0.0
+                self.stats["watchdog_trips"] += int(expired.sum())
+        self._motor_state()
+        p, v, kp, kd, tff = self.cmd
+        tau, tmp = self._tau, self._tmp
+        np.subtract(p, self._pm, out=tau)
+        tau *= kp
+        np.subtract(v, self._vm, out=tmp)
+        tmp *= kd
+        tau += tmp
+        tau += tff
+        np.minimum(tau, self._t_hi, out=tau)         # firmware saturation (T range)
+        np.maximum(tau, self._t_lo, out=tau)
+        tau *= self._gear                           # motor -> joint torque
+        tau *= self._dir
+        np.copyto(self._enabled_f, mm)
+        tau *= self._enabled_f                      # no torque outside motor mode
+        out = self.actuator.step(tau, self._load, self._enabled_f)
+        np.copyto(self.tau_out, out)
+        self.t_s += self.dt_sub_s
+        self.stats["substeps"] += 1
+
+    def advance(self, dt_s: float) -> None:
+        """Advance simulated time by ``dt_s`` (rounded to whole 0.2 ms sub-steps)."""
+        steps = int(round(dt_s / self.dt_sub_s))
+        with self._lock:
+            for _ in range(steps):
+                self._substep()
+            self._seen.clear()
+
+    # ------------------------------------------------------------------ firmware frame handling
+    def handle(self, bus: int, msg: can.Message) -> bytes | None:
+        """Process one received frame; returns the reply bytes (None: not for this node)."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return None
+        k = self._index.get((bus, msg.arbitration_id))
+        if k is None:
+            return None
+        data = bytes(msg.data)
+        with self._lock:
+            if self.mode == "step_on_receive":
+                if k in self._seen:                 # a new host cycle: advance one period
+                    for _ in range(self.substeps_per_cycle):
+                        self._substep()
+                    self._seen.clear()
+                self._seen.add(k)
+            self.stats["frames"] += 1
+            self.last_frame_t[k] = self.t_s         # any frame resets the watchdog (bgkatz)
+            if len(data) == 8:
+                kind = mit.special_name(data)
+                if kind == "enter":
+                    self.motor_mode[k] = True
+                    self.cmd[:, k] = 0.0
+                elif kind == "exit":
+                    self.motor_mode[k] = False
+                    self.cmd[:, k] = 0.0
+                elif kind == "zero":
+                    self._motor_state()
+                    self.p_zero[k] += self._pm[k]
+                elif self.motor_mode[k]:
+                    self.cmd[:, k] = mit.unpack_command(data, self._ranges[k])
+                    self.stats["commands"] += 1
+                else:
+                    self.stats["ignored_commands"] += 1
+            return self._reply(k)
+
+    def _reply(self, k: int) -> bytes:
+        m = self.motors[k]
+        g, d = m.gear_ratio, m.direction
+        p = g * d * (float(self.actuator.theta_m[k]) - m.zero_offset_rad) - float(self.p_zero[k])
+        v = g * d * float(self.actuator.omega_m[k])
+        tau = float(self.tau_out[k])
+        t_motor = tau / (g * d) if self._i_range[k] is None else tau / self._ki_nm_per_a * d
+        if self.reply_dlc == 8:
+            return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], self.temperature_C,
+                                  int(self.error_code[k]), i_range=self._i_range[k])
+        return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], i_range=self._i_range[k])
+
+    def _serve(self, bus: int, msg: can.Message) -> None:
+        reply = self.handle(bus, msg)
+        if reply is None:
+            return
+        try:
+            self.buses[bus].send(can.Message(arbitration_id=self.master_id, data=reply,
+                                             is_extended_id=False), timeout=0.01)
+            self.stats["replies"] += 1
+        except can.CanError:
+            self.stats["reply_errors"] += 1
+
+    # ------------------------------------------------------------------ step_on_receive mode
+    def poll(self, bus: int | None = None) -> int:
+        """Handle every frame already queued on ``bus`` (or all buses); returns how many."""
+        n = 0
+        for b in ((bus,) if bus is not None else tuple(self.buses)):
+            nb = self.buses[b]
+            while True:
+                msg = nb.recv(timeout=0.0)
+                if msg is None:
+                    break
+                self._serve(b, msg)
+                n += 1
+        return n
+
+    # ------------------------------------------------------------------ thread mode
+    def start(self) -> None:
+        if self.mode != "thread":
+            raise RuntimeError("start() is for mode='thread'; step_on_receive is driven by poll()")
+        if self._threads:
+            return
+        self._stop.clear()
+        self._wall0 = time.perf_counter() - self.t_s
+        self._threads = [threading.Thread(target=self._run, name="motor-node", daemon=True)]
+        self._threads[0].start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout)
+        self._threads = []
+
+    @property
+    def running(self) -> bool:
+        return bool(self._threads)
+
+    def _run(self) -> None:
+        """Thread mode: one loop like a firmware main loop. Answer every queued frame, run the
+        inner-loop ticks that wall time has made due, sleep to the next tick boundary.
+
+        One thread (not one per bus plus a physics thread): under the GIL every extra thread
+        costs hand-offs; measured here, this halves the reply latency."""
+        dt = self.dt_sub_s
+        buses = list(self.buses.items())
+        while not self._stop.is_set():
+            for b, nb in buses:
+                while True:
+                    try:
+                        msg = nb.recv(timeout=0.0)
+                    except can.CanError:
+                        return                             # bus closed under us
+                    if msg is None:
+                        break
+                    self._serve(b, msg)
+            now = time.perf_counter() - self._wall0
+            steps = int((now - self.t_s) / dt)
+            if steps > 0:
+                with self._lock:
+                    if steps > self.max_catchup_steps:     # too far behind: drop sim time
+                        dropped = steps - self.max_catchup_steps
+                        self.t_s += dropped * dt
+                        self.stats["dropped_substeps"] += dropped
+                        steps = self.max_catchup_steps
+                    for _ in range(steps):
+                        self._substep()
+            rest = self.t_s + dt - (time.perf_counter() - self._wall0)
+            time.sleep(rest if rest > 0 else 0)
+
+    def close(self) -> None:
+        """Stop threads and shut the node's buses down."""
+        self.stop()
+        for nb in self.buses.values():
+            try:
+                nb.shutdown()
+            except Exception:
+                pass
+
+
+class StepOnReceiveBus(can.BusABC):
+    """Host-side bus wrapper: after every frame sent, the node handles it in this thread."""
+
+    def __init__(self, inner: can.BusABC, node: SimulatedMotorNode, node_bus: int, **kwargs):
+        self._inner = inner
+        self._node = node
+        self._node_bus = node_bus
+        super().__init__(channel=getattr(inner, "channel_info", "sim"), **kwargs)
+        self.channel_info = f"{getattr(inner, 'channel_info', inner)} + simulated motors (step on receive)"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._inner.send(msg, timeout)
+        self._node.poll(self._node_bus)
+
+    def _recv_internal(self, timeout):
+        return self._inner.recv(timeout), True
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._inner.shutdown()

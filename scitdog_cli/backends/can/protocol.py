@@ -1,0 +1,264 @@
+"""Motor protocol plugins, chosen by name like python-can interfaces.
+
+A :class:`MotorProtocol` instance speaks for ONE motor (its ranges and IDs are per motor) in
+the motor's own units; the backend does the joint <-> motor mapping. Built in: ``'mit'``.
+Others (``'odrive'``, ``'moteus'``, ``'cybergear'``...) register with :func:`register_protocol`
+or through the ``scitdog.can_protocols`` entry-point group (``name = "pkg.module:Class"``).
+
+Reply routing: every protocol class says, for a received frame, which motor key it belongs to
+(:meth:`MotorProtocol.reply_key`; MIT replies all share the master ID and carry the motor ID in
+byte 0). The backend builds one ``key -> motor`` table per bus from :attr:`MotorProtocol.key`.
+"""
+from __future__ import annotations
+
+import abc
+from typing import Callable, ClassVar, NamedTuple, TYPE_CHECKING
+
+from . import mit
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .config import MotorConfig
+
+__all__ = ["Frame", "MotorReply", "MotorProtocol", "MitProtocol", "register_protocol",
+           "get_protocol", "protocol_names", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "scitdog.can_protocols"
+
+
+class Frame(NamedTuple):
+    arbitration_id: int
+    data: bytes
+    is_extended_id: bool = False
+
+
+class MotorReply(NamedTuple):
+    """A decoded reply in motor units. ``effort`` is torque [Nm] or current [A] per config."""
+
+    key: int
+    position: float
+    velocity: float
+    effort: float
+    temperature_C: float | None
+    error: int | None
+
+
+class MotorProtocol(abc.ABC):
+    """One motor's protocol: frames to send, replies to decode (motor units)."""
+
+    name: ClassVar[str] = "abstract"
+
+    def __init__(self, motor: "MotorConfig", master_id: int):
+        self.motor = motor
+        self.master_id = int(master_id)
+
+    # ---- configuration ------------------------------------------------------------
+    @classmethod
+    def validate(cls, motor: "MotorConfig") -> list[tuple[str, str]]:
+        """Problems with this motor's config as ``(key, expected ...)`` pairs (empty = ok)."""
+        return []
+
+    # ---- frames to the motor ---------------------------------------------------------
+    @abc.abstractmethod
+    def command(self, p: float, v: float, kp: float, kd: float, t_ff: float) -> tuple[Frame, float]:
+        """Impedance command; returns the frame and the feed-forward torque the motor will apply
+        (after the packer's clamp and quantisation)."""
+
+    @abc.abstractmethod
+    def enter(self) -> Frame:
+        """Enable the motor (torque on, zero command)."""
+
+    @abc.abstractmethod
+    def exit(self) -> Frame:
+        """Disable the motor (torque off)."""
+
+    @abc.abstractmethod
+    def set_zero(self) -> Frame:
+        """Make the current position the encoder zero (calibration only)."""
+
+    def torque(self, t_ff: float) -> tuple[Frame, float]:
+        """Torque-mode command (kp = kd = 0, the paper's mode): ``command(0, 0, 0, 0, t_ff)``.
+        Protocols may override it with a faster path; the result must be identical."""
+        return self.command(0.0, 0.0, 0.0, 0.0, t_ff)
+
+    def zero_torque(self) -> Frame:
+        return self.command(0.0, 0.0, 0.0, 0.0, 0.0)[0]
+
+    def damping(self, kd: float) -> Frame:
+        """Pure damping: ``tau = -kd * v`` computed by the motor itself."""
+        return self.command(0.0, 0.0, 0.0, kd, 0.0)[0]
+
+    def query(self) -> Frame:
+        """A torque-off frame that makes the motor reply (preflight; motor mode NOT entered)."""
+        return self.zero_torque()
+
+    def scan_frame(self, can_id: int) -> Frame | None:
+        """A torque-off query to an arbitrary id on this motor's bus (preflight id scan), or
+        None if the protocol cannot probe unknown ids safely."""
+        return None
+
+    # ---- frames from the motor ----------------------------------------------------------
+    @classmethod
+    @abc.abstractmethod
+    def reply_key(cls, arbitration_id: int, data: bytes, master_id: int) -> int | None:
+        """The motor key a received frame belongs to, or None if it is not a reply of this protocol."""
+
+    @property
+    @abc.abstractmethod
+    def key(self) -> int:
+        """The key this motor's replies carry (see :meth:`reply_key`)."""
+
+    @abc.abstractmethod
+    def decode_reply(self, data: bytes) -> MotorReply:
+        """Decode a reply (raises ValueError if malformed)."""
+
+    def classify(self, data: bytes) -> str:
+        """``'enter' | 'exit' | 'zero' | 'command'`` for a frame sent to this motor (log decoding)."""
+        return "command"
+
+
+_REGISTRY: dict[str, type[MotorProtocol]] = {}
+
+
+def register_protocol(name: str) -> Callable[[type[MotorProtocol]], type[MotorProtocol]]:
+    """Class decorator: make a :class:`MotorProtocol` available under ``name``."""
+
+    def deco(cls: type[MotorProtocol]) -> type[MotorProtocol]:
+        if not (isinstance(cls, type) and issubclass(cls, MotorProtocol)):
+            raise TypeError("register_protocol expects a MotorProtocol subclass")
+        _REGISTRY[name] = cls
+        cls.name = name
+        return cls
+
+    return deco
+
+
+def _load_entry_points() -> None:
+    try:
+        from importlib.metadata import entry_points
+
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name not in _REGISTRY:
+                cls = ep.load()
+                register_protocol(ep.name)(cls)
+    except Exception:  # pragma: no cover - a broken plugin must not break the built-ins
+        pass
+
+
+def protocol_names() -> list[str]:
+    _load_entry_points()
+    return sorted(_REGISTRY)
+
+
+def get_protocol(name: str) -> type[MotorProtocol]:
+    """The protocol class registered as ``name`` (KeyError with the available names if unknown)."""
+    if name not in _REGISTRY:
+        _load_entry_points()
+    if name not in _REGISTRY:
+        raise KeyError(f"expected a registered motor protocol ({', '.join(sorted(_REGISTRY))}), got {name!r}")
+    return _REGISTRY[name]
+
+
+@register_protocol("mit")
+class MitProtocol(MotorProtocol):
+    """MIT mini-cheetah protocol (codec in :mod:`.mit`), standard 11-bit IDs."""
+
+    def __init__(self, motor: "MotorConfig", master_id: int):
+        super().__init__(motor, master_id)
+        self.ranges = mit.MitRanges.from_mapping(motor.ranges)
+        self.i_range = tuple(motor.ranges["i"]) if motor.reply_effort == "current" else None
+        self._id = int(motor.can_id)
+        self._enter = Frame(self._id, mit.ENTER_MOTOR_MODE)
+        self._exit = Frame(self._id, mit.EXIT_MOTOR_MODE)
+        self._zero = Frame(self._id, mit.SET_ZERO)
+        r = self.ranges
+        self._t_lo, self._t_hi, self._t_span = r.t_min, r.t_max, r.t_max - r.t_min
+        # torque mode: p = v = kp = kd = 0 give constant bytes 0-5 and kd's nibble in byte 6
+        self._torque_prefix = mit.pack_command(0.0, 0.0, 0.0, 0.0, 0.0, r)[:6]
+        self._t_scale = 4095.0 / self._t_span
+        self._t_cmd_max = 4095 - mit.SATURATION_MARGIN_LSB
+        self._p = (r.p_min, (r.p_max - r.p_min) / 65535.0)
+        self._v = (r.v_min, (r.v_max - r.v_min) / 4095.0)
+        lo, hi = self.i_range if self.i_range is not None else (r.t_min, r.t_max)
+        self._e = (lo, (hi - lo) / 4095.0)
+
+    @classmethod
+    def validate(cls, motor: "MotorConfig") -> list[tuple[str, str]]:
+        out: list[tuple[str, str]] = []
+        need = ("p", "v", "kp", "kd", "t") + (("i",) if motor.reply_effort == "current" else ())
+        for k in need:
+            if k not in motor.ranges:
+                out.append((f"ranges.{k}", "expected this range ([min, max]; it cannot be read back over CAN)"))
+        extra = set(motor.ranges) - set(need)
+        if extra:
+            out.append((f"ranges.{sorted(extra)[0]}", f"unknown range for protocol mit (expected {', '.join(need)})"))
+        if out:
+            return out
+        if motor.can_id > 0xFF:
+            out.append(("id", f"expected <= 255 (MIT replies carry the id in one byte), got {motor.can_id}"))
+        for k in ("kp", "kd"):
+            if motor.ranges[k][0] != 0.0:
+                out.append((f"ranges.{k}", f"expected a minimum of 0 (zero torque needs {k} = 0 exactly)"))
+        r = mit.MitRanges.from_mapping(motor.ranges)
+        t_lim = motor.torque_limit_Nm / motor.gear_ratio
+        if not (r.t_min <= -t_lim and t_lim <= r.command_max("t")):
+            out.append(("torque_limit_Nm",
+                        f"expected the torque limit {motor.torque_limit_Nm:g} Nm inside the T range "
+                        f"{r.t_min:g}..{r.command_max('t'):.4f} Nm (max minus the 2-LSB special-frame margin)"))
+        return out
+
+    def command(self, p, v, kp, kd, t_ff):
+        data = mit.pack_command(p, v, kp, kd, t_ff, self.ranges)
+        t_u = ((data[6] & 0xF) << 8) | data[7]
+        return Frame(self._id, data), t_u * self._t_span / 4095.0 + self._t_lo
+
+    def torque(self, t_ff):
+        # same arithmetic as mit.float_to_uint + the 2-LSB clamp, for the t field only
+        if not (t_ff == t_ff and abs(t_ff) != float("inf")):
+            raise ValueError(f"torque command is not finite ({t_ff!r})")
+        x = self._t_lo if t_ff < self._t_lo else (self._t_hi if t_ff > self._t_hi else t_ff)
+        t_u = int((x - self._t_lo) * 4095 / self._t_span)
+        if t_u > self._t_cmd_max:
+            t_u = self._t_cmd_max
+        data = self._torque_prefix + bytes((t_u >> 8, t_u & 0xFF))
+        return Frame(self._id, data), t_u * self._t_span / 4095.0 + self._t_lo
+
+    def scan_frame(self, can_id: int) -> Frame | None:
+        # zero gains, zero torque: code 2047 is ~0 Nm on any symmetric T range, and ignored
+        # outright by a motor that is not in motor mode
+        return Frame(int(can_id), self.zero_torque().data) if 1 <= can_id <= 0xFF else None
+
+    def enter(self) -> Frame:
+        return self._enter
+
+    def exit(self) -> Frame:
+        return self._exit
+
+    def set_zero(self) -> Frame:
+        return self._zero
+
+    @classmethod
+    def reply_key(cls, arbitration_id, data, master_id):
+        if arbitration_id == master_id and len(data) in (6, 8):
+            return data[0]
+        return None
+
+    @property
+    def key(self) -> int:
+        return self._id
+
+    def decode_reply(self, data) -> MotorReply:
+        # inlined mit.unpack_reply (same formulas; the codec tests pin both)
+        n = len(data)
+        if n != 6 and n != 8:
+            raise ValueError(f"MIT reply must be 6 or 8 bytes, got {n}")
+        d = data
+        p0, ps = self._p
+        v0, vs = self._v
+        e0, es = self._e
+        return MotorReply(d[0], ((d[1] << 8) | d[2]) * ps + p0, ((d[3] << 4) | (d[4] >> 4)) * vs + v0,
+                          (((d[4] & 0xF) << 8) | d[5]) * es + e0,
+                          float(d[6] - mit.TEMPERATURE_OFFSET_C) if n == 8 else None,
+                          int(d[7]) if n == 8 else None)
+
+    def classify(self, data) -> str:
+        return mit.special_name(data) or "command"

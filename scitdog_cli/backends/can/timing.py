@@ -1,0 +1,166 @@
+"""Real-time pacing for the 1 kHz host loop: absolute deadlines, skipped (not burst) slots.
+
+``DeadlinePacer(period_s).wait()`` sleeps until the next slot boundary ``t0 + k * period``
+(absolute deadlines on ``time.perf_counter_ns``, so sleep overshoot never accumulates). If a
+cycle overran and one or more whole slots already passed, they are *skipped*: the loop runs
+once, now, and the next deadline is the first boundary after now. It never bursts several
+cycles back to back to "catch up" (that would send motor commands faster than the bus budget
+and the firmware expect).
+
+Every wait records its lateness (wake-up time minus the deadline it aimed at) into a
+preallocated ring buffer (no allocation in the loop); :meth:`DeadlinePacer.stats` gives
+p50/p99/max and the count of late cycles. ``time.sleep`` overshoots by ~0.1 ms median and
+~0.3 ms p99 on this kind of machine (/work/shared/notes/CAN.md); ``spin_s`` sleeps until that
+much before the deadline and then polls the clock with ``time.sleep(0)`` (which releases the
+GIL, so other Python threads, e.g. a simulated motor node, keep running).
+
+:func:`realtime_gc` freezes and disables the cyclic garbage collector for the duration of a
+run (a full collection can take milliseconds); reference counting still frees everything that
+is not in a cycle.
+"""
+from __future__ import annotations
+
+import contextlib
+import gc
+import time
+from typing import Iterator
+
+import numpy as np
+
+__all__ = ["TimingRecorder", "DeadlinePacer", "realtime_gc"]
+
+_NS = 1_000_000_000
+
+
+class TimingRecorder:
+    """Ring buffer of durations in ns (preallocated ``int64``) with percentile statistics."""
+
+    def __init__(self, capacity: int = 120_000):
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self._buf = np.zeros(int(capacity), dtype=np.int64)
+        self._n = 0          # total records ever
+        self._max = 0
+
+    def record(self, value_ns: int) -> None:
+        self._buf[self._n % self._buf.shape[0]] = value_ns
+        self._n += 1
+        if value_ns > self._max:
+            self._max = value_ns
+
+    def reset(self) -> None:
+        self._n = 0
+        self._max = 0
+
+    @property
+    def count(self) -> int:
+        return self._n
+
+    def window(self) -> np.ndarray:
+        """The stored records (the newest ``capacity`` ones), oldest order not guaranteed."""
+        return self._buf[: min(self._n, self._buf.shape[0])]
+
+    def percentiles_us(self) -> dict[str, float]:
+        w = self.window()
+        if w.size == 0:
+            return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "mean_us": 0.0}
+        p50, p99 = np.percentile(w, [50.0, 99.0])
+        return {"p50_us": float(p50) / 1e3, "p99_us": float(p99) / 1e3,
+                "max_us": float(self._max) / 1e3, "mean_us": float(w.mean()) / 1e3}
+
+
+class DeadlinePacer:
+    """Absolute-deadline loop pacer (see module docstring).
+
+    ``period_s``         loop period (1e-3 for the paper's 1 kHz outer loop)
+    ``late_tolerance_s`` a cycle whose wake-up is later than this is counted as late
+                         (default 20 % of the period)
+    ``spin_s``           sleep until this long before the deadline, then poll (0: sleep only)
+    ``capacity``         records kept for the percentiles (ring buffer)
+    """
+
+    def __init__(self, period_s: float, *, late_tolerance_s: float | None = None,
+                 spin_s: float = 0.0, capacity: int = 120_000):
+        if not period_s > 0:
+            raise ValueError("period_s must be > 0")
+        self.period_ns = int(round(period_s * _NS))
+        self.late_tolerance_ns = int(round((0.2 * period_s if late_tolerance_s is None
+                                            else late_tolerance_s) * _NS))
+        self.spin_ns = int(round(spin_s * _NS))
+        self.lateness = TimingRecorder(capacity)
+        self.late = 0
+        self.skipped = 0
+        self.cycles = 0
+        self._deadline: int | None = None
+
+    @property
+    def started(self) -> bool:
+        return self._deadline is not None
+
+    def start(self) -> None:
+        """Start the slot grid now: the first :meth:`wait` returns one period from now."""
+        self._deadline = time.perf_counter_ns() + self.period_ns
+
+    def reset(self) -> None:
+        self._deadline = None
+        self.late = self.skipped = self.cycles = 0
+        self.lateness.reset()
+
+    @property
+    def deadline_ns(self) -> int | None:
+        """The deadline the next :meth:`wait` aims at (``perf_counter_ns`` units)."""
+        return self._deadline
+
+    def wait(self) -> int:
+        """Sleep until the next slot; return the number of whole slots skipped (0 normally).
+
+        The first call after construction (or :meth:`reset`) starts the grid and returns at
+        once.
+        """
+        now = time.perf_counter_ns()
+        if self._deadline is None:
+            self._deadline = now + self.period_ns
+            self.cycles += 1
+            self.lateness.record(0)
+            return 0
+        deadline = self._deadline
+        remaining = deadline - now
+        if remaining > 0:
+            coarse = remaining - self.spin_ns
+            if coarse > 0:
+                time.sleep(coarse / _NS)
+            now = time.perf_counter_ns()
+            while now < deadline:            # spin phase (only if spin_ns > 0 or undersleep)
+                time.sleep(0)
+                now = time.perf_counter_ns()
+        late = now - deadline
+        self.lateness.record(late)
+        self.cycles += 1
+        skipped = late // self.period_ns     # whole slots that passed entirely
+        if skipped:
+            self.skipped += skipped
+        if late > self.late_tolerance_ns:
+            self.late += 1
+        self._deadline = deadline + (skipped + 1) * self.period_ns
+        return int(skipped)
+
+    def stats(self) -> dict[str, float]:
+        """``cycles, late, skipped, p50_us, p99_us, max_us, mean_us`` of the wake-up lateness."""
+        d: dict[str, float] = {"cycles": self.cycles, "late": self.late, "skipped": self.skipped}
+        d.update(self.lateness.percentiles_us())
+        return d
+
+
+@contextlib.contextmanager
+def realtime_gc() -> Iterator[None]:
+    """Collect once, then freeze and disable the cyclic GC for the block; restore after."""
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
