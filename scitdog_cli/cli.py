@@ -382,3 +382,6 @@ def _print_stability(out):
     for n in out["notes"]:
         con.print(f"note: {n}")
     con.print(f"overall: {'[green]stable[/]' if out['stable'] else '[red]NOT stable[/]'} (robot's motor-side feedback, 1 kHz)")
+from . import cli_analysis  # noqa: E402,F401  (registers replay, compare, report)
+from . import cli_hw  # noqa: E402,F401  (registers preflight)
+from . import cli_speed  # noqa: E402,F401

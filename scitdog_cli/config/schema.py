@@ -154,7 +154,7 @@ CONTROLLER = Obj(name="ControllerConfig", fields={
     "stiffness": SCHEDULE,            # K_vs, N/m, Cartesian (diagonal of K_vs,m), paper eq. (9)
     "damping": SCHEDULE,              # K_d, N s/m
     "wire_compensation": Bool(default=True),   # paper eq. (10)
-    "span_damping": Num(**NONNEG, default=-1.0),  # N s/m on the hip span; -1: schedule midpoint
+    "span_damping": Num(lo=-1.0, default=-1.0),  # N s/m on the hip span; -1: schedule midpoint
 })
 
 CONTROLLERS = Obj(name="ControllersFile", fields={

@@ -58,7 +58,8 @@ class Num(Spec):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(file, path, f"expected {self.describe()}, got {value!r}")
         v = float(value)
-        if not math.isfinite(v) and not (v == math.inf and self.hi == math.inf and not self.hi_open):
+        if math.isnan(v) or (v == math.inf and not (self.hi == math.inf and not self.hi_open)) or (
+                v == -math.inf and not (self.lo == -math.inf and not self.lo_open)):
             raise ConfigError(file, path, f"expected {self.describe()}, got {value!r}")
         bad_lo = v < self.lo or (self.lo_open and v == self.lo)
         bad_hi = v > self.hi or (self.hi_open and v == self.hi)

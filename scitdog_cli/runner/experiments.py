@@ -117,6 +117,10 @@ def metrics_sine_tracking(log: LogView) -> dict[str, float]:
     r_enc = outer["r"][sel][:, legs]
     e = r_des - r_true
     e_enc = r_des - r_enc
+    if e.size == 0:   # run shorter than the metric window
+        nan = float("nan")
+        return {k: nan for k in ("tracking_err_max_m", "tracking_err_rms_m", "tracking_err_encoder_max_m",
+                                 "tracking_err_encoder_rms_m", "k_vs_mean_Npm")}
     return {"tracking_err_max_m": float(np.max(np.abs(e))),
             "tracking_err_rms_m": float(np.sqrt(np.mean(e ** 2))),
             "tracking_err_encoder_max_m": float(np.max(np.abs(e_enc))),
@@ -210,14 +214,15 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     dev = com_z[post] - z_stand
     # settling: last time |z - z_final| > 5 mm, z_final = mean over the last 0.2 s
     tail = t >= t[-1] - 0.2
-    z_final = float(np.mean(com_z[tail]))
+    z_final = float(np.mean(com_z[tail])) if tail.any() else float("nan")
     outside = np.nonzero(post & (np.abs(com_z - z_final) > 0.005))[0]
     settle = float(t[outside[-1]] - t_imp) if outside.size else 0.0
     kvs = outer["k_vs"]
     kd = outer["k_d"]
     to = outer["t_s"].ravel()
     wo = (to >= t_imp) & (to < t_imp + win)
-    jump = float(np.max(com_z[t >= t_push0]) - z_stand)
+    after_push = com_z[t >= t_push0]
+    jump = float(np.max(after_push) - z_stand) if after_push.size else float("nan")
     # what the robot itself would report (paper: "COM height is estimated from leg kinematics"):
     # hip height above the stance feet from motor-side encoders, rotated by the IMU attitude
     h_kin = _kinematic_height(outer)

@@ -1,0 +1,346 @@
+"""``scitdog replay``, ``scitdog compare`` and ``scitdog report``: reading runs back and comparing them.
+
+Registered on the main click group (``cli.py`` imports this module at its end).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .cli import _fmt_metric, _overrides, _project, emit_json, main
+from .errors import ScitdogError
+
+
+def _note(as_json: bool):
+    def f(msg: str) -> None:
+        if not as_json:
+            click.echo(msg, err=True)
+    return f
+
+
+# ---------------------------------------------------------------------------------- replay
+@main.command("replay")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), metavar="DIR",
+              help="write PNG figures of the key signals to DIR")
+@click.option("--rerun", is_flag=True,
+              help="feed the logged observations through the current controller code (open loop) and compare "
+                   "its commands with the logged ones; exit code 1 if any differs beyond tolerance")
+@click.option("--controller", "-c", "controller", metavar="NAME",
+              help="--rerun with this controller from configs/controllers.yaml (default: the logged resolved config)")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="--rerun with a changed config: controller.damping.k=60, robot.wire.K_w=2500, inputs.peak_N=600")
+@click.option("--rtol", type=float, default=1e-9, show_default=True, help="--rerun relative tolerance")
+@click.option("--atol", type=float, default=1e-9, show_default=True, help="--rerun absolute tolerance")
+@click.option("--salvage-to", "salvage_to", type=click.Path(dir_okay=False), metavar="OUT.mcap",
+              help="unfinished (salvaged) file: write a finished, indexed copy to OUT.mcap")
+@click.option("--salvage", "salvage_flag", is_flag=True,
+              help="unfinished file: write the indexed copy as <name>.salvaged.mcap beside it, without asking")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, salvage_flag, as_json):
+    """Show what the run in FILE was and recompute its metrics from the logged signals.
+
+    Prints the experiment, controller, resolved config, duration, channels and events, then the
+    metrics (the same functions `scitdog run` used, so they equal what run reported). A killed
+    run's file (no MCAP footer) is salvaged: every complete chunk is read.
+
+    \b
+    Examples:
+      scitdog replay data/runs/<file>.mcap --plot figs/
+      scitdog replay LOG --rerun                       # did a code change alter the controller?
+      scitdog replay LOG --rerun -c linear-hs-ld       # compare with another controller's commands
+    """
+    from .runner import replay as rp
+
+    if (controller or sets) and not rerun:
+        raise ScitdogError("--controller and --set apply to --rerun only")
+    loaded = rp.load_log(file)
+    info = rp.describe(loaded)
+    for w in loaded.warnings:
+        click.echo(f"scitdog: warning: {w}", err=True)
+
+    # salvage -----------------------------------------------------------------------------
+    salvage_info = None
+    if loaded.salvaged:
+        dst = Path(salvage_to) if salvage_to else (rp.default_salvage_path(file) if salvage_flag else None)
+        if dst is None and not as_json and sys.stdin.isatty() and sys.stderr.isatty():
+            d = rp.default_salvage_path(file)
+            if click.confirm(f"{file} is unfinished; write an indexed copy to {d}?", default=True, err=True):
+                dst = d
+        if dst is not None:
+            salvage_info = rp.salvage(file, dst)
+            if not as_json:
+                click.echo(f"wrote indexed copy {dst} ({salvage_info['messages']} messages)", err=True)
+        elif not as_json:
+            click.echo(f"scitdog: note: unfinished file; write an indexed copy with --salvage "
+                       f"(-> {rp.default_salvage_path(file).name}) or --salvage-to OUT.mcap", err=True)
+    elif salvage_to or salvage_flag:
+        if not as_json:
+            click.echo("scitdog: note: the file is finished; nothing to salvage", err=True)
+
+    # figures -----------------------------------------------------------------------------
+    figures = []
+    if plot_dir:
+        from .runner.plots import figures_for_log
+        from .runner.run import log_view
+
+        label = info["controller"] + (f" ({info['variant']})" if info["variant"] else "")
+        if "peak" in info["params"]:
+            label += f" @ {info['params']['peak']:g} N"
+        label = f"{info['experiment']}: {label}"
+        try:
+            figures = [str(p) for p in figures_for_log(log_view(loaded.run), info["metrics"], Path(plot_dir),
+                                                       Path(file).stem, label, info["controller"])]
+        except (KeyError, IndexError, ValueError) as e:
+            raise ScitdogError(f"{file}: cannot plot this log ({type(e).__name__}: {e})") from None
+
+    # rerun -------------------------------------------------------------------------------
+    rr = None
+    if rerun:
+        project = _project(_overrides(sets)) if (controller or sets) else None
+        if controller and project is None:
+            project = _project()
+        rr = rp.rerun(loaded, controller=controller, project=project, overrides=_overrides(sets), rtol=rtol, atol=atol)
+
+    out = dict(info)
+    out["figures"] = figures
+    if salvage_info is not None:
+        out["salvage_copy"] = salvage_info
+    if rr is not None:
+        out["rerun"] = rr.to_dict()
+    if as_json:
+        emit_json(out)
+    else:
+        _print_replay(out)
+    if rr is not None and not rr.passed:
+        sys.exit(1)
+
+
+def _print_replay(info: dict) -> None:
+    import json
+
+    from rich.markup import escape
+    from rich.table import Table
+
+    from .runner.compare import wide_console
+
+    con = wide_console()
+    t = Table(title=f"run log {Path(info['file']).name}", show_header=False)
+    t.add_column("key", style="bold")
+    t.add_column("value")
+    exp = (info.get("config") or {}).get("experiment") or {}
+    ctrl = (info.get("config") or {}).get("controller")
+    rows = [
+        ("experiment", f"{info['experiment']} ({info['type']})"),
+        ("controller", info["controller"] + (f" ({info['variant']})" if info["variant"] else "")),
+        ("parameters", ", ".join(f"{k}={v:g}" for k, v in info["params"].items()) or "-"),
+        ("duration", f"{info['duration_s']:g} s configured, {info['logged_duration_s']:g} s logged"
+                     + ("" if info["complete"] else " [yellow](incomplete)[/]")),
+        ("salvaged", "[yellow]yes[/] (unfinished file; dropped "
+                     f"{info['dropped_bytes']} trailing bytes)" if info["salvaged"] else "no"),
+        ("config hash", info["config_hash"]),
+        ("code version", info["code_version"]),
+        ("seed / backend", f"{info['seed']} / {info['backend']}"),
+        ("versions", ", ".join(f"{k} {v}" for k, v in info.get("versions", {}).items())),
+    ]
+    if ctrl:
+        rows.append(("controller config", escape(json.dumps(ctrl))))
+    if exp:
+        rows.append(("inputs", escape(json.dumps(exp.get("inputs", {})))))
+        rows.append(("setup / trajectory", escape(json.dumps(exp.get("setup", {})) + " " + json.dumps(exp.get("trajectory", {})))))
+    rob = (info.get("config") or {}).get("robot") or {}
+    if rob:
+        rows.append(("robot", f"{rob.get('name')}: K_w {rob.get('wire', {}).get('K_w')} Nm/rad, max torque "
+                              f"{rob.get('motor', {}).get('max_torque_Nm')} Nm, mass {rob.get('body', {}).get('total_mass_kg')} kg"))
+    for k, v in rows:
+        t.add_row(k, str(v))
+    con.print(t)
+
+    ct = Table(title="channels")
+    for col in ("topic", "schema", "messages", "rate [Hz]", "fields"):
+        ct.add_column(escape(col))
+    for topic, c in info["channels"].items():
+        rate = c.get("measured_rate_hz") or c.get("rate_hz")
+        ct.add_row(topic, c["schema"], str(c["messages"]), f"{rate:.0f}" if rate else "-", str(len(c["fields"])))
+    if info.get("transforms"):
+        ct.add_row("/tf", "foxglove.FrameTransforms", str(max(info["transforms"].values())), "-",
+                   f"{len(info['transforms'])} frames")
+    con.print(ct)
+
+    et = Table(title=f"events ({len(info['events'])})")
+    et.add_column(escape("t [s]"), justify="right")
+    et.add_column("level")
+    et.add_column("message")
+    for e in info["events"][:40]:
+        style = {"WARNING": "yellow", "ERROR": "red", "FATAL": "bold red"}.get(e["level"], "")
+        msg = escape(e["message"])
+        et.add_row(f"{e['t_s']:.3f}", e["level"], f"[{style}]{msg}[/]" if style else msg)
+    con.print(et)
+
+    if info.get("metrics_error"):
+        con.print(f"[red]metrics could not be computed from this log:[/] {info['metrics_error']}")
+    else:
+        mt = Table(title="metrics (recomputed from the logged signals)")
+        mt.add_column("metric")
+        mt.add_column("value", justify="right")
+        mt.add_column("criterion")
+        crit = info.get("criteria", {})
+        for k, v in info["metrics"].items():
+            c = crit.get(k)
+            ctext = ""
+            if c:
+                ctext = ("[green]pass[/]" if c["pass"] else "[red]FAIL[/]") + f" [{c['min']:g}, {c['max']:g}]"
+            mt.add_row(k, _fmt_metric(v), ctext)
+        con.print(mt)
+    for f in info.get("figures", []):
+        con.print(f"  figure: {f}", style="dim")
+
+    rr = info.get("rerun")
+    if rr:
+        rt = Table(title=f"rerun vs log: controller {rr['controller']}, {rr['ticks']} ticks open loop "
+                         f"(rtol {rr['rtol']:g}, atol {rr['atol']:g})")
+        rt.add_column("signal", no_wrap=True, min_width=21)
+        for col in ("max |diff|", "max rel diff", "values beyond tol.", "first at [s]", "result"):
+            rt.add_column(escape(col), justify="right")
+        for s in rr["signals"]:
+            if s["status"] == "new":
+                rt.add_row(s["name"], "-", "-", "-", "-", "[dim]new (not in log)[/]")
+                continue
+            if s["status"] == "missing":
+                rt.add_row(s["name"], "-", "-", "-", "-", "[red]missing in current code[/]")
+                continue
+            rt.add_row(s["name"], f"{s['max_abs_diff']:.3g}", f"{s['max_rel_diff']:.3g}", str(s["n_bad"]),
+                       f"{s['first_bad_t_s']:.3f}" if s["first_bad_t_s"] is not None else "-",
+                       "[green]same[/]" if s["pass"] else "[red]DIFFERS[/]")
+        con.print(rt)
+        con.print(f"  inputs fed from the log: {', '.join(rr['inputs'])}; not compared (backend output): "
+                  f"{', '.join(rr['not_compared']) or '-'}; rerun took {rr['wall_s']:.2f} s", style="dim")
+        if rr["passed"]:
+            con.print("[green]no difference[/]: the current controller reproduces the logged commands")
+        else:
+            con.print(f"[red]{len(rr['differing'])} signals differ[/]: {', '.join(rr['differing'])}")
+
+
+# --------------------------------------------------------------------------------- compare
+def _split_peaks(args, peaks):
+    """``--peak 200 500 800``: click gives --peak one value; the other numbers land in ARGS."""
+    names, extra = [], []
+    for a in args:
+        try:
+            v = float(a)
+        except ValueError:
+            names.append(a)
+            continue
+        if Path(a).exists():
+            names.append(a)
+        else:
+            extra.append(v)
+    flat = []
+    for p in peaks:
+        for part in str(p).split(","):
+            if part.strip():
+                flat.append(float(part))
+    if extra and not flat:
+        raise ScitdogError(f"numbers {', '.join(f'{x:g}' for x in extra)} given without --peak")
+    return names, flat + extra
+
+
+@main.command("compare")
+@click.argument("args", nargs=-1, required=True)
+@click.option("--experiment", "-e", "experiment", metavar="NAME",
+              help="experiment to compare on (default: impact, or the experiment of the given log files)")
+@click.option("--peak", "peaks", multiple=True, metavar="N [N ...]",
+              help="impact: peak push forces in N (default 200 500 800): --peak 200 500 800")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a value for every run (as in run)")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="directory of run logs: searched for reusable logs, new logs go there (default data/runs)")
+@click.option("--figures", "fig_dir", type=click.Path(file_okay=False),
+              help="directory for the comparison figures (default data/reports/compare/<experiment>)")
+@click.option("--no-figures", is_flag=True, help="do not write figures")
+@click.option("--fresh", is_flag=True, help="run everything again (do not reuse logs with the same config hash)")
+@click.option("--jobs", "-j", type=click.IntRange(1, 64), default=2, show_default=True, help="parallel runs")
+@click.option("--ci", is_flag=True, help="use the experiments' shortened ci_duration_s")
+@click.option("--seed", type=int, help="random seed for every run (default from the experiment file)")
+@click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, no_progress, as_json):
+    """Compare controllers (names or groups) or run logs (.mcap files) side by side.
+
+    `scitdog compare linear nonlinear` compares, for the impact experiment, the four linear
+    controllers and the nonlinear one at each peak (200, 500, 800 N); with `-e sine_tracking`
+    linear 750 N/m vs nonlinear 500+500. Missing runs are run (2 at a time); a log with the same
+    resolved config hash in the runs directory is reused (--fresh to run again). Prints a table
+    like the paper's and writes the paper's comparison figures. With --json: `experiment`,
+    `rows` (one per controller and parameters: metrics, log path), `figures`.
+    """
+    from .runner.compare import compare, print_tables, public_row
+
+    names, peak_list = _split_peaks(args, peaks)
+    ov = _overrides(sets)
+    project = _project(ov)
+    result = compare(project, names, experiment=experiment, peaks=peak_list or None, overrides=ov,
+                     out_dir=Path(out_dir).resolve() if out_dir else None,
+                     fig_dir=Path(fig_dir).resolve() if fig_dir else None, figures=not no_figures,
+                     reuse=not fresh, jobs=jobs, ci=ci, seed=seed, progress=not no_progress,
+                     quiet=as_json, note=_note(as_json))
+    if as_json:
+        emit_json({"experiment": result["experiment"], "type": result["type"],
+                   "rows": [public_row(r) for r in result["rows"]], "figures": result["figures"],
+                   "failed_runs": result["failed_runs"]})
+    else:
+        print_tables(result)
+    if result["failed_runs"]:
+        if not as_json:
+            click.echo(f"scitdog: error: {result['failed_runs']} runs failed", err=True)
+        sys.exit(1)
+
+
+# ---------------------------------------------------------------------------------- report
+@main.command("report")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="report directory: report.md + figures/ (default data/reports)")
+@click.option("--ci", is_flag=True, help="shortened durations (each experiment's ci_duration_s)")
+@click.option("--fresh", is_flag=True, help="run everything again (default: reuse complete logs with the same "
+                                            "config hash written by this same, committed code version)")
+@click.option("--runs", "runs_dir", type=click.Path(file_okay=False), help="directory of run logs (default data/runs)")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a value for every run (noted in the report)")
+@click.option("--jobs", "-j", type=click.IntRange(1, 64), default=2, show_default=True, help="parallel runs")
+@click.option("--strict", is_flag=True, help="exit with code 1 if a claim is not reproduced")
+@click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def report_cmd(out_dir, ci, fresh, runs_dir, sets, jobs, strict, no_progress, as_json):
+    """Run every experiment and comparison in simulation and write a Markdown report.
+
+    Puts each of the paper's claims beside the simulated result with PASS/FAIL, the figures
+    (real plots of these runs), the config (hashes, key numbers) and the code version.
+    """
+    from .runner.report import build_report
+
+    ov = _overrides(sets)
+    project = _project(ov)
+    out = Path(out_dir).resolve() if out_dir else project.root / "data" / "reports"
+    res = build_report(project, out, ci=ci, fresh=fresh, runs_dir=Path(runs_dir) if runs_dir else None,
+                       jobs=jobs, progress=not no_progress, quiet=as_json, overrides=ov, note=_note(as_json))
+    if as_json:
+        emit_json({k: v for k, v in res.items()})
+    else:
+        from rich.table import Table
+
+        from .runner.compare import wide_console
+
+        con = wide_console()
+        t = Table(title=f"paper claims vs simulation ({res['code_version']})")
+        for col in ("#", "claim", "simulated", "result"):
+            t.add_column(col)
+        for c in res["claims"]:
+            v = "[green]PASS[/]" if c["pass"] is True else ("[red]FAIL[/]" if c["pass"] is False else "[yellow]n/a[/]")
+            t.add_row(c["id"], c["claim"], c["simulated"], v)
+        con.print(t)
+        con.print(f"report: {res['report']}  ({len(res['figures'])} figures, {res['runs']} runs, "
+                  f"{res['reused']} reused, {res['wall_s']:g} s)")
+    if res["failed_runs"]:
+        sys.exit(1)
+    if strict and not res["passed"]:
+        sys.exit(1)

@@ -1,0 +1,672 @@
+"""Compare controllers side by side: plan the runs, reuse matching logs, run the rest, tabulate.
+
+``scitdog compare linear nonlinear`` expands controller names and groups for one experiment
+(``--experiment``, default ``impact``); for the impact experiment every controller runs at every
+``--peak`` (default 200 500 800 N, the paper's). Arguments can also be MCAP files, which are
+read as they are.
+
+Reuse: a run's identity is the hash of its resolved config (experiment after overrides,
+controller spec, robot, seed, duration), stored as ``config_hash`` in each log's ``scitdog.run``
+metadata. :func:`config_hash_for` computes the same hash *without running* (it mirrors
+:func:`scitdog_cli.runner.run.run_experiment`; a test keeps the two equal), and
+:class:`LogIndex` finds logs with that hash in the runs directory by reading only each file's
+summary and metadata records (cached in ``.scitdog-index.json`` by file size and mtime). Only a
+finished log whose ``/outer`` channel holds the full duration is reused. Code changes are *not*
+part of the hash: use ``--fresh`` after changing controller or plant code.
+
+Missing runs go to a ``ProcessPoolExecutor`` (``spawn`` context, 2 workers by default); each
+worker loads the project from its absolute root and calls ``run_experiment(progress=False)``, so
+it works from any working directory.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from ..errors import ScitdogError
+
+DEFAULT_PEAKS = (200.0, 500.0, 800.0)
+INDEX_NAME = ".scitdog-index.json"
+#: The paper's numbers for the tracking experiment (Sec. 4.B, Fig. 8), by our controller names.
+PAPER_TRACKING_MM = {"linear-750": 4.4, "nonlinear-500-500": 3.6}
+
+
+# ----------------------------------------------------------------------------- planning
+@dataclass(frozen=True)
+class RunRequest:
+    """One run to have a log for: experiment, controller, overrides, variant, duration mode."""
+
+    experiment: str
+    controller: str | None
+    overrides: tuple = ()
+    wire_comp: bool | None = None
+    ci: bool = False
+    seed: int | None = None
+    config_hash: str = ""
+    exp_type: str = ""
+    params: tuple = ()          # ((key, value), ...) as run reports them
+    duration_s: float = 0.0
+
+    @property
+    def params_dict(self) -> dict:
+        return dict(self.params)
+
+    @property
+    def base_label(self) -> str:
+        """Controller and variant, as comparison rows name it (``label`` adds the peak)."""
+        c = self.controller or "none"
+        if self.wire_comp is not None:
+            c += " (wire-comp)" if self.wire_comp else " (no-wire-comp)"
+        return c
+
+    @property
+    def label(self) -> str:
+        c = self.base_label
+        p = self.params_dict
+        if "peak" in p:
+            c += f" @ {p['peak']:g} N"
+        return c
+
+
+def resolved_config(project, exp_name: str, controller: str | None, overrides=(), *, ci: bool = False,
+                    seed: int | None = None, wire_comp: bool | None = None):
+    """(resolved config, hash, experiment) exactly as ``run_experiment`` computes them."""
+    from ..config import config_hash, to_plain
+    from ..control.leg_controller import ControllerSpec
+
+    exp, _ = project.experiment(exp_name, list(overrides))
+    duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
+    seed = exp.seed if seed is None else seed
+    spec = None
+    if exp.type != "pi_torque":
+        spec = ControllerSpec.from_config(project.controller(controller, list(overrides)))
+        if wire_comp is not None:
+            spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
+    resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
+                "robot": to_plain(project.robot), "seed": seed, "duration_s": duration}
+    return resolved, config_hash(resolved), exp
+
+
+def config_hash_for(project, exp_name, controller, overrides=(), **kw) -> str:
+    return resolved_config(project, exp_name, controller, overrides, **kw)[1]
+
+
+def make_request(project, exp_name: str, controller: str | None, overrides=(), *, wire_comp=None,
+                 ci=False, seed=None) -> RunRequest:
+    res, h, exp = resolved_config(project, exp_name, controller, overrides, ci=ci, seed=seed, wire_comp=wire_comp)
+    params: dict[str, Any] = {}
+    if exp.type == "impact":
+        params["peak"] = float(exp.inputs.peak_N)
+    if wire_comp is not None:
+        params["wc"] = int(bool(wire_comp))
+    return RunRequest(exp_name, controller if exp.type != "pi_torque" else None, tuple(overrides), wire_comp,
+                      bool(ci), seed, h, exp.type, tuple(params.items()), float(res["duration_s"]))
+
+
+def plan_experiment(project, exp_name: str, names: list[str], overrides=(), *, peaks=None, ci=False,
+                    seed=None) -> list[RunRequest]:
+    """The runs comparing ``names`` (controllers or groups) on one experiment.
+
+    impact: every controller at every peak (default the paper's 200, 500, 800 N);
+    spring_characteristic: every controller with and without wire compensation (as the
+    experiment file lists); pi_torque: the one controller-free run.
+    """
+    exp, _ = project.experiment(exp_name, list(overrides))
+    base = [ov for ov in overrides if ov[0] != "inputs.peak_N"]
+    if exp.type != "impact" and peaks:
+        raise ScitdogError(f"--peak applies to the impact experiment, not {exp.name} ({exp.type})")
+    if exp.type == "pi_torque":
+        return [make_request(project, exp_name, None, base, ci=ci, seed=seed)]
+    ctrls = project.resolve_controllers(list(names) if names else list(exp.controllers), exp.type)
+    if not ctrls:
+        raise ScitdogError(f"{exp_name}: no controllers to compare")
+    out: list[RunRequest] = []
+    if exp.type == "impact":
+        given = [v for k, v in overrides if k == "inputs.peak_N"]
+        plist = [float(p) for p in (peaks or given or DEFAULT_PEAKS)]
+        for p in plist:
+            for c in ctrls:
+                out.append(make_request(project, exp_name, c, [*base, ("inputs.peak_N", p)], ci=ci, seed=seed))
+        return out
+    for c in ctrls:
+        if exp.type == "spring_characteristic":
+            for wc in exp.inputs.wire_compensation:
+                out.append(make_request(project, exp_name, c, base, wire_comp=bool(wc), ci=ci, seed=seed))
+        else:
+            out.append(make_request(project, exp_name, c, base, ci=ci, seed=seed))
+    return out
+
+
+# ------------------------------------------------------------------------------- index
+def read_log_header(path: Path) -> dict[str, Any]:
+    """Metadata and message counts of a finished log from its summary section only.
+
+    Returns ``{"finished": False}`` for a file without a readable summary (killed run, still
+    being written, not MCAP).
+    """
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            r = make_reader(f)
+            s = r.get_summary()
+            if s is None or s.statistics is None:
+                return {"finished": False}
+            md = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+            counts = {s.channels[cid].topic: n for cid, n in s.statistics.channel_message_counts.items()
+                      if cid in s.channels}
+    except Exception:
+        return {"finished": False}
+    run = md.get("scitdog.run", {})
+    out: dict[str, Any] = {"finished": True, "scitdog": bool(run), "config_hash": run.get("config_hash", ""),
+                           "experiment": run.get("experiment", ""), "controller": run.get("controller", ""),
+                           "variant": run.get("variant", ""), "code_version": run.get("code_version", ""),
+                           "salvage": "scitdog.salvage" in md, "counts": counts}
+    try:
+        n_expected = int(round(float(run["duration_s"]) * float(run.get("outer_rate_hz", "1000"))))
+        out["complete"] = counts.get("/outer", 0) == n_expected
+    except (KeyError, ValueError):
+        out["complete"] = False
+    return out
+
+
+class LogIndex:
+    """config hash -> finished, complete logs in one runs directory (summary-only reads, cached)."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = Path(run_dir)
+        self.entries: dict[str, dict] = {}
+        self.scanned = 0
+        self.opened = 0
+
+    def _cache_path(self) -> Path:
+        return self.dir / INDEX_NAME
+
+    def scan(self) -> "LogIndex":
+        cache: dict[str, dict] = {}
+        try:
+            cache = json.loads(self._cache_path().read_text()).get("files", {})
+        except (OSError, ValueError, AttributeError):
+            cache = {}
+        entries: dict[str, dict] = {}
+        if self.dir.is_dir():
+            for p in sorted(self.dir.glob("*.mcap")):
+                try:
+                    st = p.stat()
+                except OSError:
+                    continue
+                self.scanned += 1
+                c = cache.get(p.name)
+                if c and c.get("size") == st.st_size and c.get("mtime_ns") == st.st_mtime_ns:
+                    entries[p.name] = c
+                    continue
+                self.opened += 1
+                e = read_log_header(p)
+                e.update(size=st.st_size, mtime_ns=st.st_mtime_ns)
+                entries[p.name] = e
+        self.entries = entries
+        self._save()
+        return self
+
+    def _save(self) -> None:
+        if not self.dir.is_dir():
+            return
+        # unfinished files are not cached (they may still be growing)
+        keep = {k: v for k, v in self.entries.items() if v.get("finished")}
+        tmp = self.dir / f"{INDEX_NAME}.{os.getpid()}.tmp"
+        try:
+            tmp.write_text(json.dumps({"version": 1, "files": keep}))
+            os.replace(tmp, self._cache_path())
+        except OSError:
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+
+    def find(self, config_hash: str, code_version: str | None = None) -> Path | None:
+        """The newest finished, complete scitdog log with ``config_hash`` (and ``code_version``)."""
+        best = None
+        for name, e in self.entries.items():
+            if code_version is not None and e.get("code_version") != code_version:
+                continue
+            if e.get("finished") and e.get("complete") and e.get("scitdog") and e.get("config_hash") == config_hash:
+                if best is None or e["mtime_ns"] > best[1]:
+                    best = (name, e["mtime_ns"])
+        if best is None:
+            return None
+        p = self.dir / best[0]
+        return p if p.exists() else None
+
+    def add(self, path: Path) -> None:
+        st = path.stat()
+        e = read_log_header(path)
+        e.update(size=st.st_size, mtime_ns=st.st_mtime_ns)
+        self.entries[path.name] = e
+
+
+# ------------------------------------------------------------------------------ running
+def _run_worker(root: str, req: RunRequest, out_dir: str) -> dict:
+    """Process-pool entry: load the project from its absolute root and run one request."""
+    from .run import Terminated
+
+    try:
+        from ..config import Project
+        from .run import run_experiment
+
+        project = Project.load(Path(root), overrides=list(req.overrides))
+        r = run_experiment(project, req.experiment, req.controller, overrides=list(req.overrides),
+                           out_dir=Path(out_dir), seed=req.seed, ci=req.ci, progress=False, wire_comp=req.wire_comp)
+        return {"ok": True, "log": str(r.log), "wall_s": r.wall_s, "config_hash": r.config_hash,
+                "metrics": r.metrics}
+    except Terminated:
+        if _IN_POOL:
+            os._exit(143)  # the log is finished; the parent is stopping the pool: end this worker
+        raise
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:  # reported per run, the other runs continue
+        return {"ok": False, "error": f"{type(e).__name__}: {e}"}
+
+
+_IN_POOL = False
+
+
+def _worker_init() -> None:
+    """Workers ignore SIGINT: Ctrl-C reaches the parent, which stops them with SIGTERM (the runner
+    then finishes each log with an event) instead of every worker printing a traceback."""
+    import signal
+
+    global _IN_POOL
+    _IN_POOL = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(ex) -> None:
+    """SIGTERM our own pool's workers (a running run finishes its log and the worker exits),
+    wait for them, then drop the queued runs."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for proc in procs:
+        try:
+            if proc.is_alive():
+                proc.terminate()
+        except Exception:
+            pass
+    for proc in procs:
+        try:
+            proc.join(timeout=20)
+        except Exception:
+            pass
+    ex.shutdown(wait=False, cancel_futures=True)
+
+
+class RunProgress:
+    """A rich progress bar on stderr (a plain line per run when stderr is not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool = True, quiet_lines: bool = False):
+        self.total, self.n = total, 0
+        self.p = None
+        self.lines = enabled and not quiet_lines
+        if enabled and total > 0 and sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.p = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                              TimeElapsedColumn(), console=Console(stderr=True), transient=True)
+            self.p.start()
+            self.task = self.p.add_task("runs", total=total)
+            self.lines = False
+
+    def done(self, label: str, wall: float | None, error: str | None = None) -> None:
+        self.n += 1
+        if self.p is not None:
+            self.p.update(self.task, advance=1, description=f"done {label}")
+            if error:
+                self.p.console.print(f"[red]failed[/] {label}: {error}")
+        elif self.lines:
+            msg = f"[{self.n}/{self.total}] {label}: " + (f"FAILED: {error}" if error else f"{wall:.1f} s")
+            print(msg, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.p is not None:
+            self.p.stop()
+            self.p = None
+
+
+@dataclass
+class Outcome:
+    request: RunRequest
+    log: Path | None
+    reused: bool
+    wall_s: float | None = None
+    error: str | None = None
+
+
+def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool = True, jobs: int = 2,
+            progress: bool = True, quiet: bool = False, code_version: str | None = None,
+            note: Callable[[str], None] | None = None) -> list[Outcome]:
+    """A log for every request: reused when a complete one with the same config hash exists
+    (and, if ``code_version`` is given, written by that code version)."""
+    out_dir = Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    index = LogIndex(out_dir).scan() if reuse else None
+    outcomes: dict[int, Outcome] = {}
+    todo: list[int] = []
+    seen: dict[str, int] = {}
+    for i, r in enumerate(requests):
+        if r.config_hash in seen:  # the same run asked twice: run it once
+            continue
+        seen[r.config_hash] = i
+        hit = index.find(r.config_hash, code_version) if index is not None else None
+        if hit is not None:
+            outcomes[i] = Outcome(r, hit, True)
+        else:
+            todo.append(i)
+    if note and index is not None:
+        n_reused = len(outcomes)
+        note(f"{len(seen)} runs: reusing {n_reused} logs from {out_dir} (same config hash), running {len(todo)}")
+    bar = RunProgress(len(todo), enabled=progress, quiet_lines=quiet)
+    try:
+        if len(todo) <= 1 or jobs <= 1:
+            for i in todo:
+                r = requests[i]
+                res = _run_worker(str(project.root.resolve()), r, str(out_dir))
+                outcomes[i] = _outcome(r, res)
+                bar.done(r.label + f" [{r.experiment}]", res.get("wall_s"), res.get("error"))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            ex = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init)
+            todo.sort(key=lambda i: -requests[i].duration_s)  # longest first: both workers finish together
+            try:
+                futs = {ex.submit(_run_worker, str(project.root.resolve()), requests[i], str(out_dir)): i for i in todo}
+                for fut in as_completed(futs):
+                    i = futs[fut]
+                    r = requests[i]
+                    try:
+                        res = fut.result()
+                    except Exception as e:  # worker died (e.g. killed)
+                        res = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+                    outcomes[i] = _outcome(r, res)
+                    bar.done(r.label + f" [{r.experiment}]", res.get("wall_s"), res.get("error"))
+            except BaseException:
+                _stop_workers(ex)
+                raise
+            ex.shutdown(wait=True)
+    finally:
+        bar.close()
+    if index is not None:
+        for o in outcomes.values():
+            if o.log is not None and not o.reused and o.log.exists():
+                index.add(o.log)
+        index._save()
+    result = []
+    for i, r in enumerate(requests):
+        o = outcomes.get(i) or outcomes[seen[r.config_hash]]
+        result.append(o if o.request is r else Outcome(r, o.log, True if o.log else False, o.wall_s, o.error))
+    return result
+
+
+def _outcome(r: RunRequest, res: dict) -> Outcome:
+    if res.get("ok"):
+        return Outcome(r, Path(res["log"]), False, res.get("wall_s"))
+    return Outcome(r, None, False, None, res.get("error", "failed"))
+
+
+# --------------------------------------------------------------------------------- rows
+def row_from_log(path: Path, *, reused: bool | None = None, request: RunRequest | None = None,
+                 wall_s: float | None = None, want_series: bool = True) -> dict[str, Any]:
+    """A comparison row from a log (metrics recomputed from it, as replay does) and plot series."""
+    from .plots import series_from_view
+    from .replay import compute_metrics, load_log, log_params
+    from .run import log_view
+
+    loaded = load_log(path)
+    run = loaded.run
+    meta = run.metadata.get("scitdog.run", {})
+    view = log_view(run)
+    metrics, crit, merr = compute_metrics(run)
+    variant = meta.get("variant", "")
+    params = log_params(view.experiment, variant)
+    controller = meta.get("controller", "")
+    label = controller + ("" if not variant else f" ({variant})")
+    row: dict[str, Any] = {
+        "experiment": meta.get("experiment", ""), "type": meta.get("experiment_type", ""),
+        "controller": controller, "variant": variant, "label": label, "params": params,
+        "metrics": metrics, "criteria": crit,
+        "passed": all(c["pass"] for c in crit.values()) if not merr else False,
+        "log": str(Path(path).resolve()), "config_hash": meta.get("config_hash", ""),
+        "code_version": meta.get("code_version", ""), "duration_s": float(meta.get("duration_s", "nan")),
+        "reused": reused, "salvaged": bool(run.salvaged), "controller_config": view.controller,
+    }
+    if wall_s is not None:
+        row["wall_s"] = round(wall_s, 3)
+    if merr:
+        row["metrics_error"] = merr
+    if request is not None and request.config_hash and row["config_hash"] != request.config_hash:
+        row["warning"] = f"log config hash {row['config_hash']} != planned {request.config_hash}"
+    if want_series:
+        try:
+            row["_series"] = series_from_view(view, metrics, label=label, controller=controller)
+        except (KeyError, IndexError, ValueError):
+            row["_series"] = None
+    return row
+
+
+def error_row(o: Outcome) -> dict[str, Any]:
+    r = o.request
+    return {"experiment": r.experiment, "type": r.exp_type, "controller": r.controller or "none",
+            "variant": "" if r.wire_comp is None else ("wire-comp" if r.wire_comp else "no-wire-comp"),
+            "label": r.base_label, "params": r.params_dict, "metrics": {}, "criteria": {}, "passed": False,
+            "log": None, "config_hash": r.config_hash, "reused": False, "error": o.error}
+
+
+def public_row(row: dict) -> dict:
+    return {k: v for k, v in row.items() if not k.startswith("_")}
+
+
+# ------------------------------------------------------------------------------ figures
+def write_figures(exp_type: str, rows: list[dict], fig_dir: Path, prefix: str = "") -> list[Path]:
+    """The paper's comparison figures for ``rows`` (those with plot series)."""
+    from . import plots
+
+    fig_dir = Path(fig_dir)
+    ok = [r for r in rows if r.get("_series") is not None]
+    if not ok:
+        return []
+    out: list[Path] = []
+    pre = prefix or exp_type
+    if exp_type == "impact":
+        peaks = sorted({r["params"].get("peak") for r in ok if "peak" in r["params"]})
+        for p in peaks:
+            ss = [r["_series"] for r in ok if r["params"].get("peak") == p]
+            fig_no = {200.0: "Fig. 9", 500.0: "Fig. 10", 800.0: "Fig. 11"}.get(p, "Figs. 9-11")
+            out.append(plots.fig_impact(ss, fig_dir / f"{pre}_peak{p:g}.png",
+                                        title=f"impact, {p:g} N peak push ({fig_no} of the paper)"))
+        if len(peaks) > 1:
+            out.append(plots.fig_impact_summary(ok, fig_dir / f"{pre}_summary.png"))
+    elif exp_type == "sine_tracking":
+        out.append(plots.fig_tracking([r["_series"] for r in ok], fig_dir / f"{pre}.png",
+                                      title="suspended-leg radial tracking (paper Fig. 8)"))
+    elif exp_type == "spring_characteristic":
+        out.append(plots.fig_spring([r["_series"] for r in ok], fig_dir / f"{pre}.png",
+                                    title="virtual spring characteristic (paper Fig. 6)"))
+    elif exp_type == "pi_torque":
+        out.append(plots.fig_pi_torque(ok[0]["_series"], fig_dir / f"{pre}.png",
+                                       title="PI torque tracking, joint locked (paper Fig. 7)"))
+    return out
+
+
+# ------------------------------------------------------------------------------- tables
+def _gain_text(cfg: dict | None, key: str) -> str:
+    if not cfg:
+        return "-"
+    s = cfg.get(key, {})
+    t = s.get("type")
+    if t == "constant":
+        return f"{s['k']:g}"
+    if t in ("sech", "erf"):
+        return f"{t} {s['k1']:g}-{s['k1'] + s['k2']:g}"
+    if t == "exponential":
+        return f"exp {s['k']:g}"
+    return str(t)
+
+
+def _fmt(v, scale=1.0, nd=4) -> str:
+    if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "-"
+    return f"{v * scale:.{nd}g}"
+
+
+def print_tables(result: dict, console=None) -> None:
+    """Side-by-side table like the paper's figures' content, then per-run details."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..cli import KEY_METRICS, _fmt_metric
+
+    con = console or wide_console()
+    rows = result["rows"]
+    etype = result["type"]
+    if etype == "impact":
+        peaks = sorted({r["params"]["peak"] for r in rows if "peak" in r["params"]})
+        ctrls: list[str] = []
+        for r in rows:
+            if r["controller"] not in ctrls:
+                ctrls.append(r["controller"])
+        t = Table(title=escape("impact mitigation: average knee load [Nm] / max vertical COM deviation [mm] "
+                               "(lower is better; best per column in bold)"))
+        t.add_column("controller", no_wrap=True)
+        t.add_column(escape("K_vs [N/m]"))
+        t.add_column(escape("K_d [N s/m]"))
+        best: dict[tuple[float, str], float] = {}
+        cell: dict[tuple[str, float], dict] = {}
+        for r in rows:
+            if "peak" in r["params"]:
+                cell[(r["controller"], r["params"]["peak"])] = r
+        for p in peaks:
+            t.add_column(f"{p:g} N knee", justify="right")
+            t.add_column(f"{p:g} N COM", justify="right")
+            for key in ("knee_load_mean_Nm", "com_deviation_max_m"):
+                vals = [cell[(c, p)]["metrics"].get(key) for c in ctrls if (c, p) in cell]
+                vals = [v for v in vals if isinstance(v, float) and math.isfinite(v)]
+                if vals:
+                    best[(p, key)] = min(vals)
+        for c in ctrls:
+            any_r = next(r for r in rows if r["controller"] == c)
+            cfg = any_r.get("controller_config")
+            vals = []
+            for p in peaks:
+                r = cell.get((c, p))
+                for key, sc in (("knee_load_mean_Nm", 1.0), ("com_deviation_max_m", 1e3)):
+                    v = (r or {}).get("metrics", {}).get(key)
+                    txt = _fmt(v, sc, 3) if r else "-"
+                    if r and isinstance(v, float) and best.get((p, key)) == v:
+                        txt = f"[bold green]{txt}[/]"
+                    if r and r.get("error"):
+                        txt = "[red]failed[/]"
+                    vals.append(txt)
+            t.add_row(c, _gain_text(cfg, "stiffness"), _gain_text(cfg, "damping"), *vals)
+        con.print(t)
+    elif etype == "sine_tracking":
+        t = Table(title="suspended-leg radial tracking (paper Fig. 8)")
+        for col in ("controller", "K_vs [N/m]", "K_d [N s/m]", "max |e| [mm]", "rms e [mm]",
+                    "encoder max |e| [mm]", "paper [mm]"):
+            t.add_column(escape(col), justify="left" if col == "controller" else "right")
+        for r in rows:
+            m = r["metrics"]
+            paper = PAPER_TRACKING_MM.get(r["controller"])
+            t.add_row(r["controller"], _gain_text(r.get("controller_config"), "stiffness"),
+                      _gain_text(r.get("controller_config"), "damping"), _fmt(m.get("tracking_err_max_m"), 1e3, 3),
+                      _fmt(m.get("tracking_err_rms_m"), 1e3, 3), _fmt(m.get("tracking_err_encoder_max_m"), 1e3, 3),
+                      f"+-{paper:g}" if paper else "-")
+        con.print(t)
+    keys = KEY_METRICS.get(etype) or sorted({k for r in rows for k in r["metrics"]})[:6]
+    t = Table(title=f"{result['experiment']}: every run")
+    t.add_column("run", no_wrap=True)
+    for k in keys:
+        t.add_column(k, justify="right")
+    t.add_column("criteria")
+    t.add_column("log", no_wrap=True)
+    for r in rows:
+        label = r["label"] + (f" @ {r['params']['peak']:g} N" if "peak" in r["params"] else "")
+        if r.get("error"):
+            t.add_row(label, *["-"] * len(keys), "[red]run failed[/]", escape(r["error"]))
+            continue
+        crit = r.get("criteria") or {}
+        ctext = "[green]pass[/]" if r["passed"] else "[red]FAIL[/] " + ",".join(k for k, c in crit.items() if not c["pass"])
+        t.add_row(label, *[_fmt_metric(r["metrics"].get(k)) for k in keys], ctext,
+                  ("reused" if r.get("reused") else "new") + f" {r['config_hash']}")
+    con.print(t)
+    for r in rows:
+        if r.get("log"):
+            con.print(f"  log: {r['log']}" + (" (reused)" if r.get("reused") else ""), style="dim")
+    for f in result.get("figures", []):
+        con.print(f"  figure: {f}", style="dim")
+
+
+def wide_console():
+    """A rich console for stdout; at least 140 columns when it is not a terminal (pipes, CI logs)."""
+    from rich.console import Console
+
+    con = Console()
+    return con if con.is_terminal else Console(width=max(con.width, 140))
+
+
+# -------------------------------------------------------------------------------- main
+def split_args(args: list[str]) -> tuple[list[str], list[Path]]:
+    """Controller/group names vs MCAP files among the positional arguments."""
+    names, files = [], []
+    for a in args:
+        p = Path(a)
+        if a.endswith(".mcap") or (p.exists() and p.is_file()):
+            if not p.exists():
+                raise ScitdogError(f"{a}: no such file")
+            files.append(p)
+        else:
+            names.append(a)
+    return names, files
+
+
+def compare(project, args: list[str], *, experiment: str | None = None, peaks=None, overrides=(),
+            out_dir: Path | None = None, fig_dir: Path | None = None, figures: bool = True, reuse: bool = True,
+            jobs: int = 2, ci: bool = False, seed: int | None = None, progress: bool = True, quiet: bool = False,
+            note: Callable[[str], None] | None = None) -> dict[str, Any]:
+    names, files = split_args(list(args))
+    rows: list[dict] = []
+    file_rows = [row_from_log(f, reused=True) for f in files]
+    types = {r["type"] for r in file_rows}
+    if len(types) > 1:
+        raise ScitdogError(f"the files are from different experiment types ({', '.join(sorted(types))})")
+    exp_name = experiment or (file_rows[0]["experiment"] if file_rows else "impact")
+    if file_rows and experiment:
+        e, _ = project.experiment(experiment)
+        if e.type not in types:
+            raise ScitdogError(f"the files are {types.pop()} logs, not {e.type} ({experiment})")
+    outcomes: list[Outcome] = []
+    if names or not file_rows:
+        reqs = plan_experiment(project, exp_name, names, list(overrides), peaks=peaks, ci=ci, seed=seed)
+        outcomes = execute(project, reqs, Path(out_dir) if out_dir else project.root / "data" / "runs",
+                           reuse=reuse, jobs=jobs, progress=progress, quiet=quiet, note=note)
+    for o in outcomes:
+        if o.log is None:
+            rows.append(error_row(o))
+        else:
+            rows.append(row_from_log(o.log, reused=o.reused, request=o.request, wall_s=o.wall_s))
+    rows = file_rows + rows
+    e_type = rows[0]["type"] if rows else ""
+    if not e_type:
+        e_type = project.experiment(exp_name)[0].type
+    fig_paths: list[Path] = []
+    if figures and rows:
+        fig_paths = write_figures(e_type, rows, Path(fig_dir) if fig_dir else
+                                  project.root / "data" / "reports" / "compare" / Path(exp_name).stem)
+    return {"experiment": Path(exp_name).stem, "type": e_type, "rows": rows,
+            "figures": [str(p) for p in fig_paths],
+            "failed_runs": sum(1 for r in rows if r.get("error"))}

@@ -1,0 +1,334 @@
+"""PNG figures of logged runs (matplotlib, Agg; no display needed, no pyplot global state).
+
+Figures are drawn from small per-run *series* (:func:`series_from_view`), so a comparison of
+many runs does not keep whole logs in memory. The figure functions follow the paper:
+
+* :func:`fig_impact` - Figs. 9-11 for one peak force: (a) average knee load, (b) vertical COM
+  deviation, (c) K_vs and (d) K_d time series, one colour per controller (paper's colours);
+* :func:`fig_impact_summary` - average knee load and COM deviation against the peak force;
+* :func:`fig_tracking` - Fig. 8: desired vs actual radial foot position per controller, and the
+  deviation;
+* :func:`fig_spring` - Fig. 6: force vs radial deviation against the desired characteristic;
+* :func:`fig_pi_torque` - Fig. 7: desired vs actual joint torque;
+* :func:`fig_signals` - key signals of one run (``scitdog replay --plot``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: The paper's colours (Sec. 4.C): red, green, blue, yellow, black.
+CONTROLLER_COLORS = {
+    "linear-hs-ld": "#d62728",   # red
+    "linear-hs-hd": "#2ca02c",   # green
+    "linear-ls-ld": "#1f4fd6",   # blue
+    "linear-ls-hd": "#f2a900",   # yellow/orange (pure yellow is unreadable on white)
+    "nonlinear": "#000000",      # black
+    "linear-750": "#d62728",
+    "nonlinear-500-500": "#000000",
+    "spring-linear-75": "#1f4fd6",
+    "spring-exp": "#d62728",
+}
+_FALLBACK = ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf", "#bcbd22"]
+LEG_NAMES = ("FL", "FR", "RL", "RR")
+
+
+def color_for(name: str, i: int = 0) -> str:
+    return CONTROLLER_COLORS.get(name, _FALLBACK[i % len(_FALLBACK)])
+
+
+def _figure(w: float, h: float):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), dpi=110, layout="constrained")
+    return fig
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path
+
+
+# ------------------------------------------------------------------------------ series
+def series_from_view(view, metrics: dict, label: str = "", controller: str = "") -> dict[str, Any]:
+    """The few arrays the figures need, copied out of a :class:`~.experiments.LogView`."""
+    etype = view.experiment.get("type")
+    s: dict[str, Any] = {"type": etype, "label": label or controller, "controller": controller,
+                         "metrics": dict(metrics), "experiment": view.experiment}
+    ch = view.channels
+    if etype == "pi_torque":
+        inner = ch["/inner"]
+        inp = view.experiment["inputs"]
+        j = int(inp["joint"])
+        K_I = float(view.robot["motor"]["K_I_NmPerA"])
+        s.update(joint=j, t=inner["t_s"].ravel().copy(), tau_ref=inner["i_des"][:, j] * K_I,
+                 tau_out=inner["tau_out"][:, j].copy(),
+                 tau_wire=inner["tau_wire"][:, j // 3].copy() if "tau_wire" in inner and j % 3 == 2 else None)
+        return s
+    outer, truth = ch["/outer"], ch["/truth"]
+    t = truth["t_s"].ravel().copy()
+    s["t"] = t
+    s["t_outer"] = outer["t_s"].ravel().copy()
+    if etype == "impact":
+        inp = view.experiment["inputs"]
+        z_stand = metrics.get("standing_com_height_m", float(truth["com"][0, 2]))
+        s.update(knee_avg=np.abs(truth["tau_wire"]).mean(axis=1), com_dev=truth["com"][:, 2] - z_stand,
+                 k_vs=outer["k_vs"].mean(axis=1), k_d=outer["k_d"].mean(axis=1),
+                 t_impact=float(metrics.get("t_impact_s", np.nan)), window=float(inp["impact_window_s"]),
+                 t_push=(float(inp["settle_s"]), float(inp["settle_s"]) + float(inp["push_duration_s"])),
+                 peak=float(inp["peak_N"]))
+    elif etype == "sine_tracking":
+        legs = list(view.experiment["trajectory"]["legs"])
+        s.update(legs=legs, r_des=outer["r_des"][:, legs].copy(), r_true=truth["r_true"][:, legs].copy(),
+                 r_enc=outer["r"][:, legs].copy(), k_vs=outer["k_vs"][:, legs].mean(axis=1),
+                 t0=float(view.experiment["inputs"]["settle_s"]) + 0.5 / float(view.experiment["trajectory"]["freq_hz"]))
+    elif etype == "spring_characteristic":
+        from .experiments import desired_spring_force
+
+        leg = int(view.experiment["inputs"]["leg"])
+        f = truth["grf"][:, 3 * leg + 2].copy()
+        e = outer["r_des"][:, leg] - truth["r_true"][:, leg]
+        sel = (f > 1.0) & (e > 0.005)
+        grid = np.linspace(0.0, max(float(e[sel].max()) if sel.any() else 0.04, 0.01), 200)
+        s.update(leg=leg, e=e[sel], f=f[sel], e_grid=grid,
+                 f_des=desired_spring_force(view.controller, grid) if view.controller else None,
+                 wire_comp=bool((view.controller or {}).get("wire_compensation", True)))
+    # generic signals for fig_signals
+    s["e_r"] = outer["e_r"].copy()
+    s["k_vs_legs"] = outer["k_vs"].copy()
+    s["k_d_legs"] = outer["k_d"].copy()
+    s["tau_ref_knee"] = outer["tau_ref"][:, 2::3].copy()
+    s["tau_wire"] = truth["tau_wire"].copy() if "tau_wire" in truth else None
+    s["com_z"] = truth["com"][:, 2].copy() if "com" in truth else None
+    s["n_contact"] = (truth["contact"] > 0.5).sum(axis=1) if "contact" in truth else None
+    return s
+
+
+# ------------------------------------------------------------------------------ impact
+def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
+    """Paper Figs. 9-11 for one peak: knee load, COM deviation, K_vs, K_d around the landing."""
+    fig = _figure(11, 7.5)
+    axs = fig.subplots(2, 2, sharex=True)
+    (a, b), (c, d) = axs
+    t_hi = 1.0
+    for i, s in enumerate(series):
+        col = color_for(s["controller"], i)
+        ti = s["t_impact"]
+        if not np.isfinite(ti):
+            ti = s["t_push"][1]
+        x = s["t"] - ti
+        xo = s["t_outer"] - ti
+        t_hi = min(t_hi, float(x[-1]))
+        m = s["metrics"]
+        a.plot(x, s["knee_avg"], color=col, lw=1.2,
+               label=f"{s['label']}  (mean {m.get('knee_load_mean_Nm', np.nan):.2f} Nm)")
+        b.plot(x, 1e3 * s["com_dev"], color=col, lw=1.2,
+               label=f"{s['label']}  (max |dev| {1e3 * m.get('com_deviation_max_m', np.nan):.1f} mm)")
+        # constant gains of different controllers coincide: draw earlier ones wider so all show
+        lw = max(3.2 - 0.5 * i, 1.2)
+        c.plot(xo, s["k_vs"], color=col, lw=lw, label=s["label"])
+        d.plot(xo, s["k_d"], color=col, lw=lw, label=s["label"])
+    win = series[0]["window"] if series else 0.3
+    for ax in (a, b, c, d):
+        ax.axvspan(0.0, win, color="0.85", alpha=0.6, lw=0, zorder=0)
+        ax.axvline(0.0, color="0.4", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(-0.25, max(t_hi, 0.1))
+    a.set_title("(a) average knee load (|wire torque|, mean of 4 knees)")
+    a.set_ylabel("knee load [Nm]")
+    b.set_title("(b) vertical COM deviation from standing height")
+    b.set_ylabel("COM z deviation [mm]")
+    c.set_title("(c) K_vs (mean of 4 legs)")
+    c.set_ylabel("K_vs [N/m]")
+    d.set_title("(d) K_d (mean of 4 legs)")
+    d.set_ylabel("K_d [N s/m]")
+    for ax in (c, d):
+        ax.set_xlabel("time since impact (all four feet down) [s]")
+    a.legend(fontsize=7, loc="upper right")
+    b.legend(fontsize=7, loc="lower right")
+    fig.suptitle(title or "impact: knee load, COM deviation and gains (grey: metric window)")
+    return _save(fig, path)
+
+
+def fig_impact_summary(rows: list[dict], path: Path, title: str = "") -> Path:
+    """Average knee load and max COM deviation against the peak push force, per controller."""
+    fig = _figure(10, 4)
+    a, b = fig.subplots(1, 2)
+    by: dict[str, list[tuple[float, float, float]]] = {}
+    for r in rows:
+        m = r.get("metrics") or {}
+        if "peak" not in r.get("params", {}):
+            continue
+        by.setdefault(r["controller"], []).append((r["params"]["peak"], m.get("knee_load_mean_Nm", np.nan),
+                                                   m.get("com_deviation_max_m", np.nan)))
+    for i, (name, pts) in enumerate(by.items()):
+        pts.sort()
+        p = np.array(pts, float)
+        col = color_for(name, i)
+        a.plot(p[:, 0], p[:, 1], "o-", color=col, label=name)
+        b.plot(p[:, 0], 1e3 * p[:, 2], "o-", color=col, label=name)
+    a.set_xlabel("peak push force [N]")
+    a.set_ylabel("average knee load in window [Nm]")
+    b.set_xlabel("peak push force [N]")
+    b.set_ylabel("max vertical COM deviation [mm]")
+    a.set_title("average knee load")
+    b.set_title("vertical COM deviation")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    fig.suptitle(title or "impact mitigation against push force")
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- tracking
+def fig_tracking(series: list[dict], path: Path, leg: int = 0, title: str = "") -> Path:
+    """Paper Fig. 8: desired (blue) vs actual (red) radial position per controller, and deviation."""
+    n = len(series)
+    fig = _figure(10, 2.6 * (n + 1))
+    axs = fig.subplots(n + 1, 1, sharex=True)
+    axs = np.atleast_1d(axs)
+    li = 0
+    for i, s in enumerate(series):
+        legs = s["legs"]
+        li = legs.index(leg) if leg in legs else 0
+        ax = axs[i]
+        ax.plot(s["t_outer"], 1e3 * s["r_des"][:, li], color="#1f4fd6", lw=1.3, label="desired r")
+        ax.plot(s["t"], 1e3 * s["r_true"][:, li], color="#d62728", lw=1.0, label="actual r (true foot)")
+        ax.set_ylabel("radial r [mm]")
+        ax.set_title(f"({chr(97 + i)}) {s['label']}: {LEG_NAMES[legs[li]]} foot")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(alpha=0.3)
+    ax = axs[n]
+    for i, s in enumerate(series):
+        legs = s["legs"]
+        li = legs.index(leg) if leg in legs else 0
+        e = s["r_des"][:, li] - s["r_true"][:, li]
+        m = s["metrics"]
+        ax.plot(s["t"], 1e3 * e, color=color_for(s["controller"], i), lw=1.0,
+                label=f"{s['label']} (max |e| all legs {1e3 * m.get('tracking_err_max_m', np.nan):.2f} mm)")
+        ax.axvline(s["t0"], color="0.5", ls=":", lw=0.8)
+    ax.axhline(0, color="0.5", lw=0.6)
+    ax.set_title(f"({chr(97 + n)}) position tracking deviation r_des - r (metric from the dotted line on)")
+    ax.set_ylabel("deviation [mm]")
+    ax.set_xlabel("time [s]")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.suptitle(title or "suspended-leg radial sine tracking")
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ spring
+def fig_spring(series: list[dict], path: Path, title: str = "") -> Path:
+    """Paper Fig. 6: measured force vs radial deviation, desired characteristic F = K(e) e."""
+    ctrls: list[str] = []
+    for s in series:
+        if s["controller"] not in ctrls:
+            ctrls.append(s["controller"])
+    fig = _figure(5.2 * max(len(ctrls), 1), 4.2)
+    axs = np.atleast_1d(fig.subplots(1, max(len(ctrls), 1)))
+    for ci, name in enumerate(ctrls):
+        ax = axs[ci]
+        drawn = False
+        for s in sorted(series, key=lambda s: s["wire_comp"]):  # with compensation drawn on top
+            if s["controller"] != name:
+                continue
+            if s.get("f_des") is not None and not drawn:
+                ax.plot(1e3 * s["e_grid"], s["f_des"], color="k", lw=2, label="desired K(e) e")
+                drawn = True
+            lab = "with wire comp. (eq. 10)" if s["wire_comp"] else "without wire comp."
+            m = s["metrics"]
+            ax.plot(1e3 * s["e"], s["f"], ".", ms=2, alpha=0.6,
+                    color="#d62728" if s["wire_comp"] else "#1f4fd6",
+                    label=f"{lab}: rel. err {m.get('spring_force_err_rel', np.nan):.3f}")
+        ax.set_xlabel("radial deviation e_r [mm]")
+        ax.set_ylabel("plate force [N]")
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", markerscale=4)
+    fig.suptitle(title or "virtual spring characteristic (pressed leg)")
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------- pi torque
+def fig_pi_torque(s: dict, path: Path, title: str = "") -> Path:
+    """Paper Fig. 7: desired vs actual motor output torque (inner loop, joint locked)."""
+    fig = _figure(10, 5.5)
+    a, b = fig.subplots(2, 1, sharex=True)
+    a.plot(s["t"], s["tau_ref"], color="#1f4fd6", lw=1.3, label="desired torque (tau_ref)")
+    a.plot(s["t"], s["tau_out"], color="#d62728", lw=1.0, label="actual motor output torque")
+    if s.get("tau_wire") is not None:
+        a.plot(s["t"], s["tau_wire"], color="0.4", lw=0.8, ls="--", label="joint (wire) torque")
+    a.set_ylabel("torque [Nm]")
+    a.legend(fontsize=8, loc="upper right")
+    a.grid(alpha=0.3)
+    m = s["metrics"]
+    a.set_title(f"joint {s['joint']}: gain {m.get('torque_gain', np.nan):.3f}, "
+                f"phase {m.get('torque_phase_deg', np.nan):.1f} deg")
+    b.plot(s["t"], s["tau_out"] - s["tau_ref"], color="k", lw=0.8)
+    b.set_ylabel("actual - desired [Nm]")
+    b.set_xlabel("time [s]")
+    b.set_title(f"error: rms {m.get('torque_err_rms_Nm', np.nan):.3f} Nm, max {m.get('torque_err_max_Nm', np.nan):.3f} Nm")
+    b.grid(alpha=0.3)
+    fig.suptitle(title or "PI torque tracking")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- signals
+def fig_signals(s: dict, path: Path, title: str = "") -> Path:
+    """Key signals of one run: radial error, knee torques, gains, COM height and contacts."""
+    fig = _figure(10, 9)
+    axs = fig.subplots(4, 1, sharex=True)
+    t, to = s["t"], s["t_outer"]
+    for leg in range(4):
+        axs[0].plot(to, 1e3 * s["e_r"][:, leg], lw=0.9, label=LEG_NAMES[leg])
+    axs[0].set_ylabel("e_r [mm]")
+    axs[0].set_title("radial error e_r = r_des - r (encoders)")
+    for leg in range(4):
+        l, = axs[1].plot(to, s["tau_ref_knee"][:, leg], lw=0.9, label=f"{LEG_NAMES[leg]} tau_ref")
+        if s.get("tau_wire") is not None:
+            axs[1].plot(t, s["tau_wire"][:, leg], lw=0.7, ls="--", color=l.get_color())
+    axs[1].set_ylabel("knee torque [Nm]")
+    axs[1].set_title("knee: commanded tau_ref (solid) and wire torque (dashed, truth)")
+    axs[2].plot(to, s["k_vs_legs"].mean(axis=1), color="k", lw=1.0, label="K_vs")
+    axs[2].set_ylabel("K_vs [N/m]")
+    ax2 = axs[2].twinx()
+    ax2.plot(to, s["k_d_legs"].mean(axis=1), color="#d62728", lw=1.0, label="K_d")
+    ax2.set_ylabel("K_d [N s/m]", color="#d62728")
+    axs[2].set_title("gains (mean of 4 legs): K_vs black, K_d red")
+    if s.get("com_z") is not None:
+        axs[3].plot(t, 1e3 * s["com_z"], color="k", lw=1.0)
+        axs[3].set_ylabel("COM z [mm]")
+        ax3 = axs[3].twinx()
+        ax3.plot(t, s["n_contact"], color="#2ca02c", lw=0.8)
+        ax3.set_ylabel("feet in contact", color="#2ca02c")
+        ax3.set_ylim(-0.2, 4.2)
+        axs[3].set_title("COM height (black) and feet in contact (green)")
+    axs[3].set_xlabel("time [s]")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    axs[0].legend(fontsize=7, ncol=4, loc="upper right")
+    fig.suptitle(title or f"{s['label']}: key signals")
+    return _save(fig, path)
+
+
+def figures_for_log(view, metrics: dict, out_dir: Path, stem: str, label: str, controller: str = "") -> list[Path]:
+    """``scitdog replay --plot``: the experiment's paper figure plus the key-signals figure."""
+    s = series_from_view(view, metrics, label=label, controller=controller)
+    out = Path(out_dir)
+    paths: list[Path] = []
+    etype = s["type"]
+    if etype == "pi_torque":
+        paths.append(fig_pi_torque(s, out / f"{stem}_torque.png", title=label))
+        return paths
+    if etype == "impact":
+        paths.append(fig_impact([s], out / f"{stem}_impact.png", title=label))
+    elif etype == "sine_tracking":
+        paths.append(fig_tracking([s], out / f"{stem}_tracking.png", title=label))
+    elif etype == "spring_characteristic":
+        paths.append(fig_spring([s], out / f"{stem}_spring.png", title=label))
+    paths.append(fig_signals(s, out / f"{stem}_signals.png", title=label))
+    return paths

@@ -1,0 +1,422 @@
+"""``scitdog report``: every experiment and comparison in simulation, each paper claim beside it.
+
+The report is self-contained: ``report.md`` plus ``figures/*.png`` in one directory. Each claim
+of the paper (see the project's paper notes, Sec. 6) gets a PASS/FAIL from a fixed rule on the
+simulated numbers, and the numbers themselves. Nothing is tuned to make a claim pass: the
+controllers are the ones in ``configs/controllers.yaml`` and the inputs those of
+``experiments/*.yaml``; a claim the simulation does not reproduce is reported as FAIL.
+
+Claims and their rules (:func:`evaluate_claims`):
+
+C1 PI torque tracking (Fig. 7): every pass criterion of ``pi_torque`` holds.
+C2 tracking (Fig. 8): the nonlinear 500+500 controller's max radial error is smaller than the
+   linear 750 N/m one's (paper: +-3.6 mm vs +-4.4 mm).
+C3 virtual spring (Fig. 6): with wire compensation, every spring's force error relative to the
+   desired characteristic is within the experiment's ``spring_force_err_rel`` bound.
+C4 impact (Figs. 9-11): at every peak, the nonlinear controller's average knee load AND its max
+   vertical COM deviation are smaller than those of every linear controller.
+C5 impact trend: at every peak, high linear gains (K_vs 1000, K_d 150) give a larger average knee
+   load than low ones (500, 50), and the low ones a larger COM deviation than the high ones.
+"""
+from __future__ import annotations
+
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from .. import __version__
+from .compare import (DEFAULT_PEAKS, PAPER_TRACKING_MM, execute, error_row, plan_experiment, public_row,
+                      row_from_log, write_figures)
+
+CORE = ("pi_torque", "sine_tracking", "spring_characteristic", "impact")
+LINEAR_IMPACT = ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
+HIGH, LOW = "linear-hs-hd", "linear-ls-ld"
+
+
+def _ok(v) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _mm(v) -> str:
+    return f"{1e3 * v:.2f} mm" if _ok(v) else "n/a"
+
+
+def _num(v, nd=3) -> str:
+    return f"{v:.{nd}g}" if _ok(v) else "n/a"
+
+
+def _claim(cid, title, ref, paper, rule, passed, simulated, details=None) -> dict:
+    return {"id": cid, "claim": title, "figure": ref, "paper": paper, "rule": rule,
+            "pass": passed, "simulated": simulated, "details": details or []}
+
+
+# ---------------------------------------------------------------------------- claims
+def evaluate_claims(rows: dict[str, list[dict]]) -> list[dict]:
+    """PASS/FAIL per paper claim from comparison rows by experiment (``controller, params, metrics``).
+
+    ``pass`` is None when the needed runs are missing or failed (reported as NOT EVALUATED).
+    """
+    claims = []
+    # C1 ---------------------------------------------------------------------------
+    pi = [r for r in rows.get("pi_torque", []) if r.get("metrics")]
+    if pi:
+        r = pi[0]
+        m, crit = r["metrics"], r.get("criteria", {})
+        rule = "; ".join(f"{k} in [{c['min']:g}, {c['max']:g}]" for k, c in crit.items())
+        sim = (f"gain {_num(m.get('torque_gain'), 4)}, phase {_num(m.get('torque_phase_deg'), 3)} deg, "
+               f"rms error {_num(m.get('torque_err_rms_Nm'))} Nm, max error {_num(m.get('torque_err_max_Nm'))} Nm")
+        passed = bool(crit) and all(c["pass"] for c in crit.values())
+    else:
+        rule, sim, passed = "pi_torque criteria", "run missing or failed", None
+    claims.append(_claim("C1", "The inner PI loop tracks the torque reference", "Fig. 7",
+                         "desired and actual torque agree (no numbers given)", rule, passed, sim))
+    # C2 ---------------------------------------------------------------------------
+    tr = {r["controller"]: r["metrics"] for r in rows.get("sine_tracking", []) if r.get("metrics")}
+    lin, nl = tr.get("linear-750"), tr.get("nonlinear-500-500")
+    if lin and nl:
+        a, b = lin.get("tracking_err_max_m"), nl.get("tracking_err_max_m")
+        passed = _ok(a) and _ok(b) and b < a
+        sim = (f"max |e|: linear {_mm(a)}, nonlinear {_mm(b)}; rms: linear {_mm(lin.get('tracking_err_rms_m'))}, "
+               f"nonlinear {_mm(nl.get('tracking_err_rms_m'))}")
+    else:
+        passed, sim = None, "runs missing or failed"
+    claims.append(_claim("C2", "Nonlinear stiffness tracks the suspended-leg sine better than linear", "Fig. 8",
+                         f"+-{PAPER_TRACKING_MM['linear-750']} mm (linear 750 N/m) vs "
+                         f"+-{PAPER_TRACKING_MM['nonlinear-500-500']} mm (nonlinear 500+500 N/m)",
+                         "max |r_des - r| of nonlinear-500-500 < that of linear-750", passed, sim))
+    # C3 ---------------------------------------------------------------------------
+    sp = [r for r in rows.get("spring_characteristic", []) if r.get("metrics")]
+    with_wc = [r for r in sp if r["params"].get("wc", 1) == 1]
+    if with_wc:
+        bounds = [r.get("criteria", {}).get("spring_force_err_rel", {}).get("max", 0.15) for r in with_wc]
+        bound = min(bounds)
+        vals = {r["controller"]: r["metrics"].get("spring_force_err_rel") for r in with_wc}
+        passed = all(_ok(v) and v <= bound for v in vals.values())
+        no = {r["controller"]: r["metrics"].get("spring_force_err_rel") for r in sp if r["params"].get("wc") == 0}
+        sim = "relative force error with wire compensation: " + ", ".join(f"{k} {_num(v)}" for k, v in vals.items())
+        if no:
+            sim += "; without: " + ", ".join(f"{k} {_num(v)}" for k, v in no.items())
+        rule = f"spring_force_err_rel <= {bound:g} for every spring with wire compensation"
+    else:
+        passed, sim, rule = None, "runs missing or failed", "spring_force_err_rel bound"
+    claims.append(_claim("C3", "The virtual spring follows the desired characteristic (after wire compensation)",
+                         "Fig. 6", "ideal coefficient tracking for a linear and an exponential spring",
+                         rule, passed, sim))
+    # C4, C5 -----------------------------------------------------------------------
+    imp: dict[float, dict[str, dict]] = {}
+    for r in rows.get("impact", []):
+        if r.get("metrics") and "peak" in r["params"]:
+            imp.setdefault(float(r["params"]["peak"]), {})[r["controller"]] = r["metrics"]
+    peaks = sorted(imp)
+    d4, d5, s4, s5 = [], [], [], []
+    p4: bool | None = True if peaks else None
+    p5: bool | None = True if peaks else None
+    for p in peaks:
+        by = imp[p]
+        nlm = by.get("nonlinear")
+        lins = {c: by[c] for c in LINEAR_IMPACT if c in by}
+        if nlm is None or len(lins) < len(LINEAR_IMPACT):
+            p4 = None if p4 is not False else p4
+            d4.append(f"{p:g} N: runs missing")
+        else:
+            kn, cn = nlm.get("knee_load_mean_Nm"), nlm.get("com_deviation_max_m")
+            kl = min(lins, key=lambda c: lins[c].get("knee_load_mean_Nm", math.inf))
+            cl = min(lins, key=lambda c: lins[c].get("com_deviation_max_m", math.inf))
+            ok_k = _ok(kn) and all(_ok(v.get("knee_load_mean_Nm")) and kn < v["knee_load_mean_Nm"] for v in lins.values())
+            ok_c = _ok(cn) and all(_ok(v.get("com_deviation_max_m")) and cn < v["com_deviation_max_m"] for v in lins.values())
+            if p4 is not None:
+                p4 = bool(p4 and ok_k and ok_c)
+            s4.append(f"{p:g} N: knee {_num(kn)} vs {_num(lins[kl].get('knee_load_mean_Nm'))} Nm "
+                      f"({'<' if ok_k else 'NOT <'}), COM {_mm(cn)} vs {_mm(lins[cl].get('com_deviation_max_m'))} "
+                      f"({'<' if ok_c else 'NOT <'})")
+            d4.append(f"{p:g} N: knee load nonlinear {_num(kn, 4)} Nm vs best linear {kl} "
+                      f"{_num(lins[kl].get('knee_load_mean_Nm'), 4)} Nm ({'smaller' if ok_k else 'NOT smaller'}); "
+                      f"COM deviation nonlinear {_mm(cn)} vs best linear {cl} {_mm(lins[cl].get('com_deviation_max_m'))} "
+                      f"({'smaller' if ok_c else 'NOT smaller'})")
+        hi, lo = by.get(HIGH), by.get(LOW)
+        if hi is None or lo is None:
+            p5 = None if p5 is not False else p5
+            d5.append(f"{p:g} N: runs missing")
+        else:
+            kh, kl_ = hi.get("knee_load_mean_Nm"), lo.get("knee_load_mean_Nm")
+            ch, cl_ = hi.get("com_deviation_max_m"), lo.get("com_deviation_max_m")
+            ok_k = _ok(kh) and _ok(kl_) and kh > kl_
+            ok_c = _ok(ch) and _ok(cl_) and cl_ > ch
+            if p5 is not None:
+                p5 = bool(p5 and ok_k and ok_c)
+            s5.append(f"{p:g} N: knee {_num(kh)} vs {_num(kl_)} Nm ({'>' if ok_k else 'NOT >'}), "
+                      f"COM {_mm(cl_)} vs {_mm(ch)} ({'>' if ok_c else 'NOT >'})")
+            hs = [by[c] for c in ("linear-hs-ld", "linear-hs-hd") if c in by]
+            ls = [by[c] for c in ("linear-ls-ld", "linear-ls-hd") if c in by]
+            extra = ""
+            if len(hs) == 2 and len(ls) == 2:
+                mk = lambda g, k: sum(x.get(k, math.nan) for x in g) / len(g)  # noqa: E731
+                extra = (f"; by stiffness only (mean of both dampings): knee K_vs 1000 {_num(mk(hs, 'knee_load_mean_Nm'), 4)}"
+                         f" vs 500 {_num(mk(ls, 'knee_load_mean_Nm'), 4)} Nm, COM K_vs 1000 {_mm(mk(hs, 'com_deviation_max_m'))}"
+                         f" vs 500 {_mm(mk(ls, 'com_deviation_max_m'))}")
+            d5.append(f"{p:g} N: knee load high {_num(kh, 4)} vs low {_num(kl_, 4)} Nm "
+                      f"({'larger' if ok_k else 'NOT larger'}); COM deviation low {_mm(cl_)} vs high {_mm(ch)} "
+                      f"({'larger' if ok_c else 'NOT larger'}){extra}")
+    claims.append(_claim("C4", "Nonlinear compliance: smaller average knee load AND smaller COM change than "
+                         "every linear controller", "Figs. 9-11",
+                         "nonlinear has the smaller knee load and the smaller COM change at 200, 500, 800 N",
+                         "at every peak: knee_load_mean_Nm and com_deviation_max_m of nonlinear < those of each of "
+                         "the 4 linear controllers", p4,
+                         "nonlinear vs best linear: " + "; ".join(s4) if s4 else "runs missing", d4))
+    claims.append(_claim("C5", "High linear gains give a larger knee load, low linear gains a larger COM change",
+                         "Figs. 9-11", "high K_vs and K_d: larger average knee load; low K_vs and K_d: more COM change",
+                         f"at every peak: knee load {HIGH} > {LOW} and COM deviation {LOW} > {HIGH}", p5,
+                         f"knee {HIGH} vs {LOW}, COM {LOW} vs {HIGH}: " + "; ".join(s5) if s5 else "runs missing", d5))
+    return claims
+
+
+# ---------------------------------------------------------------------------- running
+def current_code_version(root: Path) -> str:
+    from .run import git_commit
+
+    return f"scitdog {__version__} ({git_commit(root)})"
+
+
+def build_report(project, out_dir: Path, *, ci: bool = False, fresh: bool = False, runs_dir: Path | None = None,
+                 jobs: int = 2, progress: bool = True, quiet: bool = False, overrides=(), peaks=DEFAULT_PEAKS,
+                 note: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run everything (reusing complete logs of the same config *and* clean code version unless
+    ``fresh``), write ``report.md`` and ``figures/``, return the summary."""
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir).resolve()
+    fig_dir = out_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    for old in fig_dir.glob("*.png"):  # figures of an earlier report in this directory
+        old.unlink()
+    runs_dir = Path(runs_dir).resolve() if runs_dir else project.root / "data" / "runs"
+    code = current_code_version(project.root)
+    clean = not (code.endswith("-dirty)") or "unknown" in code)
+    reuse = not fresh and clean
+    if note and not fresh and not clean:
+        note(f"code version {code}: uncommitted changes, so no earlier logs are reused (every run is fresh)")
+
+    files = project.experiment_files()
+    plans: dict[str, list] = {}
+    for name in files:
+        exp, _ = project.experiment(name, list(overrides))
+        if name in CORE:
+            ctrls = [] if exp.type == "pi_torque" else ["paper"]
+            plans[name] = plan_experiment(project, name, ctrls, list(overrides),
+                                          peaks=list(peaks) if exp.type == "impact" else None, ci=ci)
+        else:  # another experiment file: its own controllers, its own criteria
+            plans[name] = plan_experiment(project, name, [], list(overrides), ci=ci)
+    flat = [r for rs in plans.values() for r in rs]
+    outcomes = execute(project, flat, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet,
+                       code_version=code, note=note)
+    by_exp: dict[str, list[dict]] = {}
+    k = 0
+    for name, rs in plans.items():
+        rows = []
+        for r in rs:
+            o = outcomes[k]
+            k += 1
+            rows.append(error_row(o) if o.log is None else row_from_log(o.log, reused=o.reused, request=r, wall_s=o.wall_s))
+        by_exp[name] = rows
+    figures: dict[str, list[Path]] = {}
+    for name, rows in by_exp.items():
+        etype = rows[0]["type"] if rows else ""
+        figures[name] = write_figures(etype, rows, fig_dir, prefix=name)
+    claims = evaluate_claims({n: by_exp.get(n, []) for n in CORE})
+    md = render_markdown(project, by_exp, figures, claims, out_dir, code=code, ci=ci,
+                         wall_s=time.perf_counter() - t0, overrides=overrides)
+    path = out_dir / "report.md"
+    path.write_text(md)
+    return {"report": str(path), "figures": [str(p) for ps in figures.values() for p in ps],
+            "claims": claims, "passed": all(c["pass"] is True for c in claims),
+            "code_version": code, "ci": ci, "runs": len(flat),
+            "reused": sum(1 for o in outcomes if o.reused),
+            "failed_runs": sum(1 for o in outcomes if o.log is None),
+            "rows": {n: [public_row(r) for r in rs] for n, rs in by_exp.items()},
+            "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+# --------------------------------------------------------------------------- markdown
+def _verdict(p) -> str:
+    return "**PASS**" if p is True else ("**FAIL**" if p is False else "NOT EVALUATED")
+
+
+def _esc(s: str) -> str:
+    return str(s).replace("|", "\\|")
+
+
+def _gains(cfg: dict | None) -> tuple[str, str]:
+    from .compare import _gain_text
+
+    return _gain_text(cfg, "stiffness"), _gain_text(cfg, "damping")
+
+
+def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: str, ci: bool, wall_s: float,
+                    overrides=()) -> str:
+    from .run import package_versions
+
+    rel = lambda p: Path(p).relative_to(out_dir).as_posix()  # noqa: E731
+    r = project.robot
+    L: list[str] = []
+    L.append("# scitdog: the SCIT Dog paper's claims against simulation\n")
+    L.append(f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')} by `scitdog report{' --ci' if ci else ''}`, "
+             f"code **{code}**, host `{platform.node()}`. "
+             f"Durations: {'CI (shortened, `ci_duration_s`)' if ci else 'full (`duration_s`)'}. "
+             f"Report built in {wall_s:.0f} s."
+             + (" Overrides: " + ", ".join(f"`{k}={v}`" for k, v in overrides) + "." if overrides else "") + "\n")
+    L.append("Every number below comes from a MuJoCo run logged to MCAP (paths in the run list at the end); "
+             "`scitdog replay LOG` recomputes it from the log. Controllers and inputs are the ones in "
+             "`configs/` and `experiments/`, not tuned for this report: a claim the simulation does not "
+             "reproduce is marked FAIL with its numbers.\n")
+    L.append("## Claims\n")
+    L.append("| # | paper's claim | paper | rule | simulated | result |")
+    L.append("|---|---|---|---|---|---|")
+    for c in claims:
+        L.append(f"| {c['id']} | {_esc(c['claim'])} ({c['figure']}) | {_esc(c['paper'])} | {_esc(c['rule'])} | "
+                 f"{_esc(c['simulated'])} | {_verdict(c['pass'])} |")
+    n_pass = sum(1 for c in claims if c["pass"] is True)
+    L.append(f"\n{n_pass} of {len(claims)} claims reproduced.\n")
+    for c in claims:
+        if c["details"]:
+            L.append(f"**{c['id']} per peak:**\n")
+            L.extend(f"- {_esc(d)}" for d in c["details"])
+            L.append("")
+
+    def figs(name):
+        for p in figures.get(name, []):
+            L.append(f"![{Path(p).stem}]({rel(p)})\n")
+
+    # ---- C1
+    if "pi_torque" in by_exp:
+        L.append("## 1. PI torque tracking (paper Fig. 7)\n")
+        exp, _ = project.experiment("pi_torque")
+        i = exp.inputs
+        L.append(f"Joint {i.joint} locked on the load side, sinusoidal reference {i.amplitude_Nm:g} Nm at "
+                 f"{i.freq_hz:g} Hz sent at 1 kHz; 5 kHz current PI, {r.inner_loop.filter_cutoff_hz:g} Hz "
+                 f"output filter (paper Sec. 4.A).\n")
+        _metric_table(L, by_exp["pi_torque"], ["torque_gain", "torque_phase_deg", "torque_err_rms_Nm", "torque_err_max_Nm"])
+        figs("pi_torque")
+    # ---- C2
+    if "sine_tracking" in by_exp:
+        L.append("## 2. Suspended-leg radial tracking (paper Fig. 8)\n")
+        exp, _ = project.experiment("sine_tracking")
+        tj = exp.trajectory
+        L.append(f"Trunk held in the air, each foot follows a radial sine of {1e3 * tj.amplitude_m:g} mm at "
+                 f"{tj.freq_hz:g} Hz (not given in the paper). Error = desired minus true foot radius, after "
+                 f"half a period.\n")
+        L.append("| controller | K_vs [N/m] | K_d [N s/m] | max abs error | rms error | paper |")
+        L.append("|---|---|---|---|---|---|")
+        for row in by_exp["sine_tracking"]:
+            m = row["metrics"]
+            ks, kd = _gains(row.get("controller_config"))
+            paper = PAPER_TRACKING_MM.get(row["controller"])
+            L.append(f"| {row['controller']} | {ks} | {kd} | {_mm(m.get('tracking_err_max_m'))} | "
+                     f"{_mm(m.get('tracking_err_rms_m'))} | {'+-%g mm' % paper if paper else '-'} |")
+        L.append("")
+        figs("sine_tracking")
+    # ---- C3
+    if "spring_characteristic" in by_exp:
+        L.append("## 3. Virtual spring characteristic (paper Fig. 6)\n")
+        L.append("Trunk fixed, a plate compresses one leg slowly; plate force against the radial deviation "
+                 "(true foot), compared with the desired F = K(e) e, with and without the wire compensation of "
+                 "paper eq. (10).\n")
+        L.append("| controller | wire comp. | relative force error | fitted k [N/m] | max deviation | max force |")
+        L.append("|---|---|---|---|---|---|")
+        for row in by_exp["spring_characteristic"]:
+            m = row["metrics"]
+            L.append(f"| {row['controller']} | {'yes' if row['params'].get('wc', 1) else 'no'} | "
+                     f"{_num(m.get('spring_force_err_rel'))} | {_num(m.get('spring_k_fit_Npm'), 4)} | "
+                     f"{_mm(m.get('spring_e_max_m'))} | {_num(m.get('spring_force_max_N'), 4)} N |")
+        L.append("")
+        figs("spring_characteristic")
+    # ---- C4/C5
+    if "impact" in by_exp:
+        L.append("## 4. Impact mitigation (paper Figs. 9-11)\n")
+        exp, _ = project.experiment("impact")
+        i = exp.inputs
+        L.append(f"Robot standing on four legs; a {i.profile} vertical force of the given peak for "
+                 f"{1e3 * i.push_duration_s:g} ms through the feed-forward path (the legs push, J^T f), it jumps "
+                 f"and lands. Impact = first instant all four feet touch again; metrics over the "
+                 f"{1e3 * i.impact_window_s:g} ms after it: average knee load = mean |wire torque| of the 4 knees; "
+                 f"COM change = max |COM z - standing height| after the impact.\n")
+        rows = by_exp["impact"]
+        peaks = sorted({row["params"]["peak"] for row in rows if "peak" in row["params"]})
+        ctrls: list[str] = []
+        for row in rows:
+            if row["controller"] not in ctrls:
+                ctrls.append(row["controller"])
+        cell = {(row["controller"], row["params"].get("peak")): row for row in rows}
+        head = "| controller | K_vs [N/m] | K_d [N s/m] | " + " | ".join(
+            f"{p:g} N knee load [Nm] | {p:g} N COM change [mm]" for p in peaks) + " |"
+        L.append(head)
+        L.append("|---" * (3 + 2 * len(peaks)) + "|")
+        for c in ctrls:
+            any_r = next(row for row in rows if row["controller"] == c)
+            ks, kd = _gains(any_r.get("controller_config"))
+            vals = []
+            for p in peaks:
+                m = (cell.get((c, p)) or {}).get("metrics") or {}
+                vals.append(_num(m.get("knee_load_mean_Nm"), 4))
+                vals.append(f"{1e3 * m['com_deviation_max_m']:.1f}" if _ok(m.get("com_deviation_max_m")) else "n/a")
+            L.append(f"| {c} | {ks} | {kd} | " + " | ".join(vals) + " |")
+        L.append("")
+        L.append("The COM change above is the experiment's `com_deviation_max_m`: the largest |COM z - standing "
+                 "height| from the impact on, so it includes the part of the landing still above standing height. "
+                 "The sag below standing height (`com_sag_max_m`) is listed below for another reading; the claim's "
+                 "rule uses `com_deviation_max_m` as defined in the experiment code.\n")
+        L.append("Other impact metrics (peak knee load, COM sag, jump height, settling, upright):\n")
+        _metric_table(L, rows, ["knee_load_peak_Nm", "com_sag_max_m", "jump_height_m", "settling_time_s",
+                                "com_steady_offset_m", "k_vs_min_Npm", "k_d_min_Nspm", "upright"])
+        figs("impact")
+    # ---- others
+    others = [n for n in by_exp if n not in CORE]
+    for n in others:
+        L.append(f"## Other experiment: {n}\n")
+        _metric_table(L, by_exp[n], None)
+        figs(n)
+    # ---- config
+    L.append("## Configuration and code\n")
+    L.append(f"- code: {code}; packages: " + ", ".join(f"{k} {v}" for k, v in package_versions().items()))
+    L.append(f"- robot `{r.name}`: mass {r.body.total_mass_kg:g} kg, legs l1 {r.leg.l1_m:g} m / l2 {r.leg.l2_m:g} m, "
+             f"max torque {r.motor.max_torque_Nm:g} Nm, wire K_w {r.wire.K_w:g} Nm/rad (damping ratio "
+             f"{r.wire.damping_ratio:g}), K_I {r.motor.K_I_NmPerA:g} Nm/A, J_l {list(r.motor.J_l)}, "
+             f"B_m {list(r.motor.B_m)}, B_l {list(r.motor.B_l)}")
+    L.append(f"- loops: outer {r.outer_loop.rate_hz:g} Hz, inner {r.inner_loop.rate_hz:g} Hz (kp {r.inner_loop.kp:g}, "
+             f"ki {r.inner_loop.ki:g}, filter {r.inner_loop.filter_cutoff_hz:g} Hz)")
+    L.append(f"- sim: timestep {r.sim.timestep_s:g} s, {r.sim.integrator}/{r.sim.solver}, contact solref "
+             f"{list(r.sim.contact_solref)}, solimp {list(r.sim.contact_solimp)}, friction {r.sim.friction:g}")
+    L.append("- controllers (configs/controllers.yaml):\n")
+    L.append("| controller | stiffness | damping | wire comp. |")
+    L.append("|---|---|---|---|")
+    for name, c in project.controllers.controllers.items():
+        from ..config import to_plain
+
+        ks, kd = _gains({"stiffness": to_plain(c.stiffness), "damping": to_plain(c.damping)})
+        L.append(f"| {name} | {ks} | {kd} | {'yes' if c.wire_compensation else 'no'} |")
+    L.append("\n### Runs\n")
+    L.append("| experiment | run | config hash | criteria | log |")
+    L.append("|---|---|---|---|---|")
+    for n, rows in by_exp.items():
+        for row in rows:
+            label = row["label"] + (f" @ {row['params']['peak']:g} N" if "peak" in row["params"] else "")
+            if row.get("error"):
+                L.append(f"| {n} | {_esc(label)} | {row['config_hash']} | run failed: {_esc(row['error'])} | - |")
+                continue
+            crit = row.get("criteria") or {}
+            ct = "pass" if row["passed"] else "FAIL: " + ", ".join(
+                f"{k} = {_num(v['value'], 4)} (allowed {v['min']:g}..{v['max']:g})" for k, v in crit.items() if not v["pass"])
+            L.append(f"| {n} | {_esc(label)} | `{row['config_hash']}` | {_esc(ct)} | "
+                     f"`{row['log']}`{' (reused)' if row.get('reused') else ''} |")
+    L.append("")
+    return "\n".join(L) + "\n"
+
+
+def _metric_table(L: list[str], rows: list[dict], keys: list[str] | None) -> None:
+    keys = keys or sorted({k for r in rows for k in r.get("metrics", {})})[:8]
+    L.append("| run | " + " | ".join(keys) + " |")
+    L.append("|---" * (len(keys) + 1) + "|")
+    for r in rows:
+        label = r["label"] + (f" @ {r['params']['peak']:g} N" if "peak" in r["params"] else "")
+        L.append(f"| {_esc(label)} | " + " | ".join(_num((r.get("metrics") or {}).get(k), 4) for k in keys) + " |")
+    L.append("")
