@@ -178,7 +178,8 @@ def impact_window(log: LogView) -> tuple[float, float, dict]:
     any_c = contact.any(axis=1)
     after = t >= t_push0
     lost = np.nonzero(after & ~all_c)[0]
-    info = {"flight": False, "t_takeoff_s": float("nan"), "t_all_air_s": float("nan")}
+    info = {"flight": False, "t_takeoff_s": float("nan"), "t_all_air_s": float("nan"),
+            "t_first_touch_s": t_push1}
     if lost.size:
         info["t_takeoff_s"] = float(t[lost[0]])
         air = np.nonzero(after & ~any_c)[0]
@@ -186,6 +187,9 @@ def impact_window(log: LogView) -> tuple[float, float, dict]:
             info["flight"] = True
             info["t_all_air_s"] = float(t[air[0]])
         k0 = air[0] if air.size else lost[0]
+        first = np.nonzero((np.arange(t.size) > k0) & any_c & (t >= t_push1))[0]
+        if first.size:
+            info["t_first_touch_s"] = float(t[first[0]])
         back = np.nonzero((np.arange(t.size) > k0) & all_c & (t >= t_push1))[0]
         if back.size:
             return float(t[back[0]]), t_push1, info
@@ -205,6 +209,7 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     pre = (t >= max(t_push0 - 0.2, 0.0)) & (t < t_push0)
     z_stand = float(np.mean(com_z[pre])) if pre.any() else float(com_z[0])
     w = (t >= t_imp) & (t < t_imp + win)
+    wl = (t >= info["t_first_touch_s"]) & (t < t_imp + win)
     post = t >= t_imp
     quat = truth["trunk_quat_wxyz"]
     w_, x_, y_, z_ = quat.T
@@ -233,6 +238,10 @@ def metrics_impact(log: LogView) -> dict[str, float]:
                if pre_o.any() and post_o.any() else float("nan"))
     m = {
         "knee_load_peak_Nm": float(knee[w].max()) if w.any() else float("nan"),
+        # from the first foot's touchdown: staggered landings load single knees before the
+        # paper's impact start (all four feet down)
+        "knee_load_peak_landing_Nm": float(knee[wl].max()) if wl.any() else float("nan"),
+        "t_first_touch_s": float(info["t_first_touch_s"]),
         "knee_load_mean_Nm": float(knee[w].mean()) if w.any() else float("nan"),
         "com_deviation_max_m": float(np.max(np.abs(dev))) if dev.size else float("nan"),
         "com_deviation_kin_max_m": kin_dev,
