@@ -42,6 +42,7 @@ def runs(project, tmp_path_factory):
                                           progress=False)
     res["spring"] = run_experiment(project, "spring_characteristic", "spring-linear-75", out_dir=out, ci=True,
                                    progress=False, wire_comp=True)
+    res["trot"] = run_experiment(project, "trot", "nonlinear", out_dir=out, ci=True, progress=False)
     res["impact"] = run_experiment(project, "impact", "nonlinear", out_dir=out, ci=True, progress=False,
                                    overrides=[("inputs.peak_N", 800.0)])
     return res
@@ -72,7 +73,7 @@ def _indexed_check(path: Path):
     return counts, meta, attach
 
 
-@pytest.mark.parametrize("key", ["pi_torque", "sine_tracking", "spring", "impact"])
+@pytest.mark.parametrize("key", ["pi_torque", "sine_tracking", "spring", "impact", "trot"])
 def test_log_is_indexed_decodes_and_explains_itself(runs, key):
     r = runs[key]
     counts, meta, attach = _indexed_check(r.log)
@@ -115,6 +116,13 @@ def test_impact_lands_upright(runs):
     assert m["knee_load_peak_Nm"] > m["knee_load_mean_Nm"] > 0
     assert 0 < m["com_deviation_max_m"] < 0.2
     assert all(math.isfinite(v) for v in m.values())
+
+
+def test_trot_walks_forward(runs):
+    m = runs["trot"].metrics
+    assert m["upright"] == 1.0
+    # the feet's stance stroke moves the body at L / (beta T); slip makes it a little slower
+    assert 0.5 * m["speed_planned_mps"] < m["speed_mps"] < 1.2 * m["speed_planned_mps"]
 
 
 def test_same_seed_same_metrics(project, tmp_path):

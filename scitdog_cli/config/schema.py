@@ -220,6 +220,10 @@ INPUTS = {
         "settle_s": Num(**NONNEG, default=0.5, unit="s"),
         "wire_compensation": List(item=Bool(), min_length=1, default=[True, False]),
     }),
+    "locomotion": Obj(name="LocomotionInputs", fields={
+        "settle_s": Num(**NONNEG, default=0.5, unit="s"),
+        "body_weight_ff": Num(lo=0.0, hi=1.0, default=1.0),
+    }),
     "impact": Obj(name="ImpactInputs", fields={
         "peak_N": Num(**POS, hi=5000.0, unit="N"),
         "push_duration_s": Num(**POS, hi=2.0, unit="s"),

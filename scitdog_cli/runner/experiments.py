@@ -280,11 +280,46 @@ def _kinematic_height(outer) -> np.ndarray:
     return h
 
 
+def metrics_locomotion(log: LogView) -> dict[str, float]:
+    """CPG gait on the ground: speed, body height and attitude, knee load, foot slip."""
+    truth, outer = log.ch("/truth"), log.ch("/outer")
+    t = truth["t_s"].ravel()
+    t0 = float(log.experiment["inputs"]["settle_s"]) + float(log.experiment["trajectory"]["period_s"])
+    sel = t >= t0
+    if sel.sum() < 2:
+        return {"speed_mps": float("nan")}
+    com = truth["com"][sel]
+    dur = t[sel][-1] - t[sel][0]
+    w_, x_, y_, z_ = truth["trunk_quat_wxyz"][sel].T
+    roll = np.arctan2(2 * (w_ * x_ + y_ * z_), 1 - 2 * (x_ * x_ + y_ * y_))
+    pitch = np.arcsin(np.clip(2 * (w_ * y_ - z_ * x_), -1, 1))
+    yaw = np.arctan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_))
+    knee = np.abs(truth["tau_wire"][sel])
+    contact = truth["contact"][sel] > 0.5
+    traj = log.experiment["trajectory"]
+    return {
+        "speed_mps": float((com[-1, 0] - com[0, 0]) / dur),
+        "lateral_drift_m": float(com[-1, 1] - com[0, 1]),
+        "yaw_drift_rad": float(yaw[-1] - yaw[0]),
+        "body_height_mean_m": float(com[:, 2].mean()),
+        "body_height_std_m": float(com[:, 2].std()),
+        "roll_max_rad": float(np.abs(roll).max()),
+        "pitch_max_rad": float(np.abs(pitch).max()),
+        "upright": float(np.abs(roll).max() < 0.5 and np.abs(pitch).max() < 0.5),
+        "knee_load_mean_Nm": float(knee.mean()),
+        "knee_load_peak_Nm": float(knee.max()),
+        "duty_measured": float(contact.mean()),
+        "duty_planned": float(traj["duty_factor"]),
+        "speed_planned_mps": float(traj["step_length_m"]) / (float(traj["duty_factor"]) * float(traj["period_s"])),
+    }
+
+
 METRICS: dict[str, Callable[[LogView], dict]] = {
     "pi_torque": metrics_pi_torque,
     "sine_tracking": metrics_sine_tracking,
     "spring_characteristic": metrics_spring,
     "impact": metrics_impact,
+    "locomotion": metrics_locomotion,
 }
 
 
@@ -306,6 +341,22 @@ def half_sine(t: float, t0: float, T: float, peak: float, profile: str) -> float
     if profile == "rect":
         return peak
     return peak * math.sin(math.pi * (t - t0) / T)
+
+
+class BodyWeightSupport:
+    """Feed-forward share of the body weight on the stance legs (``-w m g / n_stance`` each)."""
+
+    def __init__(self, robot, fraction: float):
+        self.w_body = float(fraction) * float(robot.body.total_mass_kg) * G
+        self.f = np.zeros((N_LEGS, 3))
+
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+        self.f.fill(0.0)
+        n = int(contact.sum())
+        if n:
+            world = np.array([0.0, 0.0, -self.w_body / n])
+            self.f[contact] = world if R is None else R.T @ world
+        return self.f
 
 
 class ImpactPush:

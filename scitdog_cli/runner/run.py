@@ -129,7 +129,13 @@ def build_controller(project: Project, exp, controller_name: str | None, robot, 
         spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
     t0 = float(getattr(exp.inputs, "settle_s", 0.0))
     traj = make_trajectory(robot, exp.trajectory, t0_s=t0)
-    task = ImpactPush(robot, exp.inputs) if exp.type == "impact" and exp.inputs.mode == "feedforward" else None
+    task = None
+    if exp.type == "impact" and exp.inputs.mode == "feedforward":
+        task = ImpactPush(robot, exp.inputs)
+    elif exp.type == "locomotion" and exp.inputs.body_weight_ff > 0:
+        from .experiments import BodyWeightSupport
+
+        task = BodyWeightSupport(robot, exp.inputs.body_weight_ff)
     return LegController(robot, spec, traj, task_force=task), spec
 
 
