@@ -268,8 +268,17 @@ def _fmt_metric(v):
 @click.option("--ci", is_flag=True, help="use the experiment's shortened ci_duration_s")
 @click.option("--strict", is_flag=True, help="exit with code 1 if a pass criterion fails")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--backend", type=click.Choice(["sim", "can"]), default=None,
+              help="sim (MuJoCo, default) or can (motors over python-can; see configs/can.yaml)")
+@click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
+@click.option("--can-interface", help="override every bus's python-can interface (e.g. virtual)")
+@click.option("--simulate-motors", is_flag=True, help="CAN: answer with simulated MIT boards (no hardware)")
+@click.option("--realtime", is_flag=True, help="CAN + simulated motors: boards in their own thread, paced at 1 kHz")
+@click.option("--motor-plant", type=click.Choice(["mujoco", "paper"]), default="mujoco", show_default=True,
+              help="simulated boards drive the MuJoCo robot or per-joint motor-wire-load models")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, as_json):
+def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, backend, can_config,
+            can_interface, simulate_motors, realtime, motor_plant, as_json):
     """Run EXPERIMENT (a name from `scitdog experiments`, a YAML path, or `all`) in simulation.
 
     Writes one MCAP log per (controller, variant) under data/runs/ and prints the metrics.
@@ -280,6 +289,12 @@ def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_p
 
     ov = _overrides(sets, peak)
     project = _project(ov)
+    backend_opts = None
+    if backend == "can" or can_interface or simulate_motors:
+        if backend == "sim":
+            raise ScitdogError("--can-interface/--simulate-motors need --backend can")
+        backend_opts = {"can_config": can_config, "interface": can_interface, "plant": motor_plant,
+                        "simulate_motors": ("thread" if realtime else True) if simulate_motors else False}
     names = list(project.experiment_files()) if experiment == "all" else [experiment]
     plan = plan_runs(project, names, controllers, ov)
     results = []
@@ -287,7 +302,8 @@ def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_p
         if not as_json:
             click.echo(f"running {exp_name} / {cname or '-'}" + ("" if wc is None else f" / wire compensation {'on' if wc else 'off'}"), err=True)
         r = run_experiment(project, exp_name, cname, overrides=ov, out_dir=Path(out_dir) if out_dir else None,
-                           seed=seed, ci=ci, progress=not no_progress and not as_json, wire_comp=wc)
+                           seed=seed, ci=ci, progress=not no_progress and not as_json, wire_comp=wc,
+                           backend_opts=backend_opts)
         results.append(r)
     if as_json:
         first = results[0].to_dict()

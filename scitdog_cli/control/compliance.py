@@ -47,9 +47,20 @@ class ComplianceLaw:
     corrected by the wire twist). ``stiffness``/``damping`` are schedules from
     :mod:`scitdog_cli.control.gains` or config dicts. ``K_w_cart`` (scalar or (4,), N/m):
     enable wire compensation with this radial wire stiffness (see :func:`radial_wire_stiffness`).
+
+    ``kinematics``: an object with :class:`LegKinematics`'s interface (``update``,
+    ``radial_of_point``, ``p, J, pdot, r, rdot``) to share with other users of the same
+    kinematics (e.g. :class:`~scitdog_cli.model.leg_dynamics.LegModelKinematics`, which also
+    serves the feed-forward's gravity and Coriolis terms). ``outputs``: optional arrays to
+    compute into instead of fresh ones (name -> array of the public array's size, e.g. views
+    into a log row), for any of ``e_r, edot_r, r_des, rdot_des, k_vs, k_d, tau_spring,
+    tau_damper, tau``.
     """
 
-    def __init__(self, geom: LegGeometry, stiffness, damping, span_damping_const=None, K_w_cart=None):
+    _OUTPUTS = ("e_r", "edot_r", "r_des", "rdot_des", "k_vs", "k_d", "tau_spring", "tau_damper", "tau")
+
+    def __init__(self, geom: LegGeometry, stiffness, damping, span_damping_const=None, K_w_cart=None,
+                 *, kinematics=None, outputs=None):
         self.geom = geom
         self.stiffness = make_schedule(stiffness)
         self.damping = make_schedule(damping)
@@ -78,19 +89,35 @@ class ComplianceLaw:
         if self.K_w_cart is not None and not np.isfinite(self.stiffness.bounds()[1]):
             self._k_des_cap = 0.5 * self.K_w_cart
 
-        self._kin = LegKinematics(geom)
+        self._kin = LegKinematics(geom) if kinematics is None else kinematics
         self.x = self._kin.p
         self.xd = self._kin.pdot
         self.J = self._kin.J
         self.r = self._kin.r
         self.rdot = self._kin.rdot
+        outs = dict(outputs or {})
+        unknown = set(outs) - set(self._OUTPUTS)
+        if unknown:
+            raise ValueError(f"ComplianceLaw: unknown outputs {sorted(unknown)}")
+
+        def buf(name, shape):
+            a = outs.get(name)
+            if a is None:
+                return np.zeros(shape)
+            v = a.reshape(shape)
+            if not np.shares_memory(v, a):
+                raise ValueError(f"ComplianceLaw: output {name!r} cannot be viewed as {shape}")
+            return v
+
         z3 = lambda: np.zeros((N_LEGS, 3))  # noqa: E731
         self.e, self.edot = z3(), z3()
-        self.r_des, self.rdot_des = np.zeros(N_LEGS), np.zeros(N_LEGS)
-        self.e_r, self.edot_r = np.zeros(N_LEGS), np.zeros(N_LEGS)
-        self.k_des, self.k_vs, self.k_d = np.zeros(N_LEGS), np.zeros(N_LEGS), np.zeros(N_LEGS)
+        self.r_des, self.rdot_des = buf("r_des", N_LEGS), buf("rdot_des", N_LEGS)
+        self.e_r, self.edot_r = buf("e_r", N_LEGS), buf("edot_r", N_LEGS)
+        self.k_des, self.k_vs, self.k_d = np.zeros(N_LEGS), buf("k_vs", N_LEGS), buf("k_d", N_LEGS)
         self.k_span = np.full(N_LEGS, self.span_damping_const)
-        self.tau_spring, self.tau_damper, self.tau = z3(), z3(), z3()
+        self.tau_spring = buf("tau_spring", (N_LEGS, 3))
+        self.tau_damper = buf("tau_damper", (N_LEGS, 3))
+        self.tau = buf("tau", (N_LEGS, 3))
         # views for in-place matmul / broadcasting (created once)
         self._ke = z3()
         self._ke_row = self._ke[:, None, :]
@@ -99,11 +126,19 @@ class ComplianceLaw:
         self._tau_damper_row = self.tau_damper[:, None, :]
         self._k_vs_col = self.k_vs[:, None]
         self._k_d_col = self.k_d[:, None]
+        self._k_ge = np.zeros(N_LEGS, dtype=bool)
+        self._no_ge = bytes(N_LEGS)
+        self._tau_damper_span = self.tau_damper[:, 0]
+        self._tau_damper_rest = self.tau_damper[:, 1:]
 
     def compute(self, q, dq, x_des, xd_des) -> np.ndarray:
         """One outer cycle of paper eq. (9) (without ``tau_alpha``); returns ``self.tau`` (4, 3)."""
+        self._kin.update(q, dq)
+        return self.compute_shared(x_des, xd_des)
+
+    def compute_shared(self, x_des, xd_des) -> np.ndarray:
+        """:meth:`compute` after the caller has updated the shared ``kinematics`` itself."""
         kin = self._kin
-        kin.update(q, dq)
         np.subtract(x_des, self.x, out=self.e)
         np.subtract(xd_des, self.xd, out=self.edot)
         kin.radial_of_point(x_des, xd_des, self.r_des, self.rdot_des)
@@ -116,15 +151,25 @@ class ComplianceLaw:
         else:
             if self._k_des_cap is not None:
                 np.minimum(self.k_des, self._k_des_cap, out=self.k_des)
-            wire_compensation(self.k_des, self.K_w_cart, out=self.k_vs)
+            # paper eq. (10), wire_compensation()'s in-place branch inline (its check allocates)
+            K_w = self.K_w_cart
+            np.greater_equal(self.k_des, K_w, out=self._k_ge)
+            if self._k_ge.tobytes() != self._no_ge:
+                wire_compensation(self.k_des, K_w, out=self.k_vs)      # raises the ValueError
+            kv = self.k_vs
+            np.divide(self.k_des, K_w, out=kv)
+            np.subtract(1.0, kv, out=kv)
+            np.reciprocal(kv, out=kv)
+            kv -= 1.0
+            kv *= K_w
         self.damping.evaluate(self.edot_r, out=self.k_d)
         # spring: J^T (k_vs e), as the row vector (k_vs e)^T J
         np.multiply(self.e, self._k_vs_col, out=self._ke)
         np.matmul(self._ke_row, self.J, out=self._tau_spring_row)
         # damper: k (J^T edot) with k = k_span on the span joint, k_d on swing and knee
         np.matmul(self._edot_row, self.J, out=self._tau_damper_row)
-        self.tau_damper[:, 0] *= self.k_span
-        self.tau_damper[:, 1:] *= self._k_d_col
+        self._tau_damper_span *= self.k_span
+        self._tau_damper_rest *= self._k_d_col
         np.add(self.tau_spring, self.tau_damper, out=self.tau)
         return self.tau
 

@@ -44,6 +44,16 @@ import numpy as np
 __all__ = ["InnerLoopParams", "InnerLoop", "closed_loop_tf", "torque_tracking_metrics"]
 
 
+def _clip_minmax(x, lo, hi, out):
+    np.minimum(x, hi, out=out)
+    return np.maximum(out, lo, out=out)
+
+
+# numpy's clip ufunc (maximum then minimum, NaN propagating: the same values as minimum then
+# maximum for lo < hi) without np.clip's Python wrapper
+_clip = getattr(getattr(np, "_core", None) and np._core.umath, "clip", None) or _clip_minmax
+
+
 @dataclass(frozen=True)
 class InnerLoopParams:
     """Firmware current-loop parameters (SI units; currents in A at the gearbox output).
@@ -195,6 +205,89 @@ class InnerLoop:
         np.copyto(y, self.i_out_A)                          # the filter state is clamped too
         np.multiply(self.i_out_A, self._c_KI, out=self.tau_out_Nm)
         return self.tau_out_Nm
+
+    # ------------------------------------------------------------------ block of ticks
+    def bind_block(self, i_des, i_meas, i_out, tau_filtered, tau_out) -> None:
+        """Bind (n, self.n) output arrays (e.g. column views of a log buffer) for :meth:`step_block`.
+
+        Row ``k`` of each receives the tick-``k`` value of the public array of the same name.
+        """
+        blocks = (i_des, i_meas, i_out, tau_filtered, tau_out)
+        nb = i_des.shape[0]
+        for b in blocks:
+            if b.shape != (nb, self.n):
+                raise ValueError(f"bind_block: expected arrays of shape ({nb}, {self.n}), got {b.shape}")
+        self._blk = blocks
+        self._blk_n = nb
+        self._blk_rows = tuple(tuple(b[k] for b in (i_meas, i_out)) for k in range(nb))
+        self._blk_yp = np.zeros((nb, self.n))          # filter output before the clamp, per tick
+        self._blk_yp_rows = tuple(self._blk_yp[k] for k in range(nb))
+        self._blk_noise = np.zeros((nb, self.n))
+        self._blk_noise_rows = tuple(self._blk_noise[k] for k in range(nb))
+        self._zero_sat = bytes(self.n)
+
+    def step_block(self, tau_ref_Nm) -> np.ndarray:
+        """``n`` firmware ticks at a constant torque reference into the bound arrays (see
+        :meth:`bind_block`); returns the ``tau_out`` block.
+
+        Bit-for-bit the same as ``n`` calls of :meth:`step` (same operations on the same values,
+        the sensor noise drawn in one call from the same stream), with a fraction of the numpy
+        calls: the model has no plant feedback (the current is the filter output), so a whole
+        outer period of firmware ticks can run before the physics steps that use them.
+        """
+        i_des_b, i_meas_b, i_out_b, tau_f_b, tau_out_b = self._blk
+        e, u, tmp = self._e, self._u, self._tmp
+        integ = self.integral_As
+        add, sub, mul, clip = np.add, np.subtract, np.multiply, _clip
+        c_dt, c_kp, c_ki, c_a = self._c_dt, self._c_kp, self._c_ki, self._c_a
+        d = self.i_des_A
+        mul(tau_ref_Nm, self._c_invKI, out=d)
+        noisy = self._sigma > 0.0
+        if noisy:
+            self.rng.standard_normal(out=self._blk_noise)
+            self._blk_noise *= self._c_sigma
+        sat = self.saturated
+        zero_sat = self._zero_sat
+        y = self._y                       # the clamped filter state of the previous tick
+        noise_rows, yp_rows = self._blk_noise_rows, self._blk_yp_rows
+        for k in range(self._blk_n):
+            im, io = self._blk_rows[k]
+            yp = yp_rows[k]
+            if noisy:
+                add(y, noise_rows[k], out=im)     # i_meas = i_out (= y) of the previous tick + noise
+            else:
+                np.copyto(im, y)
+            sub(d, im, out=e)
+            mul(e, c_dt, out=tmp)
+            if sat.tobytes() != zero_sat:          # conditional integration (see step())
+                push, push2 = self._push, self._push2
+                np.greater(e, self._c_zero, out=push)
+                np.greater(y, self._c_zero, out=push2)
+                np.equal(push, push2, out=push)
+                np.logical_and(push, sat, out=push)
+                np.logical_not(push, out=push)
+                np.copyto(self._push_f, push)
+                tmp *= self._push_f
+            add(integ, tmp, out=integ)
+            mul(e, c_kp, out=u)
+            mul(integ, c_ki, out=tmp)
+            add(u, tmp, out=u)
+            sub(u, y, out=tmp)
+            mul(tmp, c_a, out=tmp)
+            add(y, tmp, out=yp)
+            clip(yp, self._c_nimax, self._c_imax, out=io)
+            np.not_equal(io, yp, out=sat)
+            y = io
+        n1 = self._blk_n - 1
+        np.copyto(self._y, y)
+        i_des_b[:] = d
+        mul(self._blk_yp, self._c_KI, out=tau_f_b)
+        mul(i_out_b, self._c_KI, out=tau_out_b)
+        np.copyto(self.i_meas_A, i_meas_b[n1])
+        np.copyto(self.i_out_A, i_out_b[n1])
+        np.copyto(self.tau_filtered_Nm, tau_f_b[n1])
+        np.copyto(self.tau_out_Nm, tau_out_b[n1])
+        return tau_out_b
 
 
 def closed_loop_tf(params: InnerLoopParams) -> tuple[np.ndarray, np.ndarray]:

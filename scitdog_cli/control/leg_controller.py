@@ -25,8 +25,9 @@ from .. import N_JOINTS, N_LEGS
 from ..backends.base import Action, Observation
 from ..config.spec import to_plain
 from ..model.kinematics import LegGeometry, LegKinematics, foot_position, inverse_kinematics
-from ..model.kinematics import joint_acceleration_from_foot, joint_velocity_from_foot
-from ..model.leg_dynamics import LegMassModel, coriolis_torque, gravity_torque
+from ..model.kinematics import joint_acceleration_from_foot, joint_velocity_from_foot  # noqa: F401
+from ..model.kinematics import JointReferences
+from ..model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque  # noqa: F401
 from ..model.motor_leg import MotorLegParams
 from .compliance import ComplianceLaw, radial_wire_stiffness
 from .estimator import LoadVelocityEstimator
@@ -53,11 +54,28 @@ OUTER_FIELDS: tuple[tuple[str, int, str], ...] = (
 )
 
 
+#: Offsets of each field in :attr:`LegController.sig_vector` (the /outer row, float64).
+OUTER_SLICES: dict[str, slice] = {}
+_o = 0
+for _name, _n, _ in OUTER_FIELDS:
+    OUTER_SLICES[_name] = slice(_o, _o + _n)
+    _o += _n
+OUTER_SIZE = _o
+del _o, _name, _n
+
+
+def _signal_vector():
+    """One float64 vector for every /outer signal and the name -> view dict over it."""
+    vec = np.zeros(OUTER_SIZE)
+    return vec, {name: vec[sl] for name, sl in OUTER_SLICES.items()}
+
+
 def _quat_to_R(q_wxyz: np.ndarray, out: np.ndarray) -> np.ndarray:
-    w, x, y, z = q_wxyz
-    out[0, 0] = 1 - 2 * (y * y + z * z); out[0, 1] = 2 * (x * y - w * z); out[0, 2] = 2 * (x * z + w * y)
-    out[1, 0] = 2 * (x * y + w * z); out[1, 1] = 1 - 2 * (x * x + z * z); out[1, 2] = 2 * (y * z - w * x)
-    out[2, 0] = 2 * (x * z - w * y); out[2, 1] = 2 * (y * z + w * x); out[2, 2] = 1 - 2 * (x * x + y * y)
+    # Python floats: the same IEEE double operations as on numpy scalars, without their overhead
+    w, x, y, z = q_wxyz.tolist()
+    out.flat[:] = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                   2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                   2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
     return out
 
 
@@ -103,42 +121,70 @@ class LegController:
         damp = make_schedule(spec.damping)
         span_d = None if spec.span_damping < 0 else spec.span_damping
         kw_cart = radial_wire_stiffness(robot.wire.K_w, self.geom, q_nom) if spec.wire_compensation else None
-        self.law = ComplianceLaw(self.geom, stiff, damp, span_damping_const=span_d, K_w_cart=kw_cart)
+        # every /outer signal is a view into one vector (the logger copies it in one go); the
+        # blocks below compute straight into those views
+        self.sig_vector, self.sig = _signal_vector()
+        s = self.sig
+        # one kinematics evaluation per tick, shared by compliance, gravity and Coriolis terms
+        self.kin = LegModelKinematics(self.geom, self.mass)
+        self.law = ComplianceLaw(self.geom, stiff, damp, span_damping_const=span_d, K_w_cart=kw_cart,
+                                 kinematics=self.kin,
+                                 outputs={k: s[k] for k in ("e_r", "edot_r", "r_des", "k_vs", "k_d",
+                                                            "tau_spring", "tau_damper")})
         self.est = LoadVelocityEstimator(self.mlp, dt_s=self.dt_s)
         self.ff = FeedForward(self.mlp, n=N_JOINTS)
-        self.kin = LegKinematics(self.geom)
-
-        self.sig = {name: np.zeros(n) for name, n, _ in OUTER_FIELDS}
-        self._x_des = np.zeros((N_LEGS, 3))
-        self._xd_des = np.zeros((N_LEGS, 3))
+        ff = self.ff
+        ff.inertia_Nm, ff.friction_motor_Nm = s["tau_ff_inertia"], s["tau_ff_friction_motor"]
+        ff.friction_load_Nm, ff.coriolis_Nm = s["tau_ff_friction_load"], s["tau_ff_coriolis"]
+        ff.gravity_Nm, ff.total_Nm = s["tau_ff_gravity"], s["tau_ff"]
+        self._tau_cor = s["tau_ff_coriolis"].reshape(N_LEGS, 3)
+        self._tau_g = s["tau_ff_gravity"].reshape(N_LEGS, 3)
+        self._x_des = s["x_des"].reshape(N_LEGS, 3)
+        self._xd_des = s["xd_des"].reshape(N_LEGS, 3)
         self._xdd_des = np.zeros((N_LEGS, 3))
+        self._x_sig = s["x"].reshape(N_LEGS, 3)
+        self._xd_sig = s["xd"].reshape(N_LEGS, 3)
+        self._tau_task = s["tau_task"].reshape(N_LEGS, 3)
         self._R = np.eye(3)
+        self._RT = self._R.T
+        self._g_world = np.array([0.0, 0.0, -G])
         self._g_body = np.zeros(3)
         self._prev_contact = np.zeros(N_LEGS, dtype=bool)
+        self._not_prev = np.zeros(N_LEGS, dtype=bool)
+        self._start = np.zeros(N_LEGS, dtype=bool)
+        self._no_start = bytes(N_LEGS)
         self._knee_mask = np.zeros(N_JOINTS, dtype=bool)
         self._knee_mask[2::3] = True
+        self._reset_mask = np.zeros(N_JOINTS, dtype=bool)
         self._action = Action()
         self._ref = None
         self._ref_key = np.full((3 * N_LEGS, 3), np.nan)
+        self._ref_key_bytes = None
         self._ref_stack = np.zeros((3 * N_LEGS, 3))
+        self._ref_sig = (s["q_ref"], s["dq_ref"], s["alpha_ref"])
+        self._zeros43 = np.zeros((N_LEGS, 3))
+        self._joint_refs = JointReferences(self.geom)
 
     def _ref_cached(self) -> bool:
         """True if the foot reference is unchanged since the last IK (holding still)."""
         k = self._ref_stack
         k[:N_LEGS] = self._x_des; k[N_LEGS:2 * N_LEGS] = self._xd_des; k[2 * N_LEGS:] = self._xdd_des
-        return self._ref is not None and np.array_equal(k, self._ref_key)
+        if self._ref is None:
+            return False
+        # the same answer as np.array_equal(k, key): equal bytes and no NaN in the key imply it
+        if self._ref_key_bytes is not None and k.tobytes() == self._ref_key_bytes:
+            return True
+        return np.array_equal(k, self._ref_key)
 
     # ------------------------------------------------------------------------------------
     def reset(self, obs: Observation) -> None:
         self.est.reset(obs.dq_motor)
         self._prev_contact[:] = obs.foot_contact
-        for v in self.sig.values():
-            v[:] = 0.0
+        self.sig_vector.fill(0.0)
 
     def step(self, obs: Observation, t_s: float) -> Action:
         s = self.sig
-        for v in s.values():          # zero the command struct every tick (no stale values)
-            v.fill(0.0)
+        self.sig_vector.fill(0.0)     # zero the command struct every tick (no stale values)
         s["t_s"][0] = t_s
         q = obs.q_motor.reshape(N_LEGS, 3)
         dq = obs.dq_motor.reshape(N_LEGS, 3)
@@ -147,67 +193,72 @@ class LegController:
         self.traj.evaluate(t_s, self._x_des, self._xd_des, self._xdd_des)
         if not self._ref_cached():
             try:
-                q_ref = inverse_kinematics(self._x_des, self.geom)
-                dq_ref = joint_velocity_from_foot(q_ref, self._xd_des, self.geom)
-                alpha_ref = joint_acceleration_from_foot(q_ref, dq_ref, self._xdd_des, self.geom)
+                # IK + joint_velocity_from_foot + joint_acceleration_from_foot, one Jacobian
+                q_ref, dq_ref, alpha_ref = self._joint_refs.compute(self._x_des, self._xd_des, self._xdd_des)
             except (ValueError, np.linalg.LinAlgError):
                 q_ref, dq_ref, alpha_ref = q.copy(), np.zeros_like(q), np.zeros_like(q)
             self._ref = (q_ref, dq_ref, alpha_ref)
-            np.copyto(self._ref_key, np.concatenate((self._x_des, self._xd_des, self._xdd_des)))
+            np.copyto(self._ref_key, self._ref_stack)
+            self._ref_key_bytes = None if np.isnan(self._ref_key).any() else self._ref_key.tobytes()
         q_ref, dq_ref, alpha_ref = self._ref
-        s["q_ref"][:] = q_ref.ravel()
-        s["dq_ref"][:] = dq_ref.ravel()
-        s["alpha_ref"][:] = alpha_ref.ravel()
+        sq, sdq, salpha = self._ref_sig
+        np.copyto(sq, q_ref.ravel())
+        np.copyto(sdq, dq_ref.ravel())
+        np.copyto(salpha, alpha_ref.ravel())
 
         # 2. load-velocity estimate, paper eq. (8); re-initialised at each stance start
         contact = obs.foot_contact
-        start = contact & ~self._prev_contact
-        if start.any():
-            mask = np.repeat(start, 3) & self._knee_mask
+        start = self._start
+        np.logical_not(self._prev_contact, out=self._not_prev)
+        np.logical_and(contact, self._not_prev, out=start)
+        if start.tobytes() != self._no_start:
+            mask = self._reset_mask
+            np.copyto(mask.reshape(N_LEGS, 3), start[:, None])
+            mask &= self._knee_mask
             self.est.reset(obs.dq_motor, mask=mask)
-        self._prev_contact[:] = contact
+        np.copyto(self._prev_contact, contact)
         dq_l = self.est.step(obs.dq_motor)
+
+        # kinematics of the cycle (foot, mass-weighted point, link masses): computed once
+        kin = self.kin
+        kin.update(q, dq)
 
         # 3. feed-forward, paper eq. (7)
         _quat_to_R(obs.imu_quat, self._R)
-        np.dot(self._R.T, np.array([0.0, 0.0, -G]), out=self._g_body)
-        tau_g = gravity_torque(q, self._g_body, self.mass) if self.gravity_ff else np.zeros((N_LEGS, 3))
-        tau_cor = coriolis_torque(q, dq, self.mass)
-        tau_alpha = self.ff.compute(alpha_ref.ravel(), obs.dq_motor, dq_l, tau_cor.ravel(), tau_g.ravel())
+        np.dot(self._RT, self._g_world, out=self._g_body)
+        if self.gravity_ff:
+            tau_g = kin.gravity_torque(self._g_body, self._tau_g)
+        else:
+            tau_g = self._zeros43
+        tau_cor = kin.coriolis_torque(self._tau_cor)
+        tau_alpha = self.ff.compute(salpha, obs.dq_motor, dq_l, tau_cor.ravel(), tau_g.ravel())
 
-        # 4. compliance/impedance, paper eq. (9)
+        # 4. compliance/impedance, paper eq. (9), on the kinematics updated above
         law = self.law
-        law.compute(q, dq, self._x_des, self._xd_des)
+        law.compute_shared(self._x_des, self._xd_des)
 
         # task force (impact push), J^T f through the feed-forward path
         tau_task = s["tau_task"]
         if self.task_force is not None:
             f = self.task_force(t_s, contact, self._R)
             s["f_task"][:] = f.ravel()
-            tau_task[:] = np.einsum("lij,li->lj", law.J if hasattr(law, "J") else self.kin.J, f).ravel()
+            np.einsum("lij,li->lj", law.J, f, out=self._tau_task)
 
         # 5. torque reference and clamp
         tau = s["tau_ref"]
         np.add(law.tau.ravel(), tau_alpha, out=tau)
         tau += tau_task
-        np.clip(tau, -self.tau_max, self.tau_max, out=self._action.tau_ref_Nm)
+        out = self._action.tau_ref_Nm
+        np.minimum(tau, self.tau_max, out=out)          # = np.clip, without its wrapper's cost
+        np.maximum(out, -self.tau_max, out=out)
 
-        # signals for the log
-        s["x_des"][:] = self._x_des.ravel(); s["xd_des"][:] = self._xd_des.ravel()
-        s["x"][:] = law.x.ravel(); s["xd"][:] = law.xd.ravel()
-        s["e_r"][:] = law.e_r; s["edot_r"][:] = law.edot_r
-        s["r"][:] = law.r if hasattr(law, "r") else 0.0
-        s["r_des"][:] = law.r_des if hasattr(law, "r_des") else 0.0
-        s["k_vs"][:] = law.k_vs; s["k_d"][:] = law.k_d
-        s["q_motor"][:] = obs.q_motor; s["dq_motor"][:] = obs.dq_motor
-        s["dq_load_est"][:] = dq_l
-        s["tau_spring"][:] = law.tau_spring.ravel(); s["tau_damper"][:] = law.tau_damper.ravel()
-        ff = self.ff
-        s["tau_ff_inertia"][:] = ff.inertia_Nm; s["tau_ff_friction_motor"][:] = ff.friction_motor_Nm
-        s["tau_ff_friction_load"][:] = ff.friction_load_Nm; s["tau_ff_coriolis"][:] = ff.coriolis_Nm
-        s["tau_ff_gravity"][:] = ff.gravity_Nm; s["tau_ff"][:] = ff.total_Nm
-        s["contact"][:] = contact; s["stance_start"][:] = start
-        s["imu_quat"][:] = obs.imu_quat; s["imu_gyro"][:] = obs.imu_gyro
+        # signals for the log (the rest were computed in place)
+        np.copyto(self._x_sig, law.x); np.copyto(self._xd_sig, law.xd)
+        np.copyto(s["r"], law.r)
+        np.copyto(s["q_motor"], obs.q_motor); np.copyto(s["dq_motor"], obs.dq_motor)
+        np.copyto(s["dq_load_est"], dq_l)
+        np.copyto(s["contact"], contact); np.copyto(s["stance_start"], start)
+        np.copyto(s["imu_quat"], obs.imu_quat); np.copyto(s["imu_gyro"], obs.imu_gyro)
         return self._action
 
     def record_applied(self, applied: Action) -> None:
@@ -220,15 +271,14 @@ class TorqueSineController:
 
     def __init__(self, joint: int, freq_hz: float, amplitude_Nm: float, offset_Nm: float = 0.0):
         self.joint, self.freq_hz, self.amp, self.offset = joint, freq_hz, amplitude_Nm, offset_Nm
-        self.sig = {name: np.zeros(n) for name, n, _ in OUTER_FIELDS}
+        self.sig_vector, self.sig = _signal_vector()
         self._action = Action()
 
     def reset(self, obs: Observation) -> None:
         pass
 
     def step(self, obs: Observation, t_s: float) -> Action:
-        for v in self.sig.values():
-            v.fill(0.0)
+        self.sig_vector.fill(0.0)
         self.sig["t_s"][0] = t_s
         self._action.tau_ref_Nm[:] = 0.0
         self._action.tau_ref_Nm[self.joint] = self.offset + self.amp * np.sin(2 * np.pi * self.freq_hz * t_s)

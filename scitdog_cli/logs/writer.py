@@ -25,6 +25,7 @@ import atexit
 import math
 import os
 import signal
+import struct
 import threading
 import time
 import weakref
@@ -65,6 +66,47 @@ _U32 = 0xFFFFFFFF
 _OPEN_WRITERS: weakref.WeakSet[RunLogWriter] = weakref.WeakSet()
 
 
+_OPCODE_MESSAGE = 0x05
+_OPCODE_MESSAGE_INDEX = 0x07
+_MSG_RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel_id, sequence, log_time, publish_time
+
+
+def _record_dtype(msglen: int) -> np.dtype:
+    """Packed little-endian MCAP Message record with a ``msglen``-byte payload."""
+    return np.dtype({"names": ["opcode", "length", "channel_id", "sequence", "log_time", "publish_time"],
+                     "formats": ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"],
+                     "offsets": [0, 1, 9, 11, 15, 23], "itemsize": _MSG_RECORD_HEADER + msglen})
+
+
+class _BlockMessageIndex:
+    """An MCAP MessageIndex record built from blocks of (log_time, offset) arrays: written with
+    one ``tobytes`` instead of two ``struct.pack`` per message (duck-types mcap's MessageIndex
+    for :meth:`mcap.writer.Writer`'s chunk finalisation)."""
+
+    __slots__ = ("channel_id", "_blocks", "_count")
+
+    def __init__(self, channel_id: int) -> None:
+        self.channel_id = channel_id
+        self._blocks: list[np.ndarray] = []
+        self._count = 0
+
+    def add(self, times: np.ndarray, offsets: np.ndarray) -> None:
+        b = np.empty((times.shape[0], 2), dtype="<u8")
+        b[:, 0] = times
+        b[:, 1] = offsets
+        self._blocks.append(b)
+        self._count += times.shape[0]
+
+    @property
+    def records(self) -> list[tuple[int, int]]:
+        return [tuple(r) for b in self._blocks for r in b.tolist()]
+
+    def write(self, stream) -> None:
+        data = b"".join(b.tobytes() for b in self._blocks)
+        stream.write(struct.pack("<BQHI", _OPCODE_MESSAGE_INDEX, 2 + 4 + len(data), self.channel_id, len(data)))
+        stream.write(data)
+
+
 class ChannelHandle:
     """One CDR channel of a :class:`RunLogWriter` with a preallocated batch of rows.
 
@@ -86,7 +128,7 @@ class ChannelHandle:
 
     __slots__ = (
         "spec", "channel_id", "batch_rows", "_owner", "_buf", "_body", "_views", "_times",
-        "_n", "_msglen", "_seq", "_nfields", "_last_ns", "_cols",
+        "_n", "_msglen", "_seq", "_nfields", "_last_ns", "_cols", "_raw", "_rec", "_reclen", "_floats",
     )
 
     def __init__(self, owner: RunLogWriter, spec: ChannelSpec, channel_id: int, batch_rows: int) -> None:
@@ -95,12 +137,30 @@ class ChannelHandle:
         self.batch_rows = batch_rows
         self._owner = owner
         dt = message_dtype(spec)
-        self._msglen = dt.itemsize
-        self._buf = np.zeros(batch_rows, dtype=dt)
+        self._msglen = msglen = dt.itemsize
+        # The batch lives inside whole MCAP Message records (opcode, length, channel, sequence,
+        # log/publish time, then the CDR message), so a batch is handed to the MCAP chunk as one
+        # contiguous block of bytes: no per-message serialisation.
+        self._reclen = reclen = _MSG_RECORD_HEADER + msglen
+        self._raw = np.zeros(batch_rows * reclen, dtype=np.uint8)
+        self._rec = self._raw.view(_record_dtype(msglen))
+        self._rec["opcode"] = _OPCODE_MESSAGE
+        self._rec["length"] = reclen - 9
+        self._rec["channel_id"] = channel_id
+        mem = self._raw.data
+        self._buf = np.ndarray((batch_rows,), dtype=dt, buffer=mem, offset=_MSG_RECORD_HEADER, strides=(reclen,))
         self._buf[HEADER_FIELD] = np.frombuffer(CDR_LE_HEADER, dtype=np.uint8)
-        self._body = self._buf.view(np.uint8).reshape(batch_rows, self._msglen)[:, CDR_HEADER_SIZE:]
+        self._body = np.ndarray((batch_rows, msglen - CDR_HEADER_SIZE), dtype=np.uint8, buffer=mem,
+                                offset=_MSG_RECORD_HEADER + CDR_HEADER_SIZE, strides=(reclen, 1))
         self._views = [self._buf[i] for i in range(batch_rows)]
         self._cols: dict[str, np.ndarray] = {f.name: self._buf[f.name] for f in spec.fields}
+        # all-float64 channels: the body is one float64 vector per row (fields back to back)
+        self._floats = None
+        if all(f.dtype == "float64" for f in spec.fields):
+            nf = sum(f.count for f in spec.fields)
+            if nf * 8 == msglen - CDR_HEADER_SIZE:
+                self._floats = np.ndarray((batch_rows, nf), dtype="<f8", buffer=mem,
+                                          offset=_MSG_RECORD_HEADER + CDR_HEADER_SIZE, strides=(reclen, 8))
         self._times: list[int] = [0] * batch_rows
         self._n = 0
         self._seq = 0
@@ -132,6 +192,42 @@ class ChannelHandle:
         if self._owner._closed:
             raise RuntimeError(f"{self.spec.topic}: the log writer is closed")
         return self._n
+
+    @property
+    def floats(self) -> np.ndarray | None:
+        """For channels whose fields are all float64: a writable ``(batch_rows, n_values)``
+        float64 view of the message bodies (row ``i`` = every field of message ``i`` back to
+        back, in field order), else ``None``. Fill rows from :meth:`reserve`, then
+        :meth:`commit_rows`."""
+        return self._floats
+
+    def reserve(self, count: int) -> int:
+        """Index of the first of ``count`` free consecutive rows (hands pending rows to the
+        MCAP writer first if fewer are left). Fill them, then :meth:`commit_rows`."""
+        if self._owner._closed:
+            raise RuntimeError(f"{self.spec.topic}: the log writer is closed")
+        if count > self.batch_rows:
+            raise ValueError(f"{self.spec.topic}: cannot reserve {count} rows of a {self.batch_rows}-row batch")
+        if self._n + count > self.batch_rows:
+            self._emit()
+        return self._n
+
+    def commit_rows(self, count: int, first_log_time_ns: int, step_ns: int = 0) -> None:
+        """Record ``count`` rows from :meth:`reserve` at ``first_log_time_ns + i * step_ns``."""
+        owner = self._owner
+        if owner._closed:
+            raise RuntimeError(f"{self.spec.topic}: the log writer is closed")
+        n = self._n
+        last = first_log_time_ns + (count - 1) * step_ns
+        if step_ns:
+            self._times[n:n + count] = range(first_log_time_ns, last + 1, step_ns)
+        else:
+            self._times[n:n + count] = [first_log_time_ns] * count
+        self._n = n + count  # one assignment publishes the rows (signal-safe ordering)
+        if n + count == self.batch_rows:
+            self._emit()
+        if last >= owner._next_flush_ns:
+            owner._periodic_flush(last)
 
     def row(self) -> np.void:
         """Writable view of the next row; it is only recorded by :meth:`commit`."""
@@ -185,18 +281,13 @@ class ChannelHandle:
                     f"{self.spec.topic}: log times must be integer Unix-epoch ns >= 0 (got dtype {ts.dtype}); "
                     f"{n} rows dropped"
                 )
-            size = self._msglen
-            blob = self._buf[:n].tobytes()
-            add = owner._mcap.add_message
-            cid = self.channel_id
+            rec = self._rec
             seq = self._seq
-            times = self._times
-            off = 0
-            for i in range(n):
-                t = times[i]
-                add(cid, t, blob[off:off + size], t, (seq + i) & _U32)
-                off += size
-            self._last_ns = times[n - 1]
+            rec["sequence"][:n] = np.arange(seq, seq + n, dtype=np.uint64) & _U32
+            rec["log_time"][:n] = ts
+            rec["publish_time"][:n] = ts
+            owner._add_records(self.channel_id, self._raw[: n * self._reclen], ts, self._reclen, self._buf, n)
+            self._last_ns = self._times[n - 1]
             self._seq = seq + n
             self._n = 0
             self._body[:n] = 0
@@ -213,7 +304,9 @@ class RunLogWriter:
     :param path: output ``.mcap`` file (overwritten).
     :param t0_epoch_ns: Unix-epoch ns of sim time 0 (default: now).
     :param chunk_size: MCAP chunk size limit in bytes (chunks also close on every flush).
-    :param compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+    :param compression: ``"lz4"`` (default), ``"zstd"`` or ``"none"``. Simulation float64 data
+        compresses ~1.5x with lz4 and ~1.7x with zstd, but zstd (level 3, what mcap uses) costs
+        ~5x the CPU time: ~40 us per 1 kHz tick of a full run log, against ~8 us for lz4.
     :param flush_every_s: flush (write rows, close the chunk) every this many seconds of log time;
         ``None`` disables periodic flushing.
     :param fsync_every_s: if set, ``os.fsync`` at a flush when this much wall time has passed
@@ -227,7 +320,7 @@ class RunLogWriter:
         *,
         t0_epoch_ns: int | None = None,
         chunk_size: int = 1 << 20,
-        compression: str | None = "zstd",
+        compression: str | None = "lz4",
         flush_every_s: float | None = 0.25,
         fsync_every_s: float | None = None,
         time_base: str = "sim",
@@ -265,6 +358,7 @@ class RunLogWriter:
         except BaseException:
             self._file.close()
             raise
+        self._fast = _mcap_internals(self._mcap)
         self._closed = False
         _OPEN_WRITERS.add(self)
         self.add_metadata(
@@ -318,6 +412,49 @@ class RunLogWriter:
         self._topics[spec.topic] = cid
         self._handles.append(handle)
         return handle
+
+    def _add_records(self, cid: int, records: np.ndarray, times: np.ndarray, reclen: int, rows: np.ndarray,
+                     n: int) -> None:
+        """Append ``n`` ready-made Message records (``records``: their bytes, ``reclen`` each) of
+        channel ``cid`` to the current MCAP chunk, updating the chunk's message index and the
+        file statistics exactly as ``n`` calls of ``mcap.writer.Writer.add_message`` would.
+
+        Uses the writer's internals (checked at start-up, see :func:`_mcap_internals`); without
+        them, or when ``add_message`` was wrapped on the writer instance (instrumentation, tests),
+        it calls ``add_message`` per row (``rows``: the structured message rows).
+        """
+        fast = self._fast
+        if fast is None or "add_message" in vars(self._mcap):   # no internals, or add_message wrapped
+            add = self._mcap.add_message
+            blob = records.tobytes()        # whole records: padding bytes stay zero
+            rec = records.view(_record_dtype(reclen - _MSG_RECORD_HEADER))
+            for i in range(n):
+                t = int(times[i])
+                off = i * reclen + _MSG_RECORD_HEADER
+                add(cid, t, blob[off:(i + 1) * reclen], t, int(rec["sequence"][i]))
+            return
+        cb, stats, maybe_finalize = fast
+        t0, t1 = int(times.min()), int(times.max())
+        if stats.message_count == 0:
+            stats.message_start_time = t0
+        else:
+            stats.message_start_time = min(t0, stats.message_start_time)
+        stats.message_end_time = max(t1, stats.message_end_time)
+        stats.channel_message_counts[cid] += n
+        stats.message_count += n
+        if cb.num_messages == 0:
+            cb.message_start_time = t0
+        else:
+            cb.message_start_time = min(cb.message_start_time, t0)
+        cb.message_end_time = max(cb.message_end_time, t1)
+        idx = cb.message_indices.get(cid)
+        if idx is None:
+            idx = cb.message_indices[cid] = _BlockMessageIndex(cid)
+        base = cb.record_writer.count
+        idx.add(times, base + reclen * np.arange(n, dtype=np.uint64))
+        cb.num_messages += n
+        cb.record_writer.write(records.data)
+        maybe_finalize()
 
     def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
         known = self._schemas.get(name)
@@ -503,6 +640,27 @@ class RunLogWriter:
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise SystemExit(128 + signum)
+
+
+def _mcap_internals(w: Writer):
+    """(chunk builder, statistics, maybe-finalise-chunk) of an ``mcap.writer.Writer`` for the
+    batched message path, or None if this mcap version is laid out differently (then every
+    message goes through ``add_message``)."""
+    try:
+        cb = w._Writer__chunk_builder  # type: ignore[attr-defined]
+        stats = w._Writer__statistics  # type: ignore[attr-defined]
+        maybe = w._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+        if cb is None or not all(hasattr(cb, a) for a in ("record_writer", "message_indices", "num_messages",
+                                                           "message_start_time", "message_end_time")):
+            return None
+        if not all(hasattr(stats, a) for a in ("message_count", "channel_message_counts", "message_start_time",
+                                                "message_end_time")):
+            return None
+        if not hasattr(cb.record_writer, "count") or not hasattr(cb.record_writer, "write"):
+            return None
+        return cb, stats, maybe
+    except AttributeError:
+        return None
 
 
 class _Guard:

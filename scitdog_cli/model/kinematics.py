@@ -318,7 +318,8 @@ def inverse_kinematics(p, geom: LegGeometry) -> np.ndarray:
     side = geom.side
     rho = np.hypot(p[:, 1], p[:, 2])
     tol = 1e-12
-    for i in range(N_LEGS):
+    bad = not np.isfinite(p).all() or bool((rho < d - tol).any()) or bool(np.isnan(rho).any())
+    for i in (range(N_LEGS) if bad else ()):   # the per-leg checks only name the culprit
         if not np.all(np.isfinite(p[i])):
             raise ValueError(f"inverse_kinematics: leg {LEGS[i]}: target {p[i].tolist()} is not finite")
         if rho[i] < d - tol:
@@ -332,7 +333,8 @@ def inverse_kinematics(p, geom: LegGeometry) -> np.ndarray:
     vz = -s0 * p[:, 1] + c0 * p[:, 2]
     r2 = vx * vx + vz * vz
     c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    for i in range(N_LEGS):
+    bad = not bool(((c2 >= -1.0 - 1e-9) & (c2 <= 1.0 + 1e-9)).all())
+    for i in (range(N_LEGS) if bad else ()):
         if not (-1.0 - 1e-9 <= c2[i] <= 1.0 + 1e-9):
             r = float(np.sqrt(r2[i]))
             raise ValueError(f"inverse_kinematics: leg {LEGS[i]}: target {p[i].tolist()} m is at radial distance "
@@ -463,3 +465,104 @@ class LegKinematics:
         """:func:`radial_of_point` of targets ``p``, ``pdot`` at the current span angle/rate."""
         _radial_of_point_kernel(p, pdot, self._T[_S0], self._T[_C0], self.dq[:, 0], self._sd,
                                 r_out, rdot_out, self._d, self._ddot)
+
+
+def radial_of_knee(q_knee, geom: LegGeometry, out) -> np.ndarray:
+    """:func:`radial`'s ``r`` (4,) from the knee angles alone (``q_knee`` (4,), any strides),
+    into ``out``: the same operations as :class:`LegKinematics` (bit-for-bit), no allocation."""
+    l1, l2 = geom.l1_m, geom.l2_m
+    np.cos(q_knee, out=out)
+    out *= 2.0 * l1 * l2
+    out += l1 * l1 + l2 * l2
+    np.maximum(out, 0.0, out=out)
+    np.sqrt(out, out=out)
+    return out
+
+
+class JointReferences:
+    """Joint references ``q, dq, alpha`` (4, 3) of foot targets ``p, pdot, pddot`` (4, 3).
+
+    :func:`inverse_kinematics`, then :func:`joint_velocity_from_foot` and
+    :func:`joint_acceleration_from_foot`, with one trig evaluation and one Jacobian shared by
+    both solves and by ``Jdot dq`` (:func:`foot_acceleration_bias`'s operations on the same
+    values: bit-for-bit equal results), into preallocated buffers except for the IK itself.
+    """
+
+    def __init__(self, geom: LegGeometry):
+        self.geom = geom
+        self._sd = np.array(geom.side_d_m)
+        self.J = np.zeros((N_LEGS, 3, 3))
+        self._T = np.zeros((8, N_LEGS))
+        self._tmp = np.zeros(N_LEGS)
+        self._pos = np.zeros((N_LEGS, 3))
+        self._w = np.zeros((3, N_LEGS))
+        z = lambda: np.zeros(N_LEGS)  # noqa: E731
+        self._b = {k: z() for k in ("w12", "v2", "t", "vd2", "u0", "u1", "u2", "w1s", "w12s", "w0s", "m2w0")}
+        self._bias = np.zeros((N_LEGS, 3))
+        self._rhs = np.zeros((N_LEGS, 3))
+
+    def compute(self, p, pdot, pddot):
+        """``(q, dq, alpha)``: new arrays (the caller may keep them). Raises like the functions."""
+        g = self.geom
+        q = inverse_kinematics(p, g)
+        T = self._T
+        _trig_full(q, T, self._tmp)
+        J = self.J
+        _point_kernel(T, g.l1_m, g.l2_m, self._sd, self._pos, J, self._w)
+        dq = np.linalg.solve(J, _as_cart(pdot, "pdot")[..., None])[..., 0]
+        bias = self._acceleration_bias(dq)
+        np.subtract(_as_cart(pddot, "pddot"), bias, out=self._rhs)
+        alpha = np.linalg.solve(J, self._rhs[..., None])[..., 0]
+        return q, dq, alpha
+
+    def _acceleration_bias(self, dq) -> np.ndarray:
+        """:func:`_point_acceleration_bias` of the foot, operation for operation, from ``_T``."""
+        T, B = self._T, self._b
+        a, b, sd = self.geom.l1_m, self.geom.l2_m, self._sd
+        s0, c0, s1, c1, s12, c12 = T[_S0], T[_C0], T[_S1], T[_C1], T[_S12], T[_C12]
+        mul, add, sub = np.multiply, np.add, np.subtract
+        w0, w1 = dq[..., 0], dq[..., 1]
+        w12, t = B["w12"], B["t"]
+        add(dq[..., 1], dq[..., 2], out=w12)
+        w1s, w12s, w0s = B["w1s"], B["w12s"], B["w0s"]
+        mul(w1, w1, out=w1s)
+        mul(w12, w12, out=w12s)
+        mul(w0, w0, out=w0s)
+        v2 = B["v2"]                       # -a c1 - b c12
+        mul(-a, c1, out=v2)
+        mul(b, c12, out=t)
+        sub(v2, t, out=v2)
+        vd2 = B["vd2"]                     # a s1 w1 + b s12 w12
+        mul(a, s1, out=vd2)
+        vd2 *= w1
+        mul(b, s12, out=t)
+        t *= w12
+        vd2 += t
+        u0 = B["u0"]                       # a s1 w1^2 + b s12 w12^2
+        mul(a, s1, out=u0)
+        u0 *= w1s
+        mul(b, s12, out=t)
+        t *= w12s
+        u0 += t
+        u1 = B["u1"]                       # -2 w0 vd2 - w0^2 sd
+        mul(-2.0, w0, out=B["m2w0"])
+        mul(B["m2w0"], vd2, out=u1)
+        mul(w0s, sd, out=t)
+        u1 -= t
+        u2 = B["u2"]                       # a c1 w1^2 + b c12 w12^2 - w0^2 v2
+        mul(a, c1, out=u2)
+        u2 *= w1s
+        mul(b, c12, out=t)
+        t *= w12s
+        u2 += t
+        mul(w0s, v2, out=t)
+        u2 -= t
+        out = self._bias
+        np.copyto(out[:, 0], u0)
+        mul(c0, u1, out=out[:, 1])
+        mul(s0, u2, out=t)
+        out[:, 1] -= t
+        mul(s0, u1, out=out[:, 2])
+        mul(c0, u2, out=t)
+        out[:, 2] += t
+        return out

@@ -189,3 +189,207 @@ def body_weight_torque(q, geom: LegGeometry, f_body, out=None) -> np.ndarray:
     out = np.empty((N_LEGS, 3)) if out is None else out
     np.einsum("lij,li->lj", J, f, out=out)
     return out
+
+
+class LegModelKinematics:
+    """One kinematics evaluation per control cycle, shared by the compliance law, gravity and
+    Coriolis terms (drop-in for :class:`~scitdog_cli.model.kinematics.LegKinematics`).
+
+    ``update(q, dq)`` computes the trig rows once and then, in a single call of the point
+    kernel over a (4, 2 + K) batch, the foot (``p``, ``J``), the mass-weighted point
+    ``sum_k m_k p_k`` (Jacobian ``Jm``, for :meth:`gravity_torque`) and every link mass
+    (``link_J``, for :meth:`coriolis_torque`); plus ``pdot = J dq`` and the radial coordinate
+    ``r``, ``rdot``. Same kernels and the same floating-point operations on the same values as
+    :class:`LegKinematics`, :func:`gravity_torque` and :func:`coriolis_torque` (bit-for-bit
+    equal results), with about a third of the numpy calls and no allocation.
+    """
+
+    def __init__(self, geom: LegGeometry, model: LegMassModel):
+        from .kinematics import _S0, _C0, _S1, _C1, _S12, _C12  # noqa: F401  (row indices)
+
+        if model.geom is not geom and not (model.geom.l1_m == geom.l1_m and model.geom.l2_m == geom.l2_m
+                                           and model.geom.span_offset_m == geom.span_offset_m
+                                           and np.array_equal(model.geom.side, geom.side)):
+            raise ValueError("LegModelKinematics: the mass model has a different leg geometry")
+        self.geom, self.model = geom, model
+        k = model.masses_kg.size
+        nb = 2 + k
+        self._sd1 = np.array(geom.side_d_m)
+        # batch columns: 0 foot (l1, l2), 1 mass-weighted point, 2.. the link masses
+        a = np.empty(nb)
+        b = np.empty(nb)
+        a[0], b[0] = geom.l1_m, geom.l2_m
+        a[1], b[1] = model._ma, model._mb
+        a[2:], b[2:] = model.a_m, model.b_m
+        sd = np.empty((N_LEGS, nb))
+        sd[:, 0] = geom.side_d_m
+        sd[:, 1] = model._msd
+        sd[:, 2:] = model._sd
+        self._a, self._b, self._sdb = a, b, sd
+        self.q = np.zeros((N_LEGS, 3))
+        self.dq = np.zeros((N_LEGS, 3))
+        self._T = np.zeros((8, N_LEGS))
+        self._Tb = self._T[:, :, None]                 # (8, 4, 1): broadcasts over the batch
+        self._tmp = np.zeros(N_LEGS)
+        self._w = np.zeros((3, N_LEGS, nb))
+        self._pos = np.zeros((N_LEGS, nb, 3))
+        self._jac = np.zeros((N_LEGS, nb, 3, 3))
+        self.p = self._pos[:, 0]
+        self.J = self._jac[:, 0]
+        self.Jm = self._jac[:, 1]
+        self.link_pos = self._pos[:, 2:]
+        self.link_J = self._jac[:, 2:]
+        self._link_J_rows = self.link_J.reshape(N_LEGS, -1, 3)    # a view: (4, 3K, 3)
+        self.pdot = np.zeros((N_LEGS, 3))
+        self.r = np.zeros(N_LEGS)
+        self.rdot = np.zeros(N_LEGS)
+        self._d = np.zeros((N_LEGS, 3))
+        self._ddot = np.zeros((N_LEGS, 3))
+        self._pdot_col = self.pdot[..., None]
+        self._dq_col = self.dq[..., None]
+        # stacked products of the point kernel (rows: the two factors named), (2, 4, nb) each
+        z2 = lambda: np.zeros((2, N_LEGS, nb))  # noqa: E731
+        self._AB, self._BB, self._V = z2(), z2(), z2()       # a[s1, c1]; b[s12, c12]; [v0, v2]
+        self._SD, self._SV, self._S0V0, self._S0T = z2(), z2(), z2(), z2()
+        self._jac[..., 0, 0] = 0.0                          # dp_x/dq0 = 0, never written again
+        self._odot = np.zeros((2, N_LEGS))
+        # Coriolis scratch ((4, K) link batch, as coriolis_torque's q[:, None, :] broadcasting)
+        self._W = np.zeros((3, N_LEGS, 1))                  # w1, w12, w0
+        self._W2 = np.zeros((3, N_LEGS, 1))                 # their squares
+        self._m2w0 = np.zeros((N_LEGS, 1))
+        self._vd2 = np.zeros((N_LEGS, k))
+        self._u1 = np.zeros((N_LEGS, k))
+        self._u2 = np.zeros((N_LEGS, k))
+        self._t = np.zeros((N_LEGS, k))
+        self._P, self._Q, self._R = (np.zeros((2, N_LEGS, k)) for _ in range(3))
+        self._SU1, self._SU2 = np.zeros((2, N_LEGS, k)), np.zeros((2, N_LEGS, k))
+        self._acc = np.zeros((N_LEGS, k, 3))
+        self._acc_row = self._acc.reshape(N_LEGS, 1, -1)
+        self._m_col = model.masses_kg[:, None]
+        self._sd_link = model._sd
+        for v in (self._link_J_rows, self._acc_row):
+            if not np.shares_memory(v, self._jac if v is self._link_J_rows else self._acc):
+                raise AssertionError("LegModelKinematics: a reshape copied instead of viewing")
+
+    def update(self, q, dq) -> None:
+        """FK, Jacobians (foot, mass-weighted point, links), ``pdot``, ``r``, ``rdot`` for ``q``, ``dq``.
+
+        :func:`kinematics._point_kernel`'s operations, with the products that share a factor
+        computed in one call over stacked rows (``[s1, c1] * a``, ``[s0, c0] * v2``, ...).
+        """
+        from .kinematics import _radial_kernel
+
+        np.copyto(self.q, np.reshape(q, (N_LEGS, 3)))
+        np.copyto(self.dq, np.reshape(dq, (N_LEGS, 3)))
+        g = self.geom
+        T = self._T
+        _trig_full(self.q, T, self._tmp)
+        Tb = self._Tb
+        sc0 = Tb[0:2]                    # [s0, c0]
+        mul, add, sub, neg, copyto = np.multiply, np.add, np.subtract, np.negative, np.copyto
+        AB, BB, V = self._AB, self._BB, self._V
+        mul(Tb[2:4], self._a, out=AB)    # [s1 a, c1 a]
+        mul(Tb[6:8], self._b, out=BB)    # [s12 b, c12 b]
+        add(AB, BB, out=V)
+        neg(V, out=V)                    # v0 = -(a s1 + b s12), v2 = -(a c1 + b c12)
+        v0, v2 = V[0], V[1]
+        pos, jac = self._pos, self._jac
+        copyto(pos[..., 0], v0)
+        SD, SV = self._SD, self._SV
+        mul(sc0, self._sdb, out=SD)      # [s0 sd, c0 sd]
+        mul(sc0, v2, out=SV)             # [s0 v2, c0 v2]
+        sub(SD[1], SV[0], out=pos[..., 1])   # p_y = c0 sd - s0 v2
+        add(SD[0], SV[1], out=pos[..., 2])   # p_z = s0 sd + c0 v2
+        neg(pos[..., 2], out=jac[..., 1, 0])
+        copyto(jac[..., 2, 0], pos[..., 1])
+        # swing column: Rx(q0) [v2, 0, -v0]
+        copyto(jac[..., 0, 1], v2)
+        S0V0 = self._S0V0
+        mul(sc0, v0, out=S0V0)
+        copyto(jac[..., 1, 1], S0V0[0])
+        neg(S0V0[1], out=jac[..., 2, 1])
+        # knee column: Rx(q0) [-b c12, 0, b s12]
+        neg(BB[1], out=jac[..., 0, 2])
+        S0T = self._S0T
+        mul(sc0, BB[0], out=S0T)
+        neg(S0T[0], out=jac[..., 1, 2])
+        copyto(jac[..., 2, 2], S0T[1])
+        np.matmul(self.J, self._dq_col, out=self._pdot_col)
+        _radial_kernel(T, self.dq[:, 2], g.l1_m, g.l2_m, self.r, self.rdot)
+
+    def radial_of_point(self, p, pdot, r_out, rdot_out) -> None:
+        """As :meth:`LegKinematics.radial_of_point` (same operations; the swing-origin products
+        ``s0 sd``, ``c0 sd`` come from :meth:`update`)."""
+        if pdot is None or rdot_out is None:
+            from .kinematics import _C0, _S0, _radial_of_point_kernel
+
+            _radial_of_point_kernel(p, pdot if pdot is not None else np.zeros((N_LEGS, 3)), self._T[_S0],
+                                    self._T[_C0], self.dq[:, 0], self._sd1, r_out, rdot_out, self._d, self._ddot)
+            return
+        d, ddot = self._d, self._ddot
+        SD = self._SD[:, :, 0]                     # [s0 sd, c0 sd] of the foot column
+        np.copyto(d[:, 0], p[:, 0])
+        np.subtract(p[:, 1], SD[1], out=d[:, 1])   # p - o, o = [0, c0 sd, s0 sd]
+        np.subtract(p[:, 2], SD[0], out=d[:, 2])
+        X = self._odot
+        np.multiply(SD, self.dq[:, 0], out=X)      # [s0 sd dq0, c0 sd dq0]
+        np.copyto(ddot[:, 0], pdot[:, 0])
+        np.add(pdot[:, 1], X[0], out=ddot[:, 1])   # pdot - do/dt, do/dt = [0, -s0 sd, c0 sd] dq0
+        np.subtract(pdot[:, 2], X[1], out=ddot[:, 2])
+        np.einsum("ij,ij->i", d, ddot, out=rdot_out)
+        np.einsum("ij,ij->i", d, d, out=r_out)
+        np.sqrt(r_out, out=r_out)
+        rdot_out /= r_out
+
+    def gravity_torque(self, g_body, out) -> np.ndarray:
+        """:func:`gravity_torque` at the last :meth:`update` (``g_body`` (3,), ``out`` (4, 3))."""
+        np.matmul(g_body, self.Jm, out=out)
+        np.negative(out, out=out)
+        return out
+
+    def coriolis_torque(self, out) -> np.ndarray:
+        """:func:`coriolis_torque` at the last :meth:`update` (``out`` (4, 3)).
+
+        The acceleration bias ``Jdot_k dq`` of :func:`kinematics._point_acceleration_bias`,
+        operation for operation, reusing the point kernel's products of the link columns
+        (``a s1``, ``a c1``, ``b s12``, ``b c12``, ``v2``).
+        """
+        mul, add, sub = np.multiply, np.add, np.subtract
+        sc0 = self._Tb[0:2]
+        AB, BB = self._AB[:, :, 2:], self._BB[:, :, 2:]
+        as1, bs12 = AB[0], BB[0]
+        v2 = self._V[1][:, 2:]
+        dq = self.dq
+        W, W2 = self._W, self._W2
+        np.copyto(W[0, :, 0], dq[:, 1])
+        add(dq[:, 1], dq[:, 2], out=W[1, :, 0])
+        np.copyto(W[2, :, 0], dq[:, 0])
+        mul(W, W, out=W2)                            # w1^2, w12^2, w0^2
+        w1, w12, w0 = W[0], W[1], W[2]
+        t = self._t
+        vd2 = self._vd2                              # a s1 w1 + b s12 w12
+        mul(as1, w1, out=vd2)
+        mul(bs12, w12, out=t)
+        add(vd2, t, out=vd2)
+        P, Q, R = self._P, self._Q, self._R
+        mul(AB, W2[0], out=P)                        # [a s1 w1^2, a c1 w1^2]
+        mul(BB, W2[1], out=Q)                        # [b s12 w12^2, b c12 w12^2]
+        add(P, Q, out=R)                             # [u0, a c1 w1^2 + b c12 w12^2]
+        u1 = self._u1                                # -2 w0 vd2 - w0^2 sd
+        mul(w0, -2.0, out=self._m2w0)
+        mul(self._m2w0, vd2, out=u1)
+        mul(W2[2], self._sd_link, out=t)
+        sub(u1, t, out=u1)
+        u2 = self._u2                                # ... - w0^2 v2
+        mul(W2[2], v2, out=t)
+        sub(R[1], t, out=u2)
+        acc = self._acc
+        np.copyto(acc[..., 0], R[0])
+        SU1, SU2 = self._SU1, self._SU2
+        mul(sc0, u1, out=SU1)                        # [s0 u1, c0 u1]
+        mul(sc0, u2, out=SU2)                        # [s0 u2, c0 u2]
+        sub(SU1[1], SU2[0], out=acc[..., 1])         # c0 u1 - s0 u2
+        add(SU1[0], SU2[1], out=acc[..., 2])         # s0 u1 + c0 u2
+        acc *= self._m_col
+        np.matmul(self._acc_row, self._link_J_rows, out=out[:, None, :])
+        return out

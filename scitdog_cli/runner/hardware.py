@@ -24,7 +24,7 @@ def can_config_for(path: str | Path | None, project_root: Path, interface: str |
 
 
 def make_can_backend(project, *, can_config=None, interface=None, simulate_motors=False, plant="mujoco",
-                     setup=None, seed=0, logger=None):
+                     setup=None, seed=0, logger=None, fault=None):
     """The CAN backend for a run. ``simulate_motors``: False (real motors), True/'step_on_receive'
     (deterministic simulated boards) or 'thread'; ``plant``: 'mujoco' (the whole simulated robot
     behind the boards, with the experiment's ``setup``) or 'paper' (per-joint motor-leg models)."""
@@ -41,7 +41,7 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
         else:
             raise ScitdogError(f"--motor-plant {plant!r}: expected 'mujoco' or 'paper'")
     return create_can_backend(project.robot, cfg, simulate_motors=simulate_motors, logger=logger,
-                              sim_options=sim_options)
+                              sim_options=sim_options, fault=fault)
 
 
 def plant_sim(backend):

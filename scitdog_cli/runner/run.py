@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import JOINT_NAMES, LEGS, N_LEGS, __version__
 from ..config import Project, config_hash, to_plain
-from ..errors import ScitdogError, SimulationDiverged
+from ..errors import HardwareFault, ScitdogError, SimulationDiverged
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter
 from .experiments import METRICS, ImpactPush, LogView, evaluate_criteria, make_trajectory
@@ -150,16 +150,23 @@ def default_out_path(out_dir: Path, exp_name: str, controller: str, params: dict
 def run_experiment(project: Project, exp_name: str, controller: str | None, *, overrides=(),
                    out_dir: Path | None = None, out_path: Path | None = None, seed: int | None = None,
                    ci: bool = False, progress: bool = True, wire_comp: bool | None = None,
-                   log_inner: bool | None = None, log_enabled: bool = True) -> RunResult:
-    """Run ``exp_name`` with ``controller``; write one MCAP; return metrics read back from it."""
+                   log_inner: bool | None = None, log_enabled: bool = True,
+                   backend_opts: dict | None = None) -> RunResult:
+    """Run ``exp_name`` with ``controller``; write one MCAP; return metrics read back from it.
+
+    ``backend_opts`` selects the CAN backend instead of the simulation: ``{'can_config': path,
+    'interface': 'virtual', 'simulate_motors': False | True | 'thread', 'plant': 'mujoco' |
+    'paper'}``. With simulated motors the simulated world (ground truth, 5 kHz firmware signals,
+    press plate) is the one behind the boards; on hardware there is no ground truth.
+    """
     from ..backends.base import make_backend
     from ..backends.sim import backend as _sim  # noqa: F401  (registers 'sim')
     from ..model.kinematics import LegGeometry, LegKinematics
 
     exp, exp_raw = project.experiment(exp_name, overrides)
     robot = project.robot
-    if exp.backend != "sim":
-        raise ScitdogError(f"{exp_name}: backend {exp.backend!r} is run with --backend can (see `scitdog run --help`)")
+    use_can = backend_opts is not None or exp.backend == "can"
+    backend_opts = dict(backend_opts or {})
     duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
     seed = exp.seed if seed is None else seed
     ctrl, spec = build_controller(project, exp, controller, robot, overrides, wire_comp)
@@ -167,6 +174,9 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
     resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
                 "robot": to_plain(robot), "seed": seed, "duration_s": duration}
+    if use_can:   # a CAN run is never reused for (or mistaken with) a simulation run
+        resolved["backend"] = {k: (str(v) if k == "can_config" and v else v) for k, v in backend_opts.items()
+                               if k in ("can_config", "interface", "simulate_motors", "plant")}
     chash = config_hash(resolved)
     params = {}
     if exp.type == "impact":
@@ -178,14 +188,29 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     path = Path(out_path) if out_path else default_out_path(out_dir, exp.name, cname, params, chash)
 
     setup = build_setup(exp, robot)
-    backend = make_backend("sim", robot=robot, setup=setup, seed=seed)
+    frames: list = []
+    if use_can:
+        from .hardware import make_can_backend
+
+        def frame_logger(kind, t_ns, bus, arbitration_id, data):   # called in this thread
+            frames.append((kind, t_ns, bus, arbitration_id, bytes(data)))
+
+        backend = make_can_backend(project, can_config=backend_opts.get("can_config"),
+                                   interface=backend_opts.get("interface"),
+                                   simulate_motors=backend_opts.get("simulate_motors", False),
+                                   plant=backend_opts.get("plant", "mujoco"), setup=setup, seed=seed,
+                                   logger=frame_logger, fault=backend_opts.get("fault"))
+    else:
+        backend = make_backend("sim", robot=robot, setup=setup, seed=seed)
+    world = backend                       # the simulated world (None on real hardware)
     dt = backend.dt_outer_s
     n_ticks = int(round(duration / dt))
-    n_sub = backend.n_sub
+    n_sub = int(round(robot.inner_loop.rate_hz / robot.outer_loop.rate_hz))
     geom = LegGeometry.from_robot(robot)
     kin_true = LegKinematics(geom)
 
     writer = None
+    ch = can_ch = None
     t_wall0 = time.perf_counter()
     old_term = signal.getsignal(signal.SIGTERM)
 
@@ -199,13 +224,29 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     log_inner = exp.log.inner if log_inner is None else log_inner
     events: list[tuple[float, str, str]] = []
     try:
+        if use_can:
+            from .hardware import plant_sim
+
+            backend._open()
+            world = plant_sim(backend)
+            if world is None and exp.type in ("spring_characteristic",):
+                raise ScitdogError(f"{exp.name} needs the simulated world (press plate): add --simulate-motors")
+            if log_enabled:   # the log exists before the first frame is sent (preflight included)
+                writer = RunLogWriter(path, flush_every_s=exp.log.flush_every_s, time_base="host",
+                                      fsync_every_s=None if world is not None else 1.0)
+                can_ch = _open_can_channels(writer)
         obs = backend.initialize()
         ctrl.reset(obs)
-        truth0 = backend.truth()
+        truth0 = world.truth() if world is not None else {}
         if log_enabled:
-            writer = RunLogWriter(path, flush_every_s=exp.log.flush_every_s)
-            ch = _open_channels(writer, backend, truth0, ctrl, log_inner)
-            _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant)
+            if writer is None:
+                writer = RunLogWriter(path, flush_every_s=exp.log.flush_every_s)
+            ch = _open_channels(writer, world, truth0, ctrl, log_inner and world is not None)
+            if can_ch is not None:
+                ch["can"] = can_ch
+                _write_frames(can_ch, frames)
+            _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant,
+                            world)
         else:
             ch = None
 
@@ -216,26 +257,40 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
 
         event(0.0, "INFO", f"start: {exp.name} / {cname}{' / ' + variant if variant else ''}, "
                            f"{duration:g} s, seed {seed}, config {chash}")
-        hooks = _Hooks(exp, backend, robot, event)
+        hooks = _Hooks(exp, world, robot, event)
         tf_every = max(1, int(round(1.0 / (exp.log.tf_rate_hz * dt))))
         bar = _Progress(progress, f"{exp.name}/{cname}", n_ticks)
         period_ns = int(round(dt * 1e9))
         sub_ns = period_ns // n_sub
         for k in range(n_ticks):
             t = k * dt
+            prof = getattr(backend, "profiler", None)       # scitdog bench instrumentation
+            if prof is not None:
+                prof.tick = k
+                p0 = time.perf_counter_ns()
             hooks.before(t, obs)
             action = ctrl.step(obs, t)
+            if prof is not None:
+                p1 = time.perf_counter_ns()
             applied = backend.apply_action(action)
+            if prof is not None:
+                p2 = time.perf_counter_ns()
             ctrl.record_applied(applied)
             obs = backend.get_latest_observation()
             hooks.after(t, obs)
+            if prof is not None:
+                p3 = time.perf_counter_ns()
             if ch is not None:
-                truth = backend.truth()
-                kin_true.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
-                t_ns = writer.t0_epoch_ns + k * period_ns
-                _write_rows(ch, ctrl.sig, truth, kin_true, backend, t_ns, sub_ns, t)
-                if k % tf_every == 0:
+                truth = world.truth() if world is not None else None
+                t_ns = time.time_ns() if use_can else writer.t0_epoch_ns + k * period_ns
+                _write_rows(ch, ctrl.sig, truth, kin_true, world, t_ns, sub_ns, t)
+                if frames:
+                    _write_frames(ch["can"], frames)
+                if truth is not None and k % tf_every == 0:
+                    kin_true.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
                     writer.log_transforms(t_ns, _transforms(truth, kin_true, geom))
+            if prof is not None:
+                prof.record_tick(k, p0, p1, p2, p3, time.perf_counter_ns())
             if k % 100 == 0:
                 bar.update(k)
         bar.close()
@@ -243,6 +298,10 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     except SimulationDiverged as e:
         if writer is not None:
             writer.log_event(writer.latest_log_time_ns(), "FATAL", f"simulation diverged: {e}")
+        raise
+    except HardwareFault as e:
+        if writer is not None:
+            writer.log_event(writer.latest_log_time_ns(), "FATAL", f"hardware fault, motors stopped: {e}")
         raise
     except KeyboardInterrupt:
         if writer is not None:
@@ -257,9 +316,15 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
             writer.log_event(writer.latest_log_time_ns(), "FATAL", f"run failed: {type(e).__name__}: {e}")
         raise
     finally:
-        backend.shutdown()
-        if writer is not None:
-            writer.close()
+        try:
+            backend.shutdown()       # CAN: zero torque, then exit motor mode, on every motor
+        finally:
+            if writer is not None:
+                if can_ch is not None:
+                    _write_frames(can_ch, frames)      # preflight / the stop sequence's frames
+                    writer.add_metadata("scitdog.can_stats",
+                                        {k: json.dumps(v, default=str) for k, v in backend.stats().items()})
+                writer.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
     wall = time.perf_counter() - t_wall0
@@ -332,6 +397,8 @@ def _open_channels(writer, backend, truth0, ctrl, log_inner):
                                      metadata={"units": json.dumps({n: u for n, _, u in OUTER_FIELDS}),
                                                "joint_order": ",".join(JOINT_NAMES),
                                                "description": "1 kHz outer loop: references, errors, gains, every torque term"})
+    if not truth0:            # real hardware: no simulator, no ground truth, no firmware internals
+        return ch
     tfields, tunits, tmap = [Field("t_s", "float64", 1)], {"t_s": "s"}, []
     for name, arr in truth0.items():
         fname, unit = log_field_name(name)
@@ -356,14 +423,57 @@ def _open_channels(writer, backend, truth0, ctrl, log_inner):
                                          metadata={"units": json.dumps(iunits),
                                                    "description": "5 kHz motor firmware loop: currents, filter, saturation, motor/load states"})
         ch["inner_names"] = imap
+    # fast path: every channel is all-float64 and laid out like the vectors it is copied from
+    from ..model.kinematics import LegGeometry, radial_of_knee  # noqa: F401
+
+    ovec = getattr(ctrl, "sig_vector", None)
+    tvec = getattr(backend, "truth_vector", None)
+    o, t = ch["outer"], ch["truth"]
+    ok = (ovec is not None and tvec is not None and o.floats is not None and t.floats is not None
+          and o.floats.shape[1] == ovec.shape[0]
+          and t.floats.shape[1] == 1 + tvec.shape[0] + N_LEGS
+          and [f.name for f in tfields] == ["t_s"] + [fn for fn, _ in tmap] + ["r_true"]
+          and all(np.shares_memory(np.asarray(truth0[name]), tvec) for _, name in tmap if name != "contact")
+          and [name for _, name in tmap] == [f for f, _ in getattr(backend, "truth_fields", ())])
+    inner = ch.get("inner")
+    ibuf = backend.inner_buf if inner is not None else None
+    if inner is not None:
+        ok = ok and inner.floats is not None and inner.floats.shape[1] == ibuf.shape[1] and inner.batch_rows >= ibuf.shape[0]
+    if ok:
+        nt = tvec.shape[0]
+        ch["fast"] = (o, ovec, t, tvec, slice(1, 1 + nt), slice(1 + nt, 1 + nt + N_LEGS), radial_of_knee,
+                      backend.truth()["q_load"][2::3], LegGeometry.from_robot(backend.robot), inner, ibuf)
     return ch
 
 
 def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
+    fast = ch.get("fast")
+    if fast is not None:
+        # whole rows at once: the controller's signal vector, the backend's truth vector and
+        # its per-physics-step block, each one slice copy into the channels' record buffers
+        outer, ovec, th, tvec, tslice, rslice, radial_of_knee, q_knee, geom, inner, ibuf = fast
+        i = outer.reserve(1)
+        outer.floats[i] = ovec
+        outer.commit_rows(1, t_ns)
+        i = th.reserve(1)
+        row = th.floats[i]
+        row[0] = t
+        row[tslice] = tvec
+        radial_of_knee(q_knee, geom, row[rslice])
+        th.commit_rows(1, t_ns)
+        if inner is not None:
+            n = ibuf.shape[0]
+            i = inner.reserve(n)
+            inner.floats[i:i + n] = ibuf
+            inner.commit_rows(n, t_ns, sub_ns)
+        return
     row = ch["outer"].row()
     for name, v in sig.items():
         row[name] = v if v.shape[0] > 1 else v[0]
     ch["outer"].commit(t_ns)
+    if truth is None or "truth" not in ch:
+        return
+    kin_true.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
     row = ch["truth"].row()
     row["t_s"] = t
     for fname, name in ch["truth_map"]:
@@ -381,6 +491,39 @@ def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
                 r[fname] = buf[i, off:off + count] if count > 1 else buf[i, off]
                 off += count
             inner.commit(t_ns + i * sub_ns)
+
+
+CAN_FIELDS = (Field("stamp_ns", "int64"), Field("arbitration_id", "uint32"), Field("bus", "uint8"),
+              Field("dlc", "uint8"), Field("flags", "uint8"), Field("data", "uint8", 8))
+
+
+def _open_can_channels(writer):
+    """Raw CAN frames, one message per frame, so any tool can decode the log again."""
+    meta = {"description": "raw CAN frames: stamp_ns (host, epoch ns), bus index, 11-bit arbitration id, "
+                           "dlc, data[0:dlc]; flags: tx 1 = send failed, rx 1 = error frame"}
+    tx = writer.add_channel(ChannelSpec("/can/tx", "scitdog_msgs/msg/CanFrame", CAN_FIELDS, None),
+                            batch_rows=256, metadata=meta)
+    rx = writer.add_channel(ChannelSpec("/can/rx", "scitdog_msgs/msg/CanFrame", CAN_FIELDS, None),
+                            batch_rows=256, metadata=meta)
+    return {"tx": tx, "tx_failed": tx, "rx": rx, "error": rx}
+
+
+def _write_frames(chans, frames: list) -> None:
+    for kind, t_ns, bus, aid, data in frames:
+        h = chans.get(kind)
+        if h is None:
+            continue
+        r = h.row()
+        r["stamp_ns"] = t_ns
+        r["arbitration_id"] = aid
+        r["bus"] = bus
+        r["dlc"] = len(data)
+        r["flags"] = 1 if kind in ("tx_failed", "error") else 0
+        buf = np.zeros(8, dtype=np.uint8)
+        buf[:len(data)] = np.frombuffer(data[:8], dtype=np.uint8)
+        r["data"] = buf
+        h.commit(int(t_ns))
+    frames.clear()
 
 
 def _quat_mul_axis(axis: int, angle: float) -> list[float]:
@@ -402,7 +545,8 @@ def _transforms(truth, kin_true, geom):
     return out
 
 
-def _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant):
+def _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant,
+                    world=None):
     root = project.root
     run_meta = {
         "experiment": exp.name, "experiment_type": exp.type, "controller": cname, "variant": variant,
@@ -410,14 +554,17 @@ def _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash,
         "code_version": f"scitdog {__version__} ({git_commit(root)})",
         "host": platform.node(), "platform": platform.platform(),
         "joint_order": ",".join(JOINT_NAMES), "legs": ",".join(LEGS),
-        "backend": backend.name, "outer_rate_hz": repr(1.0 / backend.dt_outer_s),
-        "inner_rate_hz": repr(backend.n_sub / backend.dt_outer_s),
+        "backend": backend.name + ("" if world is backend else
+                                   " (simulated MIT boards, MuJoCo plant)" if world is not None else " (hardware)"),
+        "outer_rate_hz": repr(1.0 / backend.dt_outer_s),
+        "inner_rate_hz": repr(project.robot.inner_loop.rate_hz),
+        "time_base": "sim" if world is backend else "host",
     }
     writer.add_metadata("scitdog.run", run_meta)
     writer.add_metadata("scitdog.versions", package_versions())
     writer.add_metadata("scitdog.config", {k: json.dumps(v, default=str) for k, v in resolved.items()})
     try:
-        writer.add_metadata("scitdog.contact", {k: str(v) for k, v in backend.contact_params().items()})
+        writer.add_metadata("scitdog.contact", {k: str(v) for k, v in world.contact_params().items()})
     except Exception:
         pass
     for rel in ("configs/robot.yaml", "configs/controllers.yaml"):
@@ -427,7 +574,7 @@ def _write_metadata(writer, project, exp, exp_raw, cname, spec, resolved, chash,
     writer.add_attachment(f"experiments/{exp.name}.yaml", "application/yaml",
                           json.dumps(exp_raw, indent=1).encode())
     try:
-        writer.add_attachment("model.xml", "application/xml", backend.mjcf_xml.encode())
+        writer.add_attachment("model.xml", "application/xml", world.mjcf_xml.encode())
     except Exception:
         pass
 

@@ -167,6 +167,9 @@ class CanBackend(Backend):
         self._fault_hi = self._qmax + s.position_fault_margin_rad
         self._jq, self._jdq, self._jtau, self._jcur = (np.zeros(n) for _ in range(4))
         self.obs = Observation()
+        from ...control.contact import TorqueContactEstimator
+
+        self._contact_est = TorqueContactEstimator(robot)
         # per-collection raw readings (motor units)
         self._rx_count = np.zeros(n, dtype=int)
         self._raw = np.zeros((3, n))
@@ -363,6 +366,8 @@ class CanBackend(Backend):
         temp_ok = got & np.isfinite(self._temp)
         o.temperature_C[temp_ok] = self._temp[temp_ok]
         self._have_reading |= got
+        if self._have_reading.all():   # no foot sensors on the robot: contact from joint torques
+            np.copyto(o.foot_contact, self._contact_est.update(o.q_motor, o.tau_measured_Nm))
 
     def _reading_problems(self, got: np.ndarray, check_jump: bool, readings=None) -> list[str]:
         """Out-of-range readings among the motors that answered (vectorised; text only if bad)."""

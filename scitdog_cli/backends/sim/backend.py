@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from math import pi
+from math import isfinite, pi
 
 import numpy as np
 
@@ -48,12 +48,28 @@ INNER_FIELDS: tuple[tuple[str, int], ...] = (
     ("i_des_A", 12), ("i_meas_A", 12), ("i_out_A", 12), ("tau_filtered_Nm", 12), ("tau_out_Nm", 12),
     ("q_motor", 12), ("dq_motor", 12), ("q_load", 12), ("dq_load", 12), ("tau_wire_Nm", 4),
 )
+#: ground-truth signals of :meth:`SimBackend.truth` (name, element count), in order
+TRUTH_FIELDS: tuple[tuple[str, int], ...] = (
+    ("q_load", 12), ("dq_load", 12), ("tau_wire_Nm", 4), ("grf_N", 12), ("com_m", 3),
+    ("trunk_pos_m", 3), ("trunk_quat_wxyz", 4), ("foot_pos_world_m", 12), ("contact", 4),
+)
 _INNER_ARRAYS = ("i_des_A", "i_meas_A", "i_out_A", "tau_filtered_Nm", "tau_out_Nm")
 _DERIVED = ("q_motor", "dq_motor", "q_load", "dq_load", "tau_wire_Nm")
 
 # measurement vector (the latency ring buffer's row layout)
 _MEAS = (("q_motor", 12), ("dq_motor", 12), ("current_A", 12), ("tau_measured_Nm", 12),
          ("imu_quat", 4), ("imu_gyro", 3), ("imu_acc", 3), ("contact", 4))
+
+
+_max_reduce = np.maximum.reduce
+_sum_reduce = np.add.reduce
+
+#: Optional per-tick instrumentation (``scitdog bench``): an object with an int64 array ``ns``
+#: of shape (ticks, slots) and an int ``tick``; a backend built while this is set records the
+#: firmware-model and physics time of each :meth:`SimBackend.apply_action` into it. ``None``
+#: (the default) costs one attribute test per outer tick.
+PROFILER = None
+PROF_INNER, PROF_PHYSICS, PROF_BACKEND = 0, 1, 2
 
 
 def _slices(fields) -> dict[str, slice]:
@@ -82,6 +98,7 @@ class SimBackend(Backend):
     """The robot in MuJoCo, driven through the same firmware inner loop as the hardware model."""
 
     inner_fields = INNER_FIELDS
+    truth_fields = TRUTH_FIELDS
 
     def __init__(self, robot, setup: SimSetup = SimSetup(), seed: int = 0, sensor_noise: bool = True):
         import mujoco
@@ -171,7 +188,12 @@ class SimBackend(Backend):
         self.inner_buf = np.zeros((self.n_sub, ncol))
         sl = self.inner_slices
         self._il_arrays = tuple(getattr(self.inner_loop, f) for f in _INNER_ARRAYS)
+        # the firmware model writes its n_sub ticks straight into the buffer's columns
+        self._il_blocks = tuple(self.inner_buf[:, sl[f]] for f in _INNER_ARRAYS)
+        self.inner_loop.bind_block(*self._il_blocks)
+        self._tau_out_rows = tuple(self.inner_buf[k, sl["tau_out_Nm"]] for k in range(self.n_sub))
         self._raw = np.zeros((self.n_sub, m.nq + m.nv))       # qpos | qvel after each step
+        self._raw_rows = tuple((self._raw[k, :m.nq], self._raw[k, m.nq:]) for k in range(self.n_sub))
         # per step k: destination views (5 inner-loop arrays, qpos, qvel), built once
         self._row_views = [tuple(self.inner_buf[k, sl[f]] for f in _INNER_ARRAYS)
                            + (self._raw[k, :m.nq], self._raw[k, m.nq:]) for k in range(self.n_sub)]
@@ -215,8 +237,20 @@ class SimBackend(Backend):
         self._mv = {f: self._meas[ms[f]] for f, _ in _MEAS}
         self._noise12 = np.zeros(N_JOINTS)
         self._noise3 = np.zeros(3)
-        self._grf = np.zeros((N_LEGS, 3))
         self._absv = np.zeros(m.nv)
+        self._warn_ids_t = tuple(int(i) for i in self._warn_ids)
+        self._noisy_sensors = self._sd_q > 0.0 or self._sd_dq > 0.0
+        qm = sl["q_motor"]
+        assert sl["dq_motor"].start == qm.stop and self._ms["dq_motor"].start == self._ms["q_motor"].stop
+        self._last_qdq = self.inner_buf[self.n_sub - 1, qm.start:qm.start + 2 * N_JOINTS]
+        self._meas_qdq = self._meas[self._ms["q_motor"].start:self._ms["dq_motor"].stop]
+        sq, sg, sa = self._s_quat, self._s_gyro, self._s_acc
+        ok = (sq is not None and sg is not None and sa is not None and sq.stop == sg.start and sg.stop == sa.start
+              and self._ms["imu_gyro"].start == self._ms["imu_quat"].stop
+              and self._ms["imu_acc"].start == self._ms["imu_gyro"].stop)
+        self._imu_src = self._sd[sq.start:sa.stop] if ok else None
+        self._imu_dst = self._meas[self._ms["imu_quat"].start:self._ms["imu_acc"].stop]
+        self._sd_press = self._sd[self._s_press] if self._s_press is not None else None
 
         self._applied = Action(tau_ref_Nm=np.zeros(N_JOINTS))
         self._fext = np.zeros(3)
@@ -224,15 +258,25 @@ class SimBackend(Backend):
         self._fext_com = True
         self._r = np.zeros(3)
 
-        self._truth = {
-            "q_load": np.zeros(N_JOINTS), "dq_load": np.zeros(N_JOINTS), "tau_wire_Nm": np.zeros(N_LEGS),
-            "grf_N": np.zeros((N_LEGS, 3)), "com_m": np.zeros(3), "trunk_pos_m": np.zeros(3),
-            "trunk_quat_wxyz": np.zeros(4), "foot_pos_world_m": np.zeros((N_LEGS, 3)),
-            "contact": np.zeros(N_LEGS, dtype=bool),
-        }
+        # ground truth: every float signal is a view into one flat vector (TRUTH_FIELDS order,
+        # the contact flags as 0/1), so a logger can copy a whole sample at once
+        self.truth_slices = _slices(TRUTH_FIELDS)
+        self.truth_vector = np.zeros(sum(n for _, n in TRUTH_FIELDS))
+        tv, ts = self.truth_vector, self.truth_slices
+        shapes = {"grf_N": (N_LEGS, 3), "foot_pos_world_m": (N_LEGS, 3)}
+        self._truth = {f: tv[ts[f]].reshape(shapes.get(f, (n,))) for f, n in TRUTH_FIELDS if f != "contact"}
+        self._truth["contact"] = np.zeros(N_LEGS, dtype=bool)
+        self._truth_contact_f = tv[ts["contact"]]
+        d0 = sl["q_load"].start
+        assert sl["dq_load"].start == d0 + 12 and sl["tau_wire_Nm"].start == d0 + 24
+        self._last_load = self.inner_buf[self.n_sub - 1, d0:d0 + 28]     # q_load | dq_load | tau_wire
+        self._truth_load = tv[ts["q_load"].start:ts["tau_wire_Nm"].stop]
+        self._grf = self._truth["grf_N"]          # _measure writes the contact forces here
+        self._grf_z = self._grf[:, 2]
         self._steps = 0
         self._warn_count = 0
         self._initialized = False
+        self.profiler = PROFILER
 
     # ------------------------------------------------------------------ properties / extras
     @property
@@ -332,27 +376,32 @@ class SimBackend(Backend):
         """
         if not self._initialized:
             self.initialize()
-        mj, m, d = self._mj, self.model, self.data
+        prof = self.profiler
+        if prof is not None:
+            t0 = time.perf_counter_ns()
+        m, d = self.model, self.data
         tau_ref = self._applied.tau_ref_Nm
-        np.clip(action.tau_ref_Nm, -self.tau_max_Nm, self.tau_max_Nm, out=tau_ref)
+        np.minimum(action.tau_ref_Nm, self.tau_max_Nm, out=tau_ref)      # = np.clip, without
+        np.maximum(tau_ref, -self.tau_max_Nm, out=tau_ref)               # its wrapper's cost
         if self._fext_on:
             self._update_fext()
-        il_step, ctrl = self.inner_loop.step, self._ctrl
-        step1, step2 = mj.mj_step1, mj.mj_step2
-        qpos, qvel = self._qpos, self._qvel
-        a0, a1, a2, a3, a4 = self._il_arrays
-        for k in range(self.n_sub):
-            ctrl[:] = il_step(tau_ref)
+        # The firmware model has no plant feedback (its "measured current" is its own filter
+        # output): its n_sub ticks at this tau_ref are computed first, into inner_buf, and
+        # each physics step then applies its tick's torque.
+        self.inner_loop.step_block(tau_ref)
+        if prof is not None:
+            t1 = time.perf_counter_ns()
+        step1, step2 = self._mj.mj_step1, self._mj.mj_step2
+        qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
+        copyto = np.copyto
+        for tau_k, (rq, rv) in zip(self._tau_out_rows, self._raw_rows):
+            copyto(ctrl, tau_k)
             step2(m, d)
             step1(m, d)
-            r0, r1, r2, r3, r4, rq, rv = self._row_views[k]
-            r0[:] = a0
-            r1[:] = a1
-            r2[:] = a2
-            r3[:] = a3
-            r4[:] = a4
-            rq[:] = qpos
-            rv[:] = qvel
+            copyto(rq, qpos)
+            copyto(rv, qvel)
+        if prof is not None:
+            t2 = time.perf_counter_ns()
         np.multiply(self._k1, self.timestep_s, out=self._tcol)
         self._tcol += self._steps * self.timestep_s
         self._steps += self.n_sub
@@ -360,6 +409,11 @@ class SimBackend(Backend):
         self._check_divergence()
         self._measure()
         self._publish()
+        if prof is not None:
+            row = prof.ns[prof.tick]
+            row[PROF_INNER] = t1 - t0
+            row[PROF_PHYSICS] = t2 - t1
+            row[PROF_BACKEND] = time.perf_counter_ns() - t2
         return self._applied
 
     def get_latest_observation(self) -> Observation:
@@ -371,18 +425,21 @@ class SimBackend(Backend):
             self._ctrl[:] = 0.0
 
     def truth(self) -> dict[str, np.ndarray]:
-        """Ground truth after the last outer cycle (preallocated arrays, overwritten in place)."""
-        t, d, last = self._truth, self.data, self._last
-        t["q_load"][:] = last["q_load"]
-        t["dq_load"][:] = last["dq_load"]
-        t["tau_wire_Nm"][:] = last["tau_wire_Nm"]
-        t["grf_N"][:] = self._grf
-        t["com_m"][:] = self._sd[self._s_com]
+        """Ground truth after the last outer cycle (preallocated arrays, overwritten in place).
+
+        The float arrays are views into :attr:`truth_vector` (layout :data:`TRUTH_FIELDS`, with
+        ``contact`` as 0/1); ``truth()["contact"]`` is a bool array.
+        """
+        t, d = self._truth, self.data
+        np.copyto(self._truth_load, self._last_load)       # q_load, dq_load, tau_wire: one copy
+        # grf_N is written by _measure
+        np.copyto(t["com_m"], self._sd[self._s_com])
         b = self.ix.trunk_body
-        t["trunk_pos_m"][:] = d.xpos[b]
-        t["trunk_quat_wxyz"][:] = d.xquat[b]
+        np.copyto(t["trunk_pos_m"], d.xpos[b])
+        np.copyto(t["trunk_quat_wxyz"], d.xquat[b])
         np.take(self._site_xpos, self.ix.foot_site, axis=0, out=t["foot_pos_world_m"])
         np.greater(self._grf[:, 2], self._contact_N, out=t["contact"])
+        np.copyto(self._truth_contact_f, t["contact"])
         return t
 
     # ------------------------------------------------------------------ internals
@@ -392,9 +449,10 @@ class SimBackend(Backend):
     def _check_divergence(self) -> None:
         """Cheap test every outer cycle; the diagnosis only runs when something is wrong."""
         np.abs(self._qvel, out=self._absv)
-        vmax = self._absv.max()
-        if (vmax <= self._div_limit and np.isfinite(self._tau_out_block.sum())
-                and np.isfinite(self._qpos.sum()) and self._warn_number @ self._warn_mask == self._warn_count):
+        vmax = _max_reduce(self._absv)
+        wn = self._warn_number
+        if (vmax <= self._div_limit and isfinite(_sum_reduce(self._tau_out_block, None))
+                and isfinite(_sum_reduce(self._qpos)) and sum(int(wn[i]) for i in self._warn_ids_t) == self._warn_count):
             return
         t = self._steps * self.timestep_s
         pre = f"simulation diverged at t = {t:.4f} s: "
@@ -418,7 +476,38 @@ class SimBackend(Backend):
 
     def _measure(self) -> None:
         """Fill the measurement vector from the state after the last physics step."""
-        mv, last, sd = self._mv, self._last, self._sd
+        if self._noisy_sensors:
+            self._measure_noisy()
+        else:
+            np.copyto(self._meas_qdq, self._last_qdq)     # q_motor | dq_motor, one copy
+        q = self._mv["q_motor"]
+        q *= self._enc_inv
+        np.rint(q, out=q)
+        q *= self._enc_res
+        il = self.inner_loop
+        np.copyto(self._mv["current_A"], il.i_meas_A)
+        np.multiply(il.i_meas_A, self.K_I, out=self._mv["tau_measured_Nm"])
+        if self._imu_src is not None:
+            np.copyto(self._imu_dst, self._imu_src)       # quat | gyro | acc, one copy
+            if self._sd_gyro > 0.0:
+                g = self._mv["imu_gyro"]
+                self._rng.standard_normal(out=self._noise3)
+                self._noise3 *= self._sd_gyro
+                g += self._noise3
+        else:
+            self._measure_imu()
+        grf = self._grf
+        if self._grf_idx is not None:
+            np.take(self._sd, self._grf_idx, out=grf)
+        else:
+            grf[:] = 0.0
+        if self._s_press is not None:
+            grf[self.setup.press_leg] += self._sd_press
+        np.greater(self._grf_z, self._contact_N, out=self._mv["contact"])   # bool -> 0/1 float
+
+    def _measure_noisy(self) -> None:
+        """Encoder angles and velocities with Gaussian noise (q before quantisation)."""
+        mv, last = self._mv, self._last
         q, dq = mv["q_motor"], mv["dq_motor"]
         if self._sd_q > 0.0:
             self._rng.standard_normal(out=self._noise12)
@@ -426,17 +515,16 @@ class SimBackend(Backend):
             np.add(last["q_motor"], self._noise12, out=q)
         else:
             q[:] = last["q_motor"]
-        q *= self._enc_inv
-        np.rint(q, out=q)
-        q *= self._enc_res
         if self._sd_dq > 0.0:
+            # drawn after the angle noise, as before quantisation was split out (same stream order)
             self._rng.standard_normal(out=self._noise12)
             self._noise12 *= self._sd_dq
             np.add(last["dq_motor"], self._noise12, out=dq)
         else:
             dq[:] = last["dq_motor"]
-        mv["current_A"][:] = self.inner_loop.i_meas_A
-        np.multiply(self.inner_loop.i_meas_A, self.K_I, out=mv["tau_measured_Nm"])
+
+    def _measure_imu(self) -> None:
+        mv, sd = self._mv, self._sd
         mv["imu_quat"][:] = sd[self._s_quat]
         g = mv["imu_gyro"]
         g[:] = sd[self._s_gyro]
@@ -445,20 +533,15 @@ class SimBackend(Backend):
             self._noise3 *= self._sd_gyro
             g += self._noise3
         mv["imu_acc"][:] = sd[self._s_acc]
-        grf = self._grf
-        if self._grf_idx is not None:
-            np.take(sd, self._grf_idx, out=grf)
-        else:
-            grf[:] = 0.0
-        if self._s_press is not None:
-            grf[self.setup.press_leg] += sd[self._s_press]
-        np.greater(grf[:, 2], self._contact_N, out=mv["contact"])   # bool -> 0/1 float
 
     def _publish(self) -> None:
         """Push the measurement through the latency ring buffer into the Observation."""
         L = self._latency
-        self._ring_w = (self._ring_w + 1) % (L + 1)
-        self._ring[self._ring_w] = self._meas
-        self._obs_flat[:] = self._ring[(self._ring_w - L) % (L + 1)]
+        if L == 0:
+            np.copyto(self._obs_flat, self._meas)
+        else:
+            self._ring_w = (self._ring_w + 1) % (L + 1)
+            self._ring[self._ring_w] = self._meas
+            self._obs_flat[:] = self._ring[(self._ring_w - L) % (L + 1)]
         np.greater(self._obs_contact, 0.5, out=self._obs.foot_contact)
         self._obs.t_s = max(0.0, self._steps * self.timestep_s - L * self.dt_outer_s)

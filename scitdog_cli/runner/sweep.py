@@ -1,0 +1,315 @@
+"""``scitdog sweep``: one experiment over a grid of controller parameters, on every core.
+
+A base controller (default ``linear-hs-ld``) has its stiffness and/or damping replaced by
+constants from the grid (``k_vs`` -> ``controller.stiffness = {type: constant, k: v}``,
+``k_d`` -> ``controller.damping``); any other dotted key (``inputs.peak_N``,
+``controller.span_damping``, ``robot.wire.K_w``) is passed on as an override. Every grid
+point is one :func:`~scitdog_cli.runner.run.run_experiment` (same seed), run in a process
+pool (one single-threaded MuJoCo per process: results do not depend on the number of
+workers). The paper's named controllers for the experiment (group ``paper``) are run too,
+or reused when one is exactly a grid point, and marked on a Pareto plot of knee load
+against COM deviation (impact).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import shutil
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import ScitdogError
+
+#: grid names that set a gain schedule to a constant
+GAIN_KEYS = {"k_vs": "controller.stiffness", "k_d": "controller.damping"}
+DEFAULT_X, DEFAULT_Y = "knee_load_mean_Nm", "com_deviation_max_m"
+
+
+def parse_grid(item: str) -> tuple[str, list[float]]:
+    """``name=start:stop:num`` (inclusive, evenly spaced) or ``name=v1,v2,...``."""
+    if "=" not in item:
+        raise ScitdogError(f"--grid {item!r}: expected NAME=START:STOP:NUM or NAME=V1,V2,...")
+    name, _, spec = item.partition("=")
+    name = name.strip()
+    if not name:
+        raise ScitdogError(f"--grid {item!r}: empty name")
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n < 1:
+                raise ValueError
+            vals = [a] if n == 1 else [a + (b - a) * i / (n - 1) for i in range(n)]
+        else:
+            vals = [float(v) for v in spec.split(",") if v.strip()]
+    except ValueError:
+        raise ScitdogError(f"--grid {item!r}: expected NAME=START:STOP:NUM (NUM >= 1) or NAME=V1,V2,...") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise ScitdogError(f"--grid {item!r}: no finite values")
+    return name, [round(v, 12) for v in vals]
+
+
+def point_overrides(params: dict[str, float]) -> list[tuple[str, Any]]:
+    ov: list[tuple[str, Any]] = []
+    for name, v in params.items():
+        if name in GAIN_KEYS:
+            ov.append((GAIN_KEYS[name], {"type": "constant", "k": float(v)}))
+        else:
+            ov.append((name, float(v)))
+    return ov
+
+
+@dataclass
+class SweepPoint:
+    label: str
+    controller: str
+    params: dict[str, float]
+    overrides: list = field(default_factory=list)
+    named: bool = False            # a paper controller, not a grid point
+    metrics: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    physics_steps: int = 0
+    log: str | None = None
+    error: str | None = None
+    reused_from: str | None = None
+    pareto: bool = False
+
+    def to_dict(self, keys=None) -> dict:
+        m = self.metrics if keys is None else {k: self.metrics.get(k) for k in keys}
+        d = {"label": self.label, "controller": self.controller, "params": self.params, "named": self.named,
+             "metrics": m, "wall_s": round(self.wall_s, 3), "sim_s": self.sim_s,
+             "physics_steps": self.physics_steps, "pareto": self.pareto}
+        if self.log:
+            d["log"] = self.log
+        if self.error:
+            d["error"] = self.error
+        if self.reused_from:
+            d["reused_from"] = self.reused_from
+        return d
+
+
+# --------------------------------------------------------------------------- worker side
+_PROJECTS: dict = {}
+
+
+def _worker_run(root: str, global_ov: list, exp_name: str, controller: str, point_ov: list, ci: bool,
+                out_dir: str, keep_log: bool) -> dict:
+    """One run in a worker process (the Project is loaded once per process)."""
+    from ..config import Project
+    from .run import run_experiment
+
+    key = (root, repr(global_ov))
+    project = _PROJECTS.get(key)
+    if project is None:
+        project = _PROJECTS[key] = Project.load(Path(root), overrides=list(global_ov))
+    ov = list(global_ov) + list(point_ov)
+    try:
+        r = run_experiment(project, exp_name, controller, overrides=ov, out_dir=Path(out_dir), ci=ci,
+                           progress=False)
+    except Exception as e:  # one failed point must not end the sweep
+        return {"error": f"{type(e).__name__}: {e}"}
+    steps = int(round(r.duration_s / float(project.robot.sim.timestep_s)))
+    log = str(r.log)
+    if not keep_log:
+        try:
+            os.unlink(log)
+        except OSError:
+            pass
+        log = None
+    return {"metrics": r.metrics, "wall_s": r.wall_s, "sim_s": r.duration_s, "physics_steps": steps, "log": log}
+
+
+# --------------------------------------------------------------------------- driver
+def pareto_front(points: list[SweepPoint], x: str, y: str) -> list[SweepPoint]:
+    """Points not dominated in (x, y), both minimised (NaN/missing metrics never on the front)."""
+    ok = [p for p in points if _finite(p.metrics.get(x)) and _finite(p.metrics.get(y))]
+    front = []
+    for p in ok:
+        px, py = p.metrics[x], p.metrics[y]
+        dominated = any((q.metrics[x] <= px and q.metrics[y] <= py) and (q.metrics[x] < px or q.metrics[y] < py)
+                        for q in ok)
+        if not dominated:
+            front.append(p)
+    return sorted(front, key=lambda p: p.metrics[x])
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def plan_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], base: str,
+               named: list[str] | None = None) -> tuple[list[SweepPoint], list[SweepPoint]]:
+    """Grid points (cartesian product, in grid order) and the named controllers to mark."""
+    exp, _ = project.experiment(exp_name)
+    if exp.type == "pi_torque":
+        raise ScitdogError(f"{exp_name}: the PI torque experiment has no controller gains to sweep")
+    if base not in project.controllers.controllers:
+        raise ScitdogError(f"unknown base controller {base!r}; known: {', '.join(project.controllers.controllers)}")
+    names = [n for n, _ in grid]
+    if len(set(names)) != len(names):
+        raise ScitdogError("--grid: a name appears twice")
+    points = []
+    for combo in itertools.product(*[vals for _, vals in grid]):
+        params = dict(zip(names, combo))
+        label = " ".join(f"{n}={_fmt(v)}" for n, v in params.items())
+        ov = point_overrides(params)
+        project.controller(base, ov)          # validate now (one-line error before any run)
+        points.append(SweepPoint(label, base, params, ov))
+    if named is None:
+        grp = project.controllers.groups.get("paper", {})
+        named = list(grp.get(exp.type, [])) if exp.type in grp else []
+    extra = [SweepPoint(n, n, {}, [], named=True) for n in project.resolve_controllers(named, exp.type)] if named else []
+    return points, extra
+
+
+def _same_controller(project, a: SweepPoint, b: SweepPoint) -> bool:
+    from ..control.leg_controller import ControllerSpec
+
+    ca = ControllerSpec.from_config(project.controller(a.controller, a.overrides))
+    cb = ControllerSpec.from_config(project.controller(b.controller, b.overrides))
+    only_gains = all(k in GAIN_KEYS for k in a.params) and all(k in GAIN_KEYS for k in b.params)
+    return ca == cb and only_gains
+
+
+def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, base: str = "linear-hs-ld",
+              overrides=(), ci: bool = False, workers: int = 2, keep_logs: bool = False,
+              out_dir: Path | None = None, named: list[str] | None = None, progress=None) -> dict:
+    """Run the sweep; returns points, named controllers, Pareto front and throughput."""
+    say = progress or (lambda msg: None)
+    points, extra = plan_sweep(project, exp_name, grid, base, named)
+    # a named controller identical to a grid point (e.g. linear-hs-ld at k_vs=1000, k_d=50) is reused
+    todo = list(points)
+    for e in extra:
+        twin = next((p for p in points if _same_controller(project, p, e)), None)
+        if twin is not None:
+            e.reused_from = twin.label
+        else:
+            todo.append(e)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out_root = Path(out_dir) if out_dir else project.root / "data" / "sweeps"
+    log_dir = out_root / f"{stamp}_{exp_name}_logs" if keep_logs else Path(tempfile.mkdtemp(prefix="scitdog-sweep-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    workers = max(1, int(workers))
+    gov = [list(x) for x in overrides]
+    t0 = time.perf_counter()
+    try:
+        if workers == 1:
+            for i, p in enumerate(todo):
+                _apply(p, _worker_run(str(project.root), gov, exp_name, p.controller, p.overrides, ci,
+                                      str(log_dir), keep_logs))
+                say(_progress_line(i + 1, len(todo), p))
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futs = {pool.submit(_worker_run, str(project.root), gov, exp_name, p.controller, p.overrides, ci,
+                                    str(log_dir), keep_logs): p for p in todo}
+                for i, f in enumerate(as_completed(futs)):
+                    p = futs[f]
+                    _apply(p, f.result())
+                    say(_progress_line(i + 1, len(todo), p))
+    finally:
+        if not keep_logs:
+            shutil.rmtree(log_dir, ignore_errors=True)
+    wall = time.perf_counter() - t0
+    for e in extra:
+        if e.reused_from:
+            twin = next(p for p in points if p.label == e.reused_from)
+            e.metrics, e.wall_s, e.sim_s, e.physics_steps, e.log = twin.metrics, 0.0, twin.sim_s, 0, twin.log
+    front = pareto_front(points, DEFAULT_X, DEFAULT_Y)
+    for p in front:
+        p.pareto = True
+    ran = [p for p in todo if not p.error]
+    steps = sum(p.physics_steps for p in ran)
+    sim = sum(p.sim_s for p in ran)
+    exp, _ = project.experiment(exp_name, list(overrides))
+    return {
+        "experiment": exp_name, "type": exp.type, "base": base, "ci": ci, "workers": workers,
+        "grid": {n: v for n, v in grid}, "points": points, "named": extra, "pareto": front,
+        "log_dir": str(log_dir) if keep_logs else None, "out_root": out_root,
+        "aggregate": {"runs": len(ran), "failed": len(todo) - len(ran), "physics_steps": steps,
+                      "sim_s": round(sim, 3), "wall_s": round(wall, 3),
+                      "physics_steps_per_s": round(steps / wall, 1) if wall > 0 else None,
+                      "sim_s_per_wall_s": round(sim / wall, 3) if wall > 0 else None,
+                      "run_wall_s_sum": round(sum(p.wall_s for p in ran), 3)},
+    }
+
+
+def _apply(p: SweepPoint, res: dict) -> None:
+    if "error" in res:
+        p.error = res["error"]
+        return
+    p.metrics, p.wall_s, p.sim_s = res["metrics"], res["wall_s"], res["sim_s"]
+    p.physics_steps, p.log = res["physics_steps"], res["log"]
+
+
+def _progress_line(i: int, n: int, p: SweepPoint) -> str:
+    if p.error:
+        return f"[{i}/{n}] {p.label}: FAILED {p.error}"
+    x, y = p.metrics.get(DEFAULT_X), p.metrics.get(DEFAULT_Y)
+    mt = f"knee load {x:.3g} Nm, COM dev {y:.3g} m" if _finite(x) and _finite(y) else \
+        ", ".join(f"{k} {v:.3g}" for k, v in list(p.metrics.items())[:2] if _finite(v))
+    return f"[{i}/{n}] {p.label}: {mt} ({p.wall_s:.1f} s)"
+
+
+def pareto_plot(result: dict, path: Path, x: str = DEFAULT_X, y: str = DEFAULT_Y) -> Path | None:
+    """PNG: every grid point (colour: first grid parameter, marker size: second), the Pareto
+    front, and the named controllers labelled. Returns None if the metrics are missing."""
+    pts = [p for p in result["points"] if _finite(p.metrics.get(x)) and _finite(p.metrics.get(y))]
+    if not pts:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["grid"])
+    fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=120)
+    c = [p.params[names[0]] for p in pts]
+    if len(names) > 1:
+        v2 = [p.params[names[1]] for p in pts]
+        lo, hi = min(v2), max(v2)
+        s = [30 + 120 * ((v - lo) / (hi - lo) if hi > lo else 0.5) for v in v2]
+    else:
+        s = 50
+    sc = ax.scatter([p.metrics[x] for p in pts], [p.metrics[y] for p in pts], c=c, s=s, cmap="viridis",
+                    alpha=0.85, edgecolors="k", linewidths=0.4, label=f"grid ({result['base']} with constant gains)")
+    cb = fig.colorbar(sc, ax=ax)
+    cb.set_label(names[0] + (" [N/m]" if names[0] == "k_vs" else " [N s/m]" if names[0] == "k_d" else ""))
+    front = result["pareto"]
+    if front:
+        ax.plot([p.metrics[x] for p in front], [p.metrics[y] for p in front], "-", color="tab:red", lw=1.2,
+                label="Pareto front")
+    for p in result["named"]:
+        if not (_finite(p.metrics.get(x)) and _finite(p.metrics.get(y))):
+            continue
+        ax.scatter([p.metrics[x]], [p.metrics[y]], marker="*", s=220, color="black" if "nonlinear" in p.label
+                   else "tab:orange", edgecolors="k", zorder=5)
+        ax.annotate(p.label, (p.metrics[x], p.metrics[y]), textcoords="offset points", xytext=(6, 6), fontsize=8)
+    if len(names) > 1:
+        ax.text(0.99, 0.01, f"marker size: {names[1]}", transform=ax.transAxes, ha="right", va="bottom", fontsize=8)
+    ax.set_xlabel(x.replace("_", " "))
+    ax.set_ylabel(y.replace("_", " "))
+    agg = result["aggregate"]
+    ax.set_title(f"{result['experiment']}: {agg['runs']} runs, {agg['physics_steps_per_s']:.0f} physics steps/s "
+                 f"on {result['workers']} workers", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
