@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from scitdog_cli.config import Project
+from scitdog_cli.logs.reader import read_run
 from scitdog_cli.runner.run import metrics_from_log, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,3 +133,14 @@ def test_same_seed_same_metrics(project, tmp_path):
                        overrides=[("duration_s", 1.2), ("inputs.peak_N", 200.0)])
     assert a.metrics == b.metrics
     assert a.config_hash == b.config_hash
+
+
+def test_rerun_of_every_experiment_type_reproduces_the_commands(runs):
+    """Open-loop rerun through the shared controller factory: no difference on untouched logs."""
+    from scitdog_cli.runner.replay import load_log, rerun
+
+    for key in ("trot", "impact", "spring"):
+        res = rerun(load_log(runs[key].log))
+        assert res.passed, (key, res.differing)
+        assert res.ticks == len(read_run(runs[key].log).channels["/outer"])
+        assert {"tau_ref", "tau_spring", "k_vs"} <= {s.name for s in res.signals}

@@ -76,20 +76,11 @@ class RunRequest:
 def resolved_config(project, exp_name: str, controller: str | None, overrides=(), *, ci: bool = False,
                     seed: int | None = None, wire_comp: bool | None = None):
     """(resolved config, hash, experiment) exactly as ``run_experiment`` computes them."""
-    from ..config import config_hash, to_plain
-    from ..control.leg_controller import ControllerSpec
+    from .run import resolve_run
 
-    exp, _ = project.experiment(exp_name, list(overrides))
-    duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
-    seed = exp.seed if seed is None else seed
-    spec = None
-    if exp.type != "pi_torque":
-        spec = ControllerSpec.from_config(project.controller(controller, list(overrides)))
-        if wire_comp is not None:
-            spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
-    resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
-                "robot": to_plain(project.robot), "seed": seed, "duration_s": duration}
-    return resolved, config_hash(resolved), exp
+    exp, _, _, resolved, chash = resolve_run(project, exp_name, controller, overrides, ci=ci, seed=seed,
+                                             wire_comp=wire_comp)
+    return resolved, chash, exp
 
 
 def config_hash_for(project, exp_name, controller, overrides=(), **kw) -> str:

@@ -236,20 +236,10 @@ def rebuild_config(run, overrides=(), controller: str | None = None, project=Non
 
 
 def controller_for(robot, exp, spec):
-    """The outer-loop controller ``scitdog run`` builds for (robot, experiment, spec).
+    """The outer-loop controller ``scitdog run`` builds for (robot, experiment, spec)."""
+    from .run import controller_from_configs
 
-    Mirrors :func:`scitdog_cli.runner.run.build_controller` from already-resolved configs.
-    """
-    from ..control.leg_controller import LegController, TorqueSineController
-    from .experiments import ImpactPush, make_trajectory
-
-    if exp.type == "pi_torque":
-        i = exp.inputs
-        return TorqueSineController(i.joint, i.freq_hz, i.amplitude_Nm, i.offset_Nm)
-    t0 = float(getattr(exp.inputs, "settle_s", 0.0))
-    traj = make_trajectory(robot, exp.trajectory, t0_s=t0)
-    task = ImpactPush(robot, exp.inputs) if exp.type == "impact" and exp.inputs.mode == "feedforward" else None
-    return LegController(robot, spec, traj, task_force=task)
+    return controller_from_configs(robot, exp, spec)
 
 
 # ------------------------------------------------------------------------------ rerun

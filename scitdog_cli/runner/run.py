@@ -117,16 +117,29 @@ def build_setup(exp, robot):
     return SimSetup(**kw)
 
 
-def build_controller(project: Project, exp, controller_name: str | None, robot, overrides, wire_comp=None):
-    from ..control.leg_controller import ControllerSpec, LegController, TorqueSineController
+def controller_spec(project: Project, exp, controller_name: str | None, overrides=(), wire_comp=None):
+    """The resolved controller of a run (None for the controller-free PI torque experiment)."""
+    from ..control.leg_controller import ControllerSpec
+
+    if exp.type == "pi_torque":
+        return None
+    spec = ControllerSpec.from_config(project.controller(controller_name, list(overrides)))
+    if wire_comp is not None:
+        spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
+    return spec
+
+
+def controller_from_configs(robot, exp, spec):
+    """The outer-loop controller of experiment ``exp`` with resolved controller ``spec``.
+
+    The one place that wires an experiment's trajectory and task force to the controller:
+    ``scitdog run`` and ``scitdog replay --rerun`` both use it.
+    """
+    from ..control.leg_controller import LegController, TorqueSineController
 
     if exp.type == "pi_torque":
         i = exp.inputs
-        return TorqueSineController(i.joint, i.freq_hz, i.amplitude_Nm, i.offset_Nm), None
-    cfg = project.controller(controller_name, overrides)
-    spec = ControllerSpec.from_config(cfg)
-    if wire_comp is not None:
-        spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)
+        return TorqueSineController(i.joint, i.freq_hz, i.amplitude_Nm, i.offset_Nm)
     t0 = float(getattr(exp.inputs, "settle_s", 0.0))
     traj = make_trajectory(robot, exp.trajectory, t0_s=t0)
     task = None
@@ -136,7 +149,27 @@ def build_controller(project: Project, exp, controller_name: str | None, robot, 
         from .experiments import BodyWeightSupport
 
         task = BodyWeightSupport(robot, exp.inputs.body_weight_ff)
-    return LegController(robot, spec, traj, task_force=task), spec
+    return LegController(robot, spec, traj, task_force=task)
+
+
+def resolve_run(project: Project, exp_name: str, controller: str | None, overrides=(), *, ci: bool = False,
+                seed: int | None = None, wire_comp: bool | None = None, backend_opts: dict | None = None):
+    """Everything that defines a run, resolved: ``(exp, exp_raw, spec, resolved, config_hash)``.
+
+    ``resolved`` (experiment, controller, robot, seed, duration, and the backend for CAN runs)
+    is what the log stores and what its hash identifies; ``compare`` uses it to reuse logs.
+    """
+    exp, exp_raw = project.experiment(exp_name, list(overrides))
+    duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
+    seed = exp.seed if seed is None else seed
+    spec = controller_spec(project, exp, controller, overrides, wire_comp)
+    resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
+                "robot": to_plain(project.robot), "seed": seed, "duration_s": duration}
+    if backend_opts is not None or exp.backend == "can":   # never reused for a simulation run
+        resolved["backend"] = {k: (str(v) if k == "can_config" and v else v)
+                               for k, v in (backend_opts or {}).items()
+                               if k in ("can_config", "interface", "simulate_motors", "plant")}
+    return exp, exp_raw, spec, resolved, config_hash(resolved)
 
 
 # ------------------------------------------------------------------------------- running
@@ -163,21 +196,15 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     from ..backends.sim import backend as _sim  # noqa: F401  (registers 'sim')
     from ..model.kinematics import LegGeometry, LegKinematics
 
-    exp, exp_raw = project.experiment(exp_name, overrides)
+    exp, exp_raw, spec, resolved, chash = resolve_run(project, exp_name, controller, overrides, ci=ci, seed=seed,
+                                                      wire_comp=wire_comp, backend_opts=backend_opts)
     robot = project.robot
-    use_can = backend_opts is not None or exp.backend == "can"
+    use_can = "backend" in resolved
     backend_opts = dict(backend_opts or {})
-    duration = exp.ci_duration_s if (ci and exp.ci_duration_s > 0) else exp.duration_s
-    seed = exp.seed if seed is None else seed
-    ctrl, spec = build_controller(project, exp, controller, robot, overrides, wire_comp)
+    duration, seed = resolved["duration_s"], resolved["seed"]
+    ctrl = controller_from_configs(robot, exp, spec)
     cname = controller or "none"
     variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
-    resolved = {"experiment": to_plain(exp), "controller": to_plain(spec) if spec else None,
-                "robot": to_plain(robot), "seed": seed, "duration_s": duration}
-    if use_can:   # a CAN run is never reused for (or mistaken with) a simulation run
-        resolved["backend"] = {k: (str(v) if k == "can_config" and v else v) for k, v in backend_opts.items()
-                               if k in ("can_config", "interface", "simulate_motors", "plant")}
-    chash = config_hash(resolved)
     params = {}
     if exp.type == "impact":
         params["peak"] = exp.inputs.peak_N
