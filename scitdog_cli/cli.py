@@ -70,6 +70,16 @@ class ScitdogGroup(click.Group):
             ctx.exit(1)
 
 
+def console(stderr: bool = False):
+    """A rich console; when output is not a terminal, wide enough that tables are not cut."""
+    import sys as _sys
+
+    from rich.console import Console
+
+    stream = _sys.stderr if stderr else _sys.stdout
+    return Console(stderr=stderr, width=None if stream.isatty() else 200)
+
+
 def _project(overrides=()):
     from .config import Project
 
@@ -122,7 +132,7 @@ def controllers_cmd(as_json):
         ks = f"{r['stiffness']['type']} {ks}" if r["stiffness"]["type"] != "constant" else ks
         kd = f"{r['damping']['type']} {kd}" if r["damping"]["type"] != "constant" else kd
         t.add_row(r["name"], ks, kd, "yes" if r["wire_compensation"] else "no", r["description"])
-    con = Console()
+    con = console()
     con.print(t)
     g = Table(title="groups (a group means different controllers per experiment)")
     g.add_column("group")
@@ -157,7 +167,7 @@ def experiments_cmd(as_json):
         t.add_column(col)
     for r in rows:
         t.add_row(r["name"], f"{r['duration_s']:g}", ", ".join(r["controllers"]) or "-", r["description"])
-    Console().print(t)
+    console().print(t)
 
 
 @main.command("check")
@@ -221,29 +231,33 @@ KEY_METRICS = {
 
 
 def print_results_table(results, title="results"):
-    from rich.console import Console
+    """One table per experiment: metrics as rows, one column per run (fits a terminal)."""
     from rich.table import Table
 
-    con = Console(stderr=False)
+    con = console()
     by_type: dict[str, list] = {}
     for r in results:
         by_type.setdefault(r.experiment_type, []).append(r)
     for etype, rs in by_type.items():
         keys = KEY_METRICS.get(etype) or sorted(rs[0].metrics)[:6]
         t = Table(title=f"{rs[0].experiment}: {title}")
-        t.add_column("controller")
-        for k in keys:
-            t.add_column(k, justify="right")
-        t.add_column("criteria")
+        t.add_column("metric", no_wrap=True)
         for r in rs:
-            label = r.controller + (f" ({r.variant})" if r.variant else "") + (
-                f" @ {r.params['peak']:g} N" if "peak" in r.params else "")
-            vals = [_fmt_metric(r.metrics.get(k)) for k in keys]
-            crit = "[green]pass[/]" if r.passed else "[red]FAIL[/] " + ",".join(k for k, c in r.criteria.items() if not c["pass"])
-            t.add_row(label, *vals, crit)
+            label = r.controller + (f"\n{r.variant}" if r.variant else "") + (
+                f"\n@ {r.params['peak']:g} N" if "peak" in r.params else "")
+            t.add_column(label, justify="right")
+        for k in keys:
+            t.add_row(k, *[_fmt_metric(r.metrics.get(k)) for r in rs])
+        t.add_row("criteria", *["[green]pass[/]" if r.passed else "[red]FAIL[/]" for r in rs])
         con.print(t)
         for r in rs:
-            con.print(f"  log: {r.log}  ({r.duration_s:g} s sim in {r.wall_s:.1f} s wall)", style="dim")
+            bad = [k for k, c in r.criteria.items() if not c["pass"]]
+            if bad:
+                con.print(f"  {r.controller}: failed " + ", ".join(
+                    f"{k} = {_fmt_metric(r.criteria[k]['value'])} ({r.criteria[k]['claim']})" for k in bad))
+    click.echo("logs:", err=True)
+    for r in results:
+        click.echo(f"  {r.log}  ({r.duration_s:g} s sim in {r.wall_s:.1f} s wall)", err=True)
 
 
 def _fmt_metric(v):
@@ -372,7 +386,7 @@ def _print_stability(out):
     from rich.console import Console
     from rich.table import Table
 
-    con = Console()
+    con = console()
     con.print(f"[bold]{out['controller']}[/]: K_vs {'-'.join(f'{x:g}' for x in out['kvs_cart_N_per_m'])} N/m, "
               f"K_d {'-'.join(f'{x:g}' for x in out['kd_cart_Ns_per_m'])} N s/m (Cartesian)")
     for j, r in out["joints"].items():
