@@ -21,13 +21,13 @@ import yaml
 
 from scitdog_cli import JOINT_NAMES
 from scitdog_cli.errors import ConfigError, HardwareFault
+from helpers import robot_ns, CONFIGS
 
-CAN_YAML = "/work/main/configs/can.yaml"
+CAN_YAML = str(CONFIGS / "can.yaml")
 
 
 def _robot():
-    d = yaml.safe_load(open("/work/main/configs/robot.yaml"))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 # --------------------------------------------------------------------------- stubs (only if missing)

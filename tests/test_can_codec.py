@@ -12,6 +12,7 @@ import pytest
 
 from scitdog_cli.backends.can import mit
 from scitdog_cli.backends.can.mit import MitRanges
+from helpers import CONFIGS
 
 # the ranges of the brief: P +-12.5 rad, V +-65 rad/s, KP 0..500, KD 0..5, T +-18 Nm
 R18 = MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -18.0, 18.0)
@@ -203,7 +204,7 @@ def test_protocol_registry_and_mit_adapter():
     assert get_protocol("mit") is MitProtocol
     with pytest.raises(KeyError):
         get_protocol("no-such-protocol")
-    cfg = load_can_config("/work/main/configs/can.yaml")
+    cfg = load_can_config(str(CONFIGS / "can.yaml"))
     m = cfg.motors[2]                                       # FL_knee, id 3, T +-36
     proto = MitProtocol(m, cfg.master_id)
     frame, t_applied = proto.command(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -226,7 +227,7 @@ def test_torque_fast_path_equals_general_packer():
     from scitdog_cli.backends.can.config import load_can_config
     from scitdog_cli.backends.can.protocol import MitProtocol
 
-    cfg = load_can_config("/work/main/configs/can.yaml")
+    cfg = load_can_config(str(CONFIGS / "can.yaml"))
     proto = MitProtocol(cfg.motors[0], cfg.master_id)
     r = proto.ranges
     values = [0.0, -0.0, 1e-12, -36.0, 36.0, 35.97, 35.9648, -36.5, 1e9, -1e9, 33.0, -33.0]

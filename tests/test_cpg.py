@@ -9,11 +9,11 @@ import yaml
 
 from scitdog_cli.control import cpg
 from scitdog_cli.model import kinematics as kin
+from helpers import robot_ns
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 ROBOT = _robot()

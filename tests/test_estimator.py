@@ -12,11 +12,11 @@ from scipy.integrate import solve_ivp
 
 from scitdog_cli.control.estimator import LoadVelocityEstimator
 from scitdog_cli.model.motor_leg import MotorLegParams, MotorLegPlant
+from helpers import robot_ns
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 @pytest.fixture(scope="module")

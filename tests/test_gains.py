@@ -7,6 +7,7 @@ import pytest
 from scipy import special
 
 from scitdog_cli.control import gains as gs
+from helpers import CONFIGS
 
 E = np.linspace(-0.3, 0.3, 2001)
 
@@ -158,7 +159,7 @@ def test_make_schedule_errors():
 
 def test_all_config_controllers_build():
     import yaml
-    d = yaml.safe_load(open('/work/main/configs/controllers.yaml'))
+    d = yaml.safe_load(open(str(CONFIGS / "controllers.yaml")))
     for name, c in d["controllers"].items():
         for key in ("stiffness", "damping"):
             sched = gs.make_schedule(c[key])

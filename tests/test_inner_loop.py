@@ -13,6 +13,7 @@ import pytest
 import scipy.signal
 import yaml
 
+from helpers import robot_ns
 from scitdog_cli.control.inner_loop import (
     InnerLoop,
     InnerLoopParams,
@@ -22,8 +23,7 @@ from scitdog_cli.control.inner_loop import (
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import pytest
 import yaml
 from types import SimpleNamespace
 
+from helpers import robot_ns
 from scitdog_cli.backends.sim.mjcf import (SimSetup, build_mjcf, build_model, joint_load_inertia,
                                            model_index, set_leg_qpos, stand_qpos)
 
@@ -22,8 +23,7 @@ FRONT = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 def _modified(**changes):

@@ -11,6 +11,7 @@ import pytest
 import scipy.signal
 import yaml
 
+from helpers import robot_ns
 from scitdog_cli.model.motor_leg import (
     MotorLegParams,
     MotorLegPlant,
@@ -25,8 +26,7 @@ from scitdog_cli.model.motor_leg import (
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 @pytest.fixture(scope="module")

@@ -16,13 +16,13 @@ import yaml
 from scitdog_cli.backends.base import Action, backend_names, make_backend
 from scitdog_cli.backends.sim import INNER_FIELDS, SimBackend, SimSetup, raw_mj_step_rate
 from scitdog_cli.errors import SimulationDiverged
+from helpers import robot_ns
 
 G = 9.81
 
 
 def _robot():
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 def _modified(**changes):

@@ -15,12 +15,12 @@ import scipy.signal
 
 from scitdog_cli.control import stability as st
 from scitdog_cli.control.stability import JointPlant
+from helpers import robot_ns
 
 
 def _robot():
     import yaml, json  # noqa: E401
-    d = yaml.safe_load(open('/work/main/configs/robot.yaml'))
-    return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+    return robot_ns()
 
 
 ROBOT = _robot()
