@@ -218,6 +218,8 @@ class ChannelHandle:
         if owner._closed:
             raise RuntimeError(f"{self.spec.topic}: the log writer is closed")
         n = self._n
+        if n + count > self.batch_rows:
+            raise ValueError(f"{self.spec.topic}: commit_rows({count}) without reserve({count}) first")
         last = first_log_time_ns + (count - 1) * step_ns
         if step_ns:
             self._times[n:n + count] = range(first_log_time_ns, last + 1, step_ns)

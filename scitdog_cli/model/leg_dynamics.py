@@ -205,8 +205,6 @@ class LegModelKinematics:
     """
 
     def __init__(self, geom: LegGeometry, model: LegMassModel):
-        from .kinematics import _S0, _C0, _S1, _C1, _S12, _C12  # noqa: F401  (row indices)
-
         if model.geom is not geom and not (model.geom.l1_m == geom.l1_m and model.geom.l2_m == geom.l2_m
                                            and model.geom.span_offset_m == geom.span_offset_m
                                            and np.array_equal(model.geom.side, geom.side)):

@@ -7,6 +7,7 @@ finished file itself, by the same function ``scitdog replay`` uses.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import platform
@@ -75,7 +76,9 @@ class RunResult:
                 "passed": self.passed}
 
 
+@functools.lru_cache(maxsize=8)
 def git_commit(root: Path) -> str:
+    """Short commit of the checkout (``-dirty`` if tracked files changed); once per process."""
     try:
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, timeout=2)

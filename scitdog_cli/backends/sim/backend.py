@@ -239,6 +239,7 @@ class SimBackend(Backend):
         self._noise3 = np.zeros(3)
         self._absv = np.zeros(m.nv)
         self._warn_ids_t = tuple(int(i) for i in self._warn_ids)
+        self._dsbl_sensor = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self._noisy_sensors = self._sd_q > 0.0 or self._sd_dq > 0.0
         qm = sl["q_motor"]
         assert sl["dq_motor"].start == qm.stop and self._ms["dq_motor"].start == self._ms["q_motor"].stop
@@ -394,12 +395,23 @@ class SimBackend(Backend):
         step1, step2 = self._mj.mj_step1, self._mj.mj_step2
         qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
         copyto = np.copyto
-        for tau_k, (rq, rv) in zip(self._tau_out_rows, self._raw_rows):
-            copyto(ctrl, tau_k)
-            step2(m, d)
-            step1(m, d)
-            copyto(rq, qpos)
-            copyto(rv, qvel)
+        # Sensors are outputs only (nothing in the dynamics reads them) and are read once per
+        # outer period: they are computed in the last physics step of the period only.
+        opt = m.opt
+        flags = opt.disableflags
+        opt.disableflags = flags | self._dsbl_sensor
+        try:
+            last = self.n_sub - 1
+            for k, (tau_k, (rq, rv)) in enumerate(zip(self._tau_out_rows, self._raw_rows)):
+                if k == last:
+                    opt.disableflags = flags
+                copyto(ctrl, tau_k)
+                step2(m, d)
+                step1(m, d)
+                copyto(rq, qpos)
+                copyto(rv, qvel)
+        finally:
+            opt.disableflags = flags
         if prof is not None:
             t2 = time.perf_counter_ns()
         np.multiply(self._k1, self.timestep_s, out=self._tcol)
