@@ -372,6 +372,8 @@ class ImpactPush:
         self.w_body = float(inputs.body_weight_ff) * float(robot.body.total_mass_kg) * G
         self.f = np.zeros((N_LEGS, 3))
         self.F_now = 0.0
+        self._world = np.zeros(3)
+        self._body = np.zeros(3)
 
     def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
         self.f.fill(0.0)
@@ -380,8 +382,11 @@ class ImpactPush:
         self.F_now = F
         if n == 0:
             return self.f
-        fz = -(F + self.w_body) / n
-        world = np.array([0.0, 0.0, fz])
-        body = world if R is None else R.T @ world
-        self.f[contact] = body
+        w = self._world
+        w[2] = -(F + self.w_body) / n
+        if R is None:
+            self.f[contact] = w
+        else:
+            np.dot(R.T, w, out=self._body)
+            self.f[contact] = self._body
         return self.f
