@@ -17,3 +17,38 @@ def robot_ns():
 
     d = to_plain(load_robot(CONFIGS / "robot.yaml"))
     return json.loads(json.dumps(d), object_hook=lambda x: SimpleNamespace(**x))
+
+
+def robot_modified(**changes):
+    """``robot_ns()`` with fields replaced by dotted path: ``robot_modified(**{"motor.B_m": [0, 0, 0]})``."""
+    r = robot_ns()
+    for path, v in changes.items():
+        *head, last = path.split(".")
+        o = r
+        for h in head:
+            o = getattr(o, h)
+        setattr(o, last, v)
+    return r
+
+
+# homogeneous transforms for independent forward-kinematics references
+def rot_x(a):
+    import numpy as np
+
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def rot_y(a):
+    import numpy as np
+
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
+
+
+def trans(x, y, z):
+    import numpy as np
+
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T

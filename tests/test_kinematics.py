@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from scitdog_cli.model import kinematics as kin
-from helpers import robot_ns
+from helpers import robot_ns, rot_x, rot_y, trans
 
 
 def _robot():
@@ -22,20 +22,7 @@ QMAX = np.asarray(ROBOT.leg.q_max_rad)
 
 
 # ---------------------------------------------------------------- independent reference
-def _rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
-
-
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
-
-
-def _tr(x, y, z):
-    T = np.eye(4)
-    T[:3, 3] = (x, y, z)
-    return T
+_rx, _ry, _tr = rot_x, rot_y, trans
 
 
 def _chain_foot(q_leg, side, l1, l2, d, hip=(0, 0, 0)):

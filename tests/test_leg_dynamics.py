@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 from scitdog_cli.model import kinematics as kin
 from scitdog_cli.model import leg_dynamics as ld
-from helpers import robot_ns
+from helpers import robot_ns, rot_x, rot_y, trans
 
 
 def _robot():
@@ -27,20 +27,7 @@ QMAX = np.asarray(ROBOT.leg.q_max_rad)
 G = np.array([0.0, 0.0, -9.81])
 
 
-def _rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
-
-
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
-
-
-def _tr(x, y, z):
-    T = np.eye(4)
-    T[:3, 3] = (x, y, z)
-    return T
+_rx, _ry, _tr = rot_x, rot_y, trans
 
 
 def _ref_points(q_leg, side):

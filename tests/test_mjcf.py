@@ -13,7 +13,7 @@ import pytest
 import yaml
 from types import SimpleNamespace
 
-from helpers import robot_ns
+from helpers import robot_ns, robot_modified
 from scitdog_cli.backends.sim.mjcf import (SimSetup, build_mjcf, build_model, joint_load_inertia,
                                            model_index, set_leg_qpos, stand_qpos)
 
@@ -26,16 +26,7 @@ def _robot():
     return robot_ns()
 
 
-def _modified(**changes):
-    """Robot config with some fields replaced: changes = {'motor.B_m': [0, 0, 0], ...}."""
-    r = _robot()
-    for path, v in changes.items():
-        *head, last = path.split(".")
-        o = r
-        for h in head:
-            o = getattr(o, h)
-        setattr(o, last, v)
-    return r
+_modified = robot_modified
 
 
 def _fk_ref(q, side, l1, l2, d):

@@ -16,7 +16,7 @@ import yaml
 from scitdog_cli.backends.base import Action, backend_names, make_backend
 from scitdog_cli.backends.sim import INNER_FIELDS, SimBackend, SimSetup, raw_mj_step_rate
 from scitdog_cli.errors import SimulationDiverged
-from helpers import robot_ns
+from helpers import robot_ns, robot_modified
 
 G = 9.81
 
@@ -25,15 +25,7 @@ def _robot():
     return robot_ns()
 
 
-def _modified(**changes):
-    r = _robot()
-    for path, v in changes.items():
-        *head, last = path.split(".")
-        o = r
-        for h in head:
-            o = getattr(o, h)
-        setattr(o, last, v)
-    return r
+_modified = robot_modified
 
 
 class PD:
