@@ -350,7 +350,9 @@ def stability_cmd(controller, joint, undamped_wire, as_json):
 
     p = _project()
     if controller not in p.controllers.controllers:
-        raise ScitdogError(f"unknown controller {controller!r}; known: {', '.join(p.controllers.controllers)}")
+        from .errors import UnknownName
+
+        raise UnknownName(f"unknown controller {controller!r}; known: {', '.join(p.controllers.controllers)}")
     c = p.controllers.controllers[controller]
     ks, kd = make_schedule(to_plain(c.stiffness)), make_schedule(to_plain(c.damping))
     notes = []

@@ -27,3 +27,9 @@ class HardwareFault(ScitdogError):
     """A latched hardware fault ended the run (motors were stopped)."""
 
     exit_code = 4
+
+
+class UnknownName(ScitdogError):
+    """An experiment, controller or group name that the configs do not define (bad input)."""
+
+    exit_code = 2

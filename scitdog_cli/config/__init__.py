@@ -11,7 +11,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import ConfigError, ScitdogError
+from ..errors import ConfigError, ScitdogError, UnknownName
 from .schema import (CONTROLLER, ROBOT, _check_controllers, _check_robot, load_controllers,
                      load_experiment, load_robot, read_yaml, to_plain, validate_experiment, CONTROLLERS)
 
@@ -108,7 +108,7 @@ class Project:
             return p
         files = self.experiment_files()
         if name not in files:
-            raise ScitdogError(f"unknown experiment {name!r}; available: {', '.join(files)} (or a path to a YAML file)")
+            raise UnknownName(f"unknown experiment {name!r}; available: {', '.join(files)} (or a path to a YAML file)")
         return files[name]
 
     def experiment(self, name: str, overrides: list[tuple[str, Any]] = ()):
@@ -132,10 +132,10 @@ class Project:
                 elif n in self.controllers.controllers:
                     members = [n]
                 elif grp is not None:
-                    raise ScitdogError(f"group {n!r} defines no controllers for experiment type {experiment_type!r}")
+                    raise UnknownName(f"group {n!r} defines no controllers for experiment type {experiment_type!r}")
                 else:
                     known = ", ".join(list(self.controllers.controllers) + list(self.controllers.groups))
-                    raise ScitdogError(f"unknown controller {n!r}; known controllers and groups: {known}")
+                    raise UnknownName(f"unknown controller {n!r}; known controllers and groups: {known}")
                 out.extend(m for m in members if m not in out)
         return out
 
