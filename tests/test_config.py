@@ -126,3 +126,17 @@ def test_cli_check_good_files():
         str(f) for f in sorted((ROOT / "experiments").glob("*.yaml"))]
     res = CliRunner().invoke(main, ["check", *files])
     assert res.exit_code == 0, res.output
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["run", "impactt"], "unknown experiment"),
+    (["run", "impact", "-c", "nonlinaer"], "unknown controller"),
+    (["run", "impact", "--peak", "-5"], "inputs.peak_N"),
+    (["run", "impact", "--set", "inputs.peek=3"], "unknown key"),
+    (["stability", "foo"], "unknown controller"),
+])
+def test_cli_bad_input_one_line_exit_2(args, needle):
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    out = (res.stderr if hasattr(res, "stderr") else res.output).strip().splitlines()
+    assert len(out) == 1 and needle in out[0] and "Traceback" not in res.output
