@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import N_LEGS
+from .. import N_LEGS, _kernels
 from ..model.kinematics import LegGeometry, LegKinematics, _as_q, dr_dq, foot_jacobian
 from .gains import make_schedule, wire_compensation
 
@@ -138,6 +138,39 @@ class ComplianceLaw:
 
     def compute_shared(self, x_des, xd_des) -> np.ndarray:
         """:meth:`compute` after the caller has updated the shared ``kinematics`` itself."""
+        if self.use_kernel and getattr(self._kin, "use_kernel", False) and hasattr(self._kin, "_SD"):
+            return self._compute_shared_kernel(x_des, xd_des)
+        return self._compute_shared_numpy(x_des, xd_des)
+
+    #: run the elementwise parts of :meth:`compute_shared` in :mod:`scitdog_cli._kernels`
+    #: (numba) when available and the kinematics is a kernel-backed ``LegModelKinematics``;
+    #: the einsums, matmuls and gain schedules stay in numpy. Same results as the numpy path.
+    use_kernel = _kernels.AVAILABLE
+
+    def _compute_shared_kernel(self, x_des, xd_des) -> np.ndarray:
+        kin = self._kin
+        k = _kernels
+        d, ddot = kin._d, kin._ddot
+        k.law_pre(x_des, xd_des, self.x, self.xd, self.e, self.edot, kin._SD, kin.dq, d, ddot, kin._odot)
+        np.einsum("ij,ij->i", d, ddot, out=self.rdot_des)
+        np.einsum("ij,ij->i", d, d, out=self.r_des)
+        k.law_mid(self.r_des, self.rdot_des, self.r, self.rdot, self.e_r, self.edot_r)
+        self.stiffness.evaluate(self.e_r, out=self.k_des)
+        if self.K_w_cart is None:
+            np.copyto(self.k_vs, self.k_des)
+            np.multiply(self.e, self._k_vs_col, out=self._ke)
+        else:
+            cap = self._k_des_cap
+            if not k.law_wire(self.k_des, self.K_w_cart if cap is None else cap, cap is not None,
+                              self.K_w_cart, self.k_vs, self.e, self._ke):
+                wire_compensation(self.k_des, self.K_w_cart, out=self.k_vs)      # raises the ValueError
+        self.damping.evaluate(self.edot_r, out=self.k_d)
+        np.matmul(self._ke_row, self.J, out=self._tau_spring_row)
+        np.matmul(self._edot_row, self.J, out=self._tau_damper_row)
+        k.law_post(self.tau_spring, self.tau_damper, self.k_span, self.k_d, self.tau)
+        return self.tau
+
+    def _compute_shared_numpy(self, x_des, xd_des) -> np.ndarray:
         kin = self._kin
         np.subtract(x_des, self.x, out=self.e)
         np.subtract(xd_des, self.xd, out=self.edot)

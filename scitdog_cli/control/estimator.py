@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
+from scitdog_cli import _kernels
 from scitdog_cli.model.motor_leg import MotorLegParams
 
 __all__ = ["LoadVelocityEstimator"]
@@ -56,8 +57,11 @@ class LoadVelocityEstimator:
         self.rigid = params.rigid.copy()
         # x+ = [a11 a12; a21 a22] x + [b1; b2] u + [d1; d2] (u - u_prev)
         # rigid rows: a = 0, b = [1, 0], d = 0  ->  omega_l_hat = omega_m exactly
-        a11, a12, a21, a22 = (np.zeros(n) for _ in range(4))
-        b1, b2, d1, d2 = np.ones(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        # coefficient rows a11 a12 a21 a22 b1 b2 as views of one array (one kernel argument)
+        self._coef = np.zeros((6, n))
+        a11, a12, a21, a22, b1, b2 = self._coef
+        b1[:] = 1.0
+        d1, d2 = np.zeros(n), np.zeros(n)
         self._shift = np.zeros(n)   # c_w / J_l
         M = np.zeros((4, 4))
         for i in np.flatnonzero(~self.rigid):
@@ -85,14 +89,11 @@ class LoadVelocityEstimator:
             self._shift[i] = c / J
         self._a11, self._a12, self._a21, self._a22 = a11, a12, a21, a22
         self._b1, self._b2, self._d1, self._d2 = b1, b2, d1, d2
-        self._x1 = np.zeros(n)
-        self._x2 = np.zeros(n)
-        self._t1 = np.zeros(n)
-        self._t2 = np.zeros(n)
+        # state rows x1 x2 t1 t2 omega_m_held omega_l_hat as views of one array (one kernel argument)
+        self._state = np.zeros((6, n))
+        self._x1, self._x2, self._t1, self._t2, self._omega_m_held, self.omega_l_hat = self._state
         self._du = np.zeros(n)
-        self._omega_m_held = np.zeros(n)
         self._omega_m_prev = np.zeros(n)
-        self.omega_l_hat = np.zeros(n)
 
     def reset(self, omega_m, mask=None) -> np.ndarray:
         """Re-initialise ``omega_l = omega_m``, ``domega_l/dt = 0`` (stance start, paper Sec. 3.B).
@@ -119,6 +120,18 @@ class LoadVelocityEstimator:
         ramps linearly from the previous sample to this one and the estimate is at this
         sample's time (no dt/2 timing error).
         """
+        w = omega_m
+        if self.use_kernel and self.hold == "zoh" and getattr(w, "shape", None) == self._x1.shape \
+                and getattr(w, "dtype", None) == np.float64:
+            _kernels.estimator_zoh(w, self._coef, self._state)
+            return self.omega_l_hat
+        return self._step_numpy(omega_m)
+
+    #: run :meth:`step` (``hold="zoh"``) in :func:`scitdog_cli._kernels.estimator_zoh` (numba)
+    #: when available; the numpy code is the reference and the fallback (same results)
+    use_kernel = _kernels.AVAILABLE
+
+    def _step_numpy(self, omega_m) -> np.ndarray:
         x1 = self._x1
         x2 = self._x2
         t1 = self._t1

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from scitdog_cli import _kernels
 from scitdog_cli.model.motor_leg import MotorLegParams, load_friction, motor_friction
 
 __all__ = ["FeedForward"]
@@ -46,6 +47,12 @@ class FeedForward:
         # friction functions with an array eps avoid a scalar allocation per ufunc call
         eps = params.coulomb_eps_radps
         self._fparams = params if eps <= 0 else _ArrayEpsParams(params)
+        fp = self._fparams
+        self._shape = (n,)
+        self._th_m, self._th_l = np.zeros(n), np.zeros(n)
+        self._kargs_cache = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, float), (n,)))
+                                  for v in (fp.tau_cfm, fp.tau_cfl, fp.B_m, fp.B_l))
+        self._J = np.ascontiguousarray(np.broadcast_to(self._J, (n,)))
 
     def compute(self, alpha_ref, omega_m, omega_l_hat, tau_cor=0.0, tau_g=0.0) -> np.ndarray:
         """Feed-forward torque ``tau_alpha`` (n,) of paper eq. (7); returns ``total_Nm``.
@@ -54,6 +61,35 @@ class FeedForward:
         velocity; omega_l_hat [rad/s] estimated load velocity; tau_cor, tau_g [Nm]
         Coriolis and gravity compensation torques (scalars or (n,); ``None`` means 0).
         """
+        if self._kargs is not None and tau_cor is not None and tau_g is not None:
+            fp = self._fparams
+            th_m, th_l = self._th_m, self._th_l
+            np.divide(omega_m, fp.coulomb_eps_radps, out=th_m)        # coulomb()'s numpy calls
+            np.tanh(th_m, out=th_m)
+            np.divide(omega_l_hat, fp.coulomb_eps_radps, out=th_l)
+            np.tanh(th_l, out=th_l)
+            if (getattr(alpha_ref, "shape", None) == self._shape and getattr(tau_cor, "shape", None) == self._shape
+                    and getattr(tau_g, "shape", None) == self._shape):
+                k = self._kargs
+                _kernels.feedforward(self._J, alpha_ref, omega_m, omega_l_hat, th_m, th_l, k[0], k[1], k[2], k[3],
+                                     tau_cor, tau_g, self.inertia_Nm, self.friction_motor_Nm,
+                                     self.friction_load_Nm, self.coriolis_Nm, self.gravity_Nm, self.total_Nm,
+                                     self._work)
+                return self.total_Nm
+        return self._compute_numpy(alpha_ref, omega_m, omega_l_hat, tau_cor, tau_g)
+
+    #: compute :meth:`compute` in :func:`scitdog_cli._kernels.feedforward` (numba) when available
+    #: (the tanh of the smooth Coulomb sign stays in numpy); the numpy code is the reference
+    #: and the fallback (same results)
+    use_kernel = _kernels.AVAILABLE
+
+    @property
+    def _kargs(self):
+        if not self.use_kernel or not isinstance(self._fparams, _ArrayEpsParams):
+            return None
+        return self._kargs_cache
+
+    def _compute_numpy(self, alpha_ref, omega_m, omega_l_hat, tau_cor=0.0, tau_g=0.0) -> np.ndarray:
         np.multiply(self._J, alpha_ref, out=self.inertia_Nm)
         motor_friction(omega_m, self._fparams, out=self.friction_motor_Nm, work=self._work)
         load_friction(omega_l_hat, self._fparams, out=self.friction_load_Nm, work=self._work)

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _kernels
+
 __all__ = ["InnerLoopParams", "InnerLoop", "closed_loop_tf", "torque_tracking_metrics"]
 
 
@@ -225,6 +227,9 @@ class InnerLoop:
         self._blk_noise = np.zeros((nb, self.n))
         self._blk_noise_rows = tuple(self._blk_noise[k] for k in range(nb))
         self._zero_sat = bytes(self.n)
+        p = self.params
+        self._blk_scalars = (self._sigma, self._inv_KI, p.K_I_NmPerA, self.dt_s, p.kp, p.ki, self._a,
+                             p.i_max_A, -p.i_max_A)
 
     def step_block(self, tau_ref_Nm) -> np.ndarray:
         """``n`` firmware ticks at a constant torque reference into the bound arrays (see
@@ -235,6 +240,27 @@ class InnerLoop:
         calls: the model has no plant feedback (the current is the filter output), so a whole
         outer period of firmware ticks can run before the physics steps that use them.
         """
+        if self.use_kernel:
+            return self._step_block_kernel(tau_ref_Nm)
+        return self._step_block_numpy(tau_ref_Nm)
+
+    #: run :meth:`step_block` through :func:`scitdog_cli._kernels.inner_loop_block` (numba) when
+    #: available; the numpy code below is the reference and the fallback (same results)
+    use_kernel = _kernels.AVAILABLE
+
+    def _step_block_kernel(self, tau_ref_Nm) -> np.ndarray:
+        i_des_b, i_meas_b, i_out_b, tau_f_b, tau_out_b = self._blk
+        noisy = self._sigma > 0.0
+        if noisy:
+            self.rng.standard_normal(out=self._blk_noise)
+        _kernels.inner_loop_block(
+            np.asarray(tau_ref_Nm, dtype=float), self._blk_noise, noisy,
+            *self._blk_scalars, self._y, self.integral_As, self.saturated,
+            self.i_des_A, self._blk_yp, i_des_b, i_meas_b, i_out_b, tau_f_b, tau_out_b,
+            self.i_meas_A, self.i_out_A, self.tau_filtered_Nm, self.tau_out_Nm)
+        return tau_out_b
+
+    def _step_block_numpy(self, tau_ref_Nm) -> np.ndarray:
         i_des_b, i_meas_b, i_out_b, tau_f_b, tau_out_b = self._blk
         e, u, tmp = self._e, self._u, self._tmp
         integ = self.integral_As

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import N_JOINTS, N_LEGS
+from .. import N_JOINTS, N_LEGS, _kernels
 from ..backends.base import Action, Observation
 from ..config.spec import to_plain
 from ..model.kinematics import LegGeometry, LegKinematics, foot_position, inverse_kinematics
@@ -164,6 +164,18 @@ class LegController:
         self._ref_sig = (s["q_ref"], s["dq_ref"], s["alpha_ref"])
         self._zeros43 = np.zeros((N_LEGS, 3))
         self._joint_refs = JointReferences(self.geom)
+        self._tail_off = np.array([OUTER_SLICES[k].start for k in (
+            "tau_ref", "x", "xd", "r", "q_motor", "dq_motor", "dq_load_est", "contact", "stance_start",
+            "imu_quat", "imu_gyro")], dtype=np.int64)
+        self._head_off = np.array([OUTER_SLICES[k].start for k in ("q_ref", "dq_ref", "alpha_ref")], dtype=np.int64)
+        self._law_tau_flat = self.law.tau.reshape(-1)
+        if not np.shares_memory(self._law_tau_flat, self.law.tau):
+            self.use_kernel = False
+
+    #: run the end of :meth:`step` (torque sum, clamp, signal copies) in
+    #: :func:`scitdog_cli._kernels.controller_tail` (numba) when available; the numpy code is
+    #: the reference and the fallback (same results)
+    use_kernel = _kernels.AVAILABLE
 
     def _ref_cached(self) -> bool:
         """True if the foot reference is unchanged since the last IK (holding still)."""
@@ -202,6 +214,24 @@ class LegController:
             self._ref_key_bytes = None if np.isnan(self._ref_key).any() else self._ref_key.tobytes()
         q_ref, dq_ref, alpha_ref = self._ref
         sq, sdq, salpha = self._ref_sig
+        contact = obs.foot_contact
+        start = self._start
+        if self.use_kernel and q_ref.shape == dq_ref.shape == alpha_ref.shape == (N_LEGS, 3) \
+                and contact.dtype == np.bool_ and contact.shape == (N_LEGS,):
+            if _kernels.controller_head(self.sig_vector, self._head_off, q_ref, dq_ref, alpha_ref, contact,
+                                        self._prev_contact, self._not_prev, start):
+                mask = self._reset_mask
+                np.copyto(mask.reshape(N_LEGS, 3), start[:, None])
+                mask &= self._knee_mask
+                self.est.reset(obs.dq_motor, mask=mask)
+        else:
+            self._head_numpy(obs, q_ref, dq_ref, alpha_ref)
+        dq_l = self.est.step(obs.dq_motor)
+        self._step_rest(obs, t_s, q, dq, salpha, contact, start, dq_l)
+        return self._action
+
+    def _head_numpy(self, obs, q_ref, dq_ref, alpha_ref) -> None:
+        sq, sdq, salpha = self._ref_sig
         np.copyto(sq, q_ref.ravel())
         np.copyto(sdq, dq_ref.ravel())
         np.copyto(salpha, alpha_ref.ravel())
@@ -217,7 +247,9 @@ class LegController:
             mask &= self._knee_mask
             self.est.reset(obs.dq_motor, mask=mask)
         np.copyto(self._prev_contact, contact)
-        dq_l = self.est.step(obs.dq_motor)
+
+    def _step_rest(self, obs, t_s, q, dq, salpha, contact, start, dq_l) -> None:
+        s = self.sig
 
         # kinematics of the cycle (foot, mass-weighted point, link masses): computed once
         kin = self.kin
@@ -244,7 +276,12 @@ class LegController:
             s["f_task"][:] = f.ravel()
             np.einsum("lij,li->lj", law.J, f, out=self._tau_task)
 
-        # 5. torque reference and clamp
+        # 5. torque reference and clamp, and the remaining signals for the log
+        if self.use_kernel:
+            _kernels.controller_tail(self.sig_vector, self._tail_off, self._law_tau_flat, tau_alpha, tau_task,
+                                     self.tau_max, self._action.tau_ref_Nm, law.x, law.xd, law.r, obs.q_motor,
+                                     obs.dq_motor, dq_l, contact, start, obs.imu_quat, obs.imu_gyro)
+            return
         tau = s["tau_ref"]
         np.add(law.tau.ravel(), tau_alpha, out=tau)
         tau += tau_task
@@ -259,7 +296,6 @@ class LegController:
         np.copyto(s["dq_load_est"], dq_l)
         np.copyto(s["contact"], contact); np.copyto(s["stance_start"], start)
         np.copyto(s["imu_quat"], obs.imu_quat); np.copyto(s["imu_gyro"], obs.imu_gyro)
-        return self._action
 
     def record_applied(self, applied: Action) -> None:
         self.sig["tau_applied"][:] = applied.tau_ref_Nm

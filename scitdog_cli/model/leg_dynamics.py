@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import N_LEGS
+from .. import N_LEGS, _kernels
 from .kinematics import (LegGeometry, _as_cart, _as_q, _point_acceleration_bias, _point_kernel,
                          _trig_full, foot_jacobian)
 
@@ -265,6 +265,11 @@ class LegModelKinematics:
         self._acc_row = self._acc.reshape(N_LEGS, 1, -1)
         self._m_col = model.masses_kg[:, None]
         self._sd_link = model._sd
+        g = geom
+        self._kargs = (self.q, self.dq, self._T, self._a, self._b, self._sdb, 2.0 * g.l1_m * g.l2_m,
+                       g.l1_m * g.l1_m + g.l2_m * g.l2_m, -g.l1_m * g.l2_m, self._AB, self._BB, self._V,
+                       self._SD, self._pos, self._jac, self.r, self.rdot, self._sd_link,
+                       np.ascontiguousarray(model.masses_kg), self._acc)
         for v in (self._link_J_rows, self._acc_row):
             if not np.shares_memory(v, self._jac if v is self._link_J_rows else self._acc):
                 raise AssertionError("LegModelKinematics: a reshape copied instead of viewing")
@@ -275,6 +280,19 @@ class LegModelKinematics:
         :func:`kinematics._point_kernel`'s operations, with the products that share a factor
         computed in one call over stacked rows (``[s1, c1] * a``, ``[s0, c0] * v2``, ...).
         """
+        if self.use_kernel:
+            k = self._kargs
+            _kernels.leg_kin_update(np.reshape(q, (N_LEGS, 3)), np.reshape(dq, (N_LEGS, 3)), *k)
+            np.matmul(self.J, self._dq_col, out=self._pdot_col)
+            return
+        self._update_numpy(q, dq)
+
+    #: compute :meth:`update` (and the elementwise part of :meth:`coriolis_torque`) in
+    #: :func:`scitdog_cli._kernels.leg_kin_update` (numba) when available; the numpy code is the
+    #: reference and the fallback (same results)
+    use_kernel = _kernels.AVAILABLE
+
+    def _update_numpy(self, q, dq) -> None:
         from .kinematics import _radial_kernel
 
         np.copyto(self.q, np.reshape(q, (N_LEGS, 3)))
@@ -352,6 +370,9 @@ class LegModelKinematics:
         operation for operation, reusing the point kernel's products of the link columns
         (``a s1``, ``a c1``, ``b s12``, ``b c12``, ``v2``).
         """
+        if self.use_kernel:                          # acc was computed by update()
+            np.matmul(self._acc_row, self._link_J_rows, out=out[:, None, :])
+            return out
         mul, add, sub = np.multiply, np.add, np.subtract
         sc0 = self._Tb[0:2]
         AB, BB = self._AB[:, :, 2:], self._BB[:, :, 2:]

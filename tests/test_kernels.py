@@ -1,0 +1,218 @@
+"""The optional numba kernels (scitdog_cli._kernels) against the numpy code they replace.
+
+Each test runs the numpy path and the kernel path on the same inputs and requires identical
+outputs (``np.array_equal``, i.e. bit for bit, NaN positions included). Skipped without numba.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scitdog_cli import _kernels
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed")
+
+
+def _robot():
+    from scitdog_cli.config import Project
+
+    return Project.load(ROOT).robot
+
+
+def _inner_state(il):
+    return [il.integral_As, il.saturated, il._y, il.i_des_A, il.i_out_A, il.i_meas_A, il.tau_out_Nm,
+            il.tau_filtered_Nm, il._blk_noise]
+
+
+@pytest.mark.parametrize("noise", [True, False])
+def test_inner_loop_kernel_equals_numpy(noise):
+    import dataclasses
+
+    from scitdog_cli.control.inner_loop import InnerLoop, InnerLoopParams
+
+    p = InnerLoopParams.from_robot(_robot())
+    if not noise:
+        p = dataclasses.replace(p, current_noise_A=0.0)
+    a = InnerLoop(p, 12, rng=np.random.default_rng(3))
+    b = InnerLoop(p, 12, rng=np.random.default_rng(3))
+    a.use_kernel, b.use_kernel = False, True
+    # column views of one log-like buffer, as the backend binds them
+    bufs = [np.zeros((5, 70)) for _ in range(2)]
+    for il, buf in zip((a, b), bufs):
+        il.bind_block(*(buf[:, 1 + 12 * i:13 + 12 * i] for i in range(5)))
+    rng = np.random.default_rng(0)
+    saturated = 0
+    for t in range(600):
+        if t % 25 == 0:
+            ref = rng.normal(0.0, 30.0, 12)            # often beyond the 33 Nm limit
+            if t == 300:
+                ref[3] = np.nan                        # NaN propagation as in numpy
+                ref[4] = np.inf
+            if t == 325:
+                a.reset(); b.reset()
+        ra = a.step_block(ref)
+        rb = b.step_block(ref)
+        assert np.array_equal(ra, rb, equal_nan=True)
+        assert np.array_equal(bufs[0], bufs[1], equal_nan=True)
+        for x, y in zip(_inner_state(a), _inner_state(b)):
+            assert np.array_equal(x, y, equal_nan=True)
+        saturated += int(a.saturated.sum())
+    assert saturated > 0
+
+
+def _kin_pair():
+    from scitdog_cli.model.kinematics import LegGeometry
+    from scitdog_cli.model.leg_dynamics import LegMassModel, LegModelKinematics
+
+    robot = _robot()
+    geom = LegGeometry.from_robot(robot)
+    mass = LegMassModel.from_robot(robot)
+    a, b = LegModelKinematics(geom, mass), LegModelKinematics(geom, mass)
+    a.use_kernel, b.use_kernel = False, True
+    return a, b
+
+
+def test_leg_kinematics_kernel_equals_numpy():
+    a, b = _kin_pair()
+    rng = np.random.default_rng(5)
+    g = np.array([0.3, -0.2, -9.81])
+    for t in range(3000):
+        scale = (0.3, 2.0, 40.0)[t % 3]
+        q = rng.normal(0.0, scale, 12)
+        dq = rng.normal(0.0, 10 * scale, 12)
+        if t == 7:
+            q[4] = np.nan
+        if t == 8:
+            dq[2] = np.inf
+        if t == 9:
+            q[2] = np.pi                                # full fold-back: r at its minimum
+        for k in (a, b):
+            k.update(q, dq)
+        outs = []
+        for k in (a, b):
+            tg = k.gravity_torque(g, np.zeros((4, 3)))
+            tc = k.coriolis_torque(np.zeros((4, 3)))
+            outs.append([k.q, k.dq, k._T, k._pos, k._jac, k.p, k.J, k.Jm, k.pdot, k.r, k.rdot,
+                         k._AB, k._BB, k._V, k._SD, tg, tc, k._acc])
+        for x, y in zip(*outs):
+            assert np.array_equal(x, y, equal_nan=True)
+        # the compliance law's radial_of_point reads the kernel's SD rows
+        x_des = rng.normal(0.0, 0.2, (4, 3))
+        xd_des = rng.normal(0.0, 1.0, (4, 3))
+        ro = [np.zeros(4) for _ in range(4)]
+        a.radial_of_point(x_des, xd_des, ro[0], ro[1])
+        b.radial_of_point(x_des, xd_des, ro[2], ro[3])
+        assert np.array_equal(ro[0], ro[2], equal_nan=True) and np.array_equal(ro[1], ro[3], equal_nan=True)
+
+
+def test_estimator_kernel_equals_numpy():
+    from scitdog_cli.control.estimator import LoadVelocityEstimator
+    from scitdog_cli.model.motor_leg import MotorLegParams
+
+    mlp = MotorLegParams.from_robot(_robot())
+    a, b = LoadVelocityEstimator(mlp, dt_s=1e-3), LoadVelocityEstimator(mlp, dt_s=1e-3)
+    a.use_kernel, b.use_kernel = False, True
+    rng = np.random.default_rng(2)
+    w0 = rng.normal(0.0, 5.0, 12)
+    a.reset(w0); b.reset(w0)
+    for t in range(2000):
+        w = rng.normal(0.0, 5.0, 12) * (1 + t % 7)
+        if t % 100 == 50:
+            m = rng.random(12) < 0.3
+            a.reset(w, mask=m); b.reset(w, mask=m)
+        ra, rb = a.step(w), b.step(w)
+        assert np.array_equal(ra, rb)
+        for n in ("_x1", "_x2", "_t1", "_t2", "_omega_m_held", "omega_l_hat"):
+            assert np.array_equal(getattr(a, n), getattr(b, n)), n
+
+
+@pytest.mark.parametrize("controller", ["nonlinear", "exp"])
+def test_compliance_kernel_equals_numpy(controller):
+    from scitdog_cli.control.compliance import ComplianceLaw, radial_wire_stiffness
+    from scitdog_cli.model.kinematics import LegGeometry
+    from scitdog_cli.model.leg_dynamics import LegMassModel, LegModelKinematics
+
+    robot = _robot()
+    geom = LegGeometry.from_robot(robot)
+    mass = LegMassModel.from_robot(robot)
+    q_nom = np.tile(np.asarray(robot.leg.stand_q_rad, float), (4, 1))
+    laws = []
+    kw = radial_wire_stiffness(robot.wire.K_w, geom, q_nom)
+    sched = {"nonlinear": ({"type": "sech", "k1": 500, "k2": 500, "kc": 30},
+                           {"type": "erf", "k1": 50, "k2": 100, "kc": 5}),
+             "exp": ({"type": "exponential", "k": 125, "e_unit_m": 0.01}, {"type": "constant", "k": 80.0})}[controller]
+    specs = [(sched[0], sched[1], None), (sched[0], sched[1], kw)]
+    for stiff, damp, kw in specs:
+        pair = []
+        for uk in (False, True):
+            kin = LegModelKinematics(geom, mass)
+            kin.use_kernel = uk
+            law = ComplianceLaw(geom, stiff, damp, K_w_cart=kw, kinematics=kin)
+            law.use_kernel = uk
+            pair.append((kin, law))
+        laws.append(pair)
+    rng = np.random.default_rng(9)
+    for t in range(1500):
+        q = q_nom + rng.normal(0.0, 0.3, (4, 3))
+        dq = rng.normal(0.0, 5.0, (4, 3))
+        x_des = rng.normal(0.0, 0.05, (4, 3)) + np.array([0.0, 0.0, -0.3])
+        xd_des = rng.normal(0.0, 0.5, (4, 3))
+        for pair in laws:
+            outs = []
+            for kin, law in pair:
+                kin.update(q, dq)
+                law.compute_shared(x_des, xd_des)
+                outs.append([law.e, law.edot, law.r_des, law.rdot_des, law.e_r, law.edot_r, law.k_des, law.k_vs,
+                             law.k_d, law._ke, law.tau_spring, law.tau_damper, law.tau, kin._d, kin._ddot, kin._odot])
+            for x, y in zip(*outs):
+                assert np.array_equal(x, y, equal_nan=True)
+
+
+def test_feedforward_kernel_equals_numpy():
+    from scitdog_cli.control.feedforward import FeedForward
+    from scitdog_cli.model.motor_leg import MotorLegParams
+
+    mlp = MotorLegParams.from_robot(_robot())
+    a, b = FeedForward(mlp, n=12), FeedForward(mlp, n=12)
+    a.use_kernel, b.use_kernel = False, True
+    assert b._kargs is not None
+    rng = np.random.default_rng(4)
+    for t in range(2000):
+        al, wm, wl, tc, tg = (rng.normal(0.0, (1 + t % 5) ** 2, 12) for _ in range(5))
+        if t == 3:
+            wm[1] = np.nan
+        ra, rb = a.compute(al, wm, wl, tc, tg).copy(), b.compute(al, wm, wl, tc, tg)
+        assert np.array_equal(ra, rb, equal_nan=True)
+        for n in ("inertia_Nm", "friction_motor_Nm", "friction_load_Nm", "coriolis_Nm", "gravity_Nm", "total_Nm"):
+            assert np.array_equal(getattr(a, n), getattr(b, n), equal_nan=True), n
+
+
+_KERNEL_CLASSES = ("scitdog_cli.control.inner_loop:InnerLoop", "scitdog_cli.model.leg_dynamics:LegModelKinematics",
+                   "scitdog_cli.control.compliance:ComplianceLaw", "scitdog_cli.control.estimator:LoadVelocityEstimator",
+                   "scitdog_cli.control.feedforward:FeedForward", "scitdog_cli.control.leg_controller:LegController")
+
+
+@pytest.mark.parametrize("exp,ctrl", [("impact", "nonlinear"), ("trot", "nonlinear")])
+def test_whole_run_kernels_equal_numpy(exp, ctrl, tmp_path, monkeypatch):
+    """A whole CI run with every kernel and with none: every logged field identical."""
+    import importlib
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_speed_invariance import signal_digest
+
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.run import run_experiment
+
+    project = Project.load(ROOT)
+    digests = []
+    for on in (True, False):
+        for spec in _KERNEL_CLASSES:
+            mod, cls = spec.split(":")
+            monkeypatch.setattr(getattr(importlib.import_module(mod), cls), "use_kernel", on)
+        r = run_experiment(project, exp, ctrl, out_dir=tmp_path / str(on), ci=True, progress=False)
+        digests.append({k: v["payload_sha256"] for k, v in signal_digest(r.log).items()})
+    assert digests[0] == digests[1]
