@@ -83,6 +83,7 @@ def test_log_is_indexed_decodes_and_explains_itself(runs, key):
     assert counts["/truth"] == counts["/outer"]
     assert counts["/inner"] == 5 * counts["/outer"]          # 5 kHz firmware channel
     assert counts["/events"] >= 2 and counts["/tf"] >= dur * 40
+    assert counts["/timing"] == counts["/outer"] // 100            # loop timing, 100 ticks a message
     run = meta["scitdog.run"]
     assert run["experiment"] and run["controller"] == r.controller and run["config_hash"] == r.config_hash
     assert run["joint_order"].split(",")[:3] == ["FL_span", "FL_swing", "FL_knee"]

@@ -292,19 +292,26 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
         bar = _Progress(progress, f"{exp.name}/{cname}", n_ticks)
         period_ns = int(round(dt * 1e9))
         sub_ns = period_ns // n_sub
+        tblock = np.zeros((TIMING_BLOCK, 4))   # wall time per tick: controller, backend, logging, period
+        timing_ch = _open_timing_channel(writer) if ch is not None else None
+        pc = time.perf_counter_ns
+        w_prev = pc()
         for k in range(n_ticks):
             t = k * dt
+            w0 = pc()
             prof = getattr(backend, "profiler", None)       # scitdog bench instrumentation
             if prof is not None:
                 prof.tick = k
                 p0 = time.perf_counter_ns()
             hooks.before(t, obs)
             action = ctrl.step(obs, t)
+            w1 = pc()
             if prof is not None:
-                p1 = time.perf_counter_ns()
+                p1 = w1
             applied = backend.apply_action(action)
+            w2 = pc()
             if prof is not None:
-                p2 = time.perf_counter_ns()
+                p2 = w2
             ctrl.record_applied(applied)
             obs = backend.get_latest_observation()
             hooks.after(t, obs)
@@ -321,6 +328,19 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
                     writer.log_transforms(t_ns, _transforms(truth, kin_true, geom))
             if prof is not None:
                 prof.record_tick(k, p0, p1, p2, p3, time.perf_counter_ns())
+            j = k % TIMING_BLOCK
+            row = tblock[j]
+            w3 = pc()
+            row[0] = (w1 - w0) * 1e-3
+            row[1] = (w2 - w1) * 1e-3
+            row[2] = (w3 - w2) * 1e-3
+            row[3] = (w0 - w_prev) * 1e-3
+            w_prev = w0
+            if timing_ch is not None and j == TIMING_BLOCK - 1:
+                t_blk = (k + 1 - TIMING_BLOCK) * dt
+                timing_ch.write(time.time_ns() if use_can else writer.time_ns(t_blk), t_s=t_blk,
+                                controller_us=tblock[:, 0], backend_us=tblock[:, 1], logging_us=tblock[:, 2],
+                                period_us=tblock[:, 3])
             if k % 100 == 0:
                 bar.update(k)
         bar.close()
@@ -521,6 +541,23 @@ def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
                 r[fname] = buf[i, off:off + count] if count > 1 else buf[i, off]
                 off += count
             inner.commit(t_ns + i * sub_ns)
+
+
+TIMING_BLOCK = 100   # ticks per /timing message
+
+
+def _open_timing_channel(writer):
+    """Wall-clock loop timing, 100 ticks per message (10 Hz at 1 kHz): what the loop cost."""
+    fields = (Field("t_s", "float64"), Field("controller_us", "float64", TIMING_BLOCK),
+              Field("backend_us", "float64", TIMING_BLOCK), Field("logging_us", "float64", TIMING_BLOCK),
+              Field("period_us", "float64", TIMING_BLOCK))
+    meta = {"description": "per outer-loop tick, wall clock: controller step, backend apply_action "
+                           "(sim: firmware + physics; CAN: send, wait, decode), logging, and the period "
+                           "since the previous tick; t_s = sim time of the block's first tick",
+            "units": json.dumps({"t_s": "s", "controller_us": "us", "backend_us": "us", "logging_us": "us",
+                                 "period_us": "us"})}
+    return writer.add_channel(ChannelSpec("/timing", "scitdog_msgs/msg/LoopTiming", fields, 10.0),
+                              batch_rows=8, metadata=meta)
 
 
 CAN_FIELDS = (Field("stamp_ns", "int64"), Field("arbitration_id", "uint32"), Field("bus", "uint8"),
