@@ -413,9 +413,8 @@ class _Hooks:
             i = self.exp.inputs
             if not self.push_logged[0] and t >= i.settle_s:
                 self.push_logged[0] = True
-                self.event(t, "INFO", f"push start: {i.profile} {i.peak_N:g} N peak for {i.push_duration_s:g} s")
-                if i.mode == "external":
-                    pass
+                self.event(t, "INFO", f"push start: {i.profile} {i.peak_N:g} N peak for {i.push_duration_s:g} s"
+                                      f" ({'through the legs (feed-forward)' if i.mode == 'feedforward' else 'external force through the COM'})")
             if i.mode == "external":
                 from .experiments import half_sine
 
