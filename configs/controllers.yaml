@@ -58,16 +58,19 @@ controllers:
 groups:
   linear:
     impact: [linear-hs-ld, linear-hs-hd, linear-ls-ld, linear-ls-hd]
+    drop: [linear-hs-ld, linear-hs-hd, linear-ls-ld, linear-ls-hd]
     sine_tracking: [linear-750]
     spring_characteristic: [spring-linear-75]
     pi_torque: [linear-750]
   nonlinear:
     impact: [nonlinear]
+    drop: [nonlinear]
     sine_tracking: [nonlinear-500-500]
     spring_characteristic: [spring-exp]
     pi_torque: [nonlinear]
   paper:
     impact: [linear-hs-ld, linear-hs-hd, linear-ls-ld, linear-ls-hd, nonlinear]
+    drop: [linear-hs-ld, linear-hs-hd, linear-ls-ld, linear-ls-hd, nonlinear]
     sine_tracking: [linear-750, nonlinear-500-500]
     spring_characteristic: [spring-linear-75, spring-exp]
     pi_torque: [linear-750]

@@ -145,3 +145,15 @@ def test_rerun_of_every_experiment_type_reproduces_the_commands(runs):
         assert res.passed, (key, res.differing)
         assert res.ticks == len(read_run(runs[key].log).channels["/outer"])
         assert {"tau_ref", "tau_spring", "k_vs"} <= {s.name for s in res.signals}
+
+
+def test_drop_lands_all_four_feet_at_once(project, tmp_path):
+    """The drop variant of the impact experiment: no push, the same landing for every controller."""
+    r = run_experiment(project, "drop", "nonlinear", out_dir=tmp_path, ci=True, progress=False)
+    m = r.metrics
+    assert r.params == {"drop": 0.15}
+    assert m["upright"] == 1.0 and m["flight"] == 1.0
+    assert abs(m["t_impact_s"] - m["t_first_touch_s"]) <= 0.002
+    # free fall from 15 cm above standing (feet 0.15 m - sag above the floor): t = sqrt(2 h / g)
+    assert 0.13 < m["t_impact_s"] < 0.19
+    assert m["knee_load_peak_landing_Nm"] > m["knee_load_mean_Nm"] > 0

@@ -224,6 +224,12 @@ INPUTS = {
         "settle_s": Num(**NONNEG, default=0.5, unit="s"),
         "body_weight_ff": Num(lo=0.0, hi=1.0, default=1.0),
     }),
+    # the impact experiment without a push: the robot starts drop_height_m above its standing
+    # height and falls onto its four feet (the same landing for every controller)
+    "drop": Obj(name="DropInputs", fields={
+        "drop_height_m": Num(**POS, hi=1.0, unit="m"),
+        "impact_window_s": Num(**POS, default=0.3, unit="s"),
+    }),
     "impact": Obj(name="ImpactInputs", fields={
         "peak_N": Num(**POS, hi=5000.0, unit="N"),
         "push_duration_s": Num(**POS, hi=2.0, unit="s"),

@@ -90,11 +90,9 @@ def config_hash_for(project, exp_name, controller, overrides=(), **kw) -> str:
 def make_request(project, exp_name: str, controller: str | None, overrides=(), *, wire_comp=None,
                  ci=False, seed=None) -> RunRequest:
     res, h, exp = resolved_config(project, exp_name, controller, overrides, ci=ci, seed=seed, wire_comp=wire_comp)
-    params: dict[str, Any] = {}
-    if exp.type == "impact":
-        params["peak"] = float(exp.inputs.peak_N)
-    if wire_comp is not None:
-        params["wc"] = int(bool(wire_comp))
+    from .run import run_params
+
+    params: dict[str, Any] = run_params(exp, wire_comp)
     return RunRequest(exp_name, controller if exp.type != "pi_torque" else None, tuple(overrides), wire_comp,
                       bool(ci), seed, h, exp.type, tuple(params.items()), float(res["duration_s"]))
 
@@ -109,15 +107,17 @@ def plan_experiment(project, exp_name: str, names: list[str], overrides=(), *, p
     """
     exp, _ = project.experiment(exp_name, list(overrides))
     base = [ov for ov in overrides if ov[0] != "inputs.peak_N"]
-    if exp.type != "impact" and peaks:
-        raise ScitdogError(f"--peak applies to the impact experiment, not {exp.name} ({exp.type})")
+    pushed = exp.type == "impact"
+    if not pushed and peaks:
+        raise ScitdogError(f"--peak applies to the impact experiment's push, not {exp.name} ({exp.type}, "
+                           f"{getattr(exp.inputs, 'mode', '')})")
     if exp.type == "pi_torque":
         return [make_request(project, exp_name, None, base, ci=ci, seed=seed)]
     ctrls = project.resolve_controllers(list(names) if names else list(exp.controllers), exp.type)
     if not ctrls:
         raise ScitdogError(f"{exp_name}: no controllers to compare")
     out: list[RunRequest] = []
-    if exp.type == "impact":
+    if pushed:
         given = [v for k, v in overrides if k == "inputs.peak_N"]
         plist = [float(p) for p in (peaks or given or DEFAULT_PEAKS)]
         for p in plist:
@@ -473,7 +473,7 @@ def write_figures(exp_type: str, rows: list[dict], fig_dir: Path, prefix: str = 
         return []
     out: list[Path] = []
     pre = prefix or exp_type
-    if exp_type == "impact":
+    if exp_type in ("impact", "drop"):
         peaks = sorted({r["params"].get("peak") for r in ok if "peak" in r["params"]})
         for p in peaks:
             ss = [r["_series"] for r in ok if r["params"].get("peak") == p]
@@ -482,6 +482,11 @@ def write_figures(exp_type: str, rows: list[dict], fig_dir: Path, prefix: str = 
                                         title=f"impact, {p:g} N peak push ({fig_no} of the paper)"))
         if len(peaks) > 1:
             out.append(plots.fig_impact_summary(ok, fig_dir / f"{pre}_summary.png"))
+        drops = sorted({r["params"]["drop"] for r in ok if "drop" in r["params"]})
+        for h in drops:
+            ss = [r["_series"] for r in ok if r["params"].get("drop") == h]
+            out.append(plots.fig_impact(ss, fig_dir / f"{pre}_drop{1e3 * h:g}mm.png",
+                                        title=f"drop from {1e3 * h:g} mm: the same landing for every controller"))
     elif exp_type == "sine_tracking":
         out.append(plots.fig_tracking([r["_series"] for r in ok], fig_dir / f"{pre}.png",
                                       title="suspended-leg radial tracking (paper Fig. 8)"))

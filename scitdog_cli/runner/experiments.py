@@ -162,6 +162,14 @@ def metrics_spring(log: LogView) -> dict[str, float]:
             "spring_force_max_N": float(f[sel].max()), "spring_samples": float(sel.sum())}
 
 
+def _push_window(inp: dict) -> tuple[float, float]:
+    """(start, end) of the push; a drop has none (the fall starts at t = 0)."""
+    if "drop_height_m" in inp:
+        return 0.0, 0.0
+    t0 = float(inp["settle_s"])
+    return t0, t0 + float(inp["push_duration_s"])
+
+
 def impact_window(log: LogView) -> tuple[float, float, dict]:
     """Impact start: first time after the push when all four feet touch again (paper Sec. 4.C).
 
@@ -171,8 +179,7 @@ def impact_window(log: LogView) -> tuple[float, float, dict]:
     truth = log.ch("/truth")
     t = truth["t_s"].ravel()
     inp = log.experiment["inputs"]
-    t_push0 = float(inp["settle_s"])
-    t_push1 = t_push0 + float(inp["push_duration_s"])
+    t_push0, t_push1 = _push_window(inp)
     contact = truth["contact"] > 0.5
     all_c = contact.all(axis=1)
     any_c = contact.any(axis=1)
@@ -203,11 +210,15 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     inp = log.experiment["inputs"]
     t_imp, t_push1, info = impact_window(log)
     win = float(inp["impact_window_s"])
-    t_push0 = float(inp["settle_s"])
+    t_push0, _ = _push_window(inp)
+    drop = "drop_height_m" in inp
     knee = np.abs(truth["tau_wire"])                 # (N, 4) wire torque = knee load
     com_z = truth["com"][:, 2]
     pre = (t >= max(t_push0 - 0.2, 0.0)) & (t < t_push0)
-    z_stand = float(np.mean(com_z[pre])) if pre.any() else float(com_z[0])
+    if drop:   # no standing phase before: the standing height is where it settles at the end
+        z_stand = float(np.mean(com_z[t >= t[-1] - 0.2]))
+    else:
+        z_stand = float(np.mean(com_z[pre])) if pre.any() else float(com_z[0])
     w = (t >= t_imp) & (t < t_imp + win)
     wl = (t >= info["t_first_touch_s"]) & (t < t_imp + win)
     post = t >= t_imp
@@ -232,7 +243,7 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     # hip height above the stance feet from motor-side encoders, rotated by the IMU attitude
     h_kin = _kinematic_height(outer)
     ok = np.isfinite(h_kin)
-    pre_o = (to >= max(t_push0 - 0.2, 0.0)) & (to < t_push0) & ok
+    pre_o = ((to >= to[-1] - 0.2) if drop else (to >= max(t_push0 - 0.2, 0.0)) & (to < t_push0)) & ok
     post_o = (to >= t_imp) & ok
     kin_dev = (float(np.max(np.abs(h_kin[post_o] - np.mean(h_kin[pre_o]))))
                if pre_o.any() and post_o.any() else float("nan"))
@@ -319,6 +330,7 @@ METRICS: dict[str, Callable[[LogView], dict]] = {
     "sine_tracking": metrics_sine_tracking,
     "spring_characteristic": metrics_spring,
     "impact": metrics_impact,
+    "drop": metrics_impact,
     "locomotion": metrics_locomotion,
 }
 

@@ -73,14 +73,15 @@ def series_from_view(view, metrics: dict, label: str = "", controller: str = "")
     t = truth["t_s"].ravel().copy()
     s["t"] = t
     s["t_outer"] = outer["t_s"].ravel().copy()
-    if etype == "impact":
+    if etype in ("impact", "drop"):
         inp = view.experiment["inputs"]
         z_stand = metrics.get("standing_com_height_m", float(truth["com"][0, 2]))
         s.update(knee_avg=np.abs(truth["tau_wire"]).mean(axis=1), com_dev=truth["com"][:, 2] - z_stand,
                  k_vs=outer["k_vs"].mean(axis=1), k_d=outer["k_d"].mean(axis=1),
                  t_impact=float(metrics.get("t_impact_s", np.nan)), window=float(inp["impact_window_s"]),
-                 t_push=(float(inp["settle_s"]), float(inp["settle_s"]) + float(inp["push_duration_s"])),
-                 peak=float(inp["peak_N"]))
+                 t_push=(float(inp.get("settle_s", 0.0)),
+                         float(inp.get("settle_s", 0.0)) + float(inp.get("push_duration_s", 0.0))),
+                 peak=float(inp.get("peak_N", 0.0)))
     elif etype == "sine_tracking":
         legs = list(view.experiment["trajectory"]["legs"])
         s.update(legs=legs, r_des=outer["r_des"][:, legs].copy(), r_true=truth["r_true"][:, legs].copy(),
@@ -324,7 +325,7 @@ def figures_for_log(view, metrics: dict, out_dir: Path, stem: str, label: str, c
     if etype == "pi_torque":
         paths.append(fig_pi_torque(s, out / f"{stem}_torque.png", title=label))
         return paths
-    if etype == "impact":
+    if etype in ("impact", "drop"):
         paths.append(fig_impact([s], out / f"{stem}_impact.png", title=label))
     elif etype == "sine_tracking":
         paths.append(fig_tracking([s], out / f"{stem}_tracking.png", title=label))

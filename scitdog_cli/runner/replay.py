@@ -84,12 +84,9 @@ def logged_config(run) -> dict[str, Any]:
 
 def log_params(exp: dict, variant: str) -> dict:
     """The same ``params`` ``scitdog run`` reports: impact peak, wire-compensation variant."""
-    params: dict[str, Any] = {}
-    if exp.get("type") == "impact":
-        params["peak"] = float(exp["inputs"]["peak_N"])
-    if variant:
-        params["wc"] = int(variant == "wire-comp")
-    return params
+    from .run import run_params
+
+    return run_params(exp, (variant == "wire-comp") if variant else None)
 
 
 def compute_metrics(run) -> tuple[dict, dict, str | None]:

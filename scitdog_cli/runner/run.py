@@ -117,6 +117,10 @@ def build_setup(exp, robot):
         kw["base_height_m"] = float(s.base_height_m)
     if s.press_leg >= 0:
         kw["press_leg"] = int(s.press_leg)
+    if exp.type == "drop":
+        from ..backends.sim.mjcf import standing_height_m
+
+        kw["base_height_m"] = standing_height_m(robot) + float(exp.inputs.drop_height_m)
     return SimSetup(**kw)
 
 
@@ -153,6 +157,21 @@ def controller_from_configs(robot, exp, spec):
 
         task = BodyWeightSupport(robot, exp.inputs.body_weight_ff)
     return LegController(robot, spec, traj, task_force=task)
+
+
+def run_params(exp, wire_comp=None) -> dict:
+    """The parameters that name a run beside its controller (file names, table labels).
+
+    ``exp`` is the experiment config or its plain-dict form (as stored in a log)."""
+    e = exp if isinstance(exp, dict) else to_plain(exp)
+    params: dict = {}
+    if e.get("type") == "impact":
+        params["peak"] = float(e["inputs"]["peak_N"])
+    elif e.get("type") == "drop":
+        params["drop"] = float(e["inputs"]["drop_height_m"])
+    if wire_comp is not None:
+        params["wc"] = int(bool(wire_comp))
+    return params
 
 
 def resolve_run(project: Project, exp_name: str, controller: str | None, overrides=(), *, ci: bool = False,
@@ -208,11 +227,7 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     ctrl = controller_from_configs(robot, exp, spec)
     cname = controller or "none"
     variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
-    params = {}
-    if exp.type == "impact":
-        params["peak"] = exp.inputs.peak_N
-    if variant:
-        params["wc"] = int(bool(wire_comp))
+    params = run_params(exp, wire_comp)
     out_dir = Path(out_dir) if out_dir else project.root / "data" / "runs"
     out_dir.mkdir(parents=True, exist_ok=True)
     path = Path(out_path) if out_path else default_out_path(out_dir, exp.name, cname, params, chash)
@@ -409,6 +424,10 @@ class _Hooks:
         if self.type == "spring_characteristic":
             d = min(max(t - self.t0, 0.0) * self.speed, self.stroke)
             self.backend.set_mocap_z(self.start_z + d)
+        elif self.type == "drop":
+            if not self.push_logged[0]:
+                self.push_logged[0] = True
+                self.event(t, "INFO", f"drop from {self.exp.inputs.drop_height_m:g} m above standing height")
         elif self.type == "impact":
             i = self.exp.inputs
             if not self.push_logged[0] and t >= i.settle_s:

@@ -1,0 +1,20 @@
+# A fair version of the impact experiment: every controller lands the same impact. The robot
+# starts 15 cm above its standing height (legs at the nominal pose, no push) and falls onto
+# its four feet at once; metrics as in `impact`, the standing height being where it settles.
+# In `impact` the push goes through the controller, so each controller jumps to a different
+# height (see docs/RESULTS.md); here the landing energy is the same for all of them.
+kind: experiment
+name: drop
+type: drop
+description: "Drop from 15 cm onto four feet: the same impact for every controller"
+backend: sim
+setup: {base: free}
+duration_s: 2.0
+ci_duration_s: 1.5
+controllers: [nonlinear, linear-hs-ld, linear-hs-hd, linear-ls-ld, linear-ls-hd]
+trajectory: {type: hold}
+inputs:
+  drop_height_m: 0.15
+  impact_window_s: 0.3
+criteria:
+  upright: {min: 1, claim: "the robot lands on its feet and stays upright"}
