@@ -7,12 +7,12 @@ from click.testing import CliRunner
 
 from scitdog_cli.cli import main
 from scitdog_cli.config import Project
-from scitdog_cli.config.schema import load_controllers, load_experiment, load_robot
+from scitdog_cli.config.schema import load_controllers, load_experiment, load_robot, read_yaml
 from scitdog_cli.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
-ROBOT = yaml.safe_load((ROOT / "configs/robot.yaml").read_text().replace("1.0e4", "1.0e+4"))
-IMPACT = yaml.safe_load((ROOT / "experiments/impact.yaml").read_text())
+ROBOT = read_yaml(ROOT / "configs/robot.yaml")
+IMPACT = read_yaml(ROOT / "experiments/impact.yaml")
 
 
 def _set(d, path, value):

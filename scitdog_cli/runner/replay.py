@@ -91,20 +91,14 @@ def log_params(exp: dict, variant: str) -> dict:
 
 def compute_metrics(run) -> tuple[dict, dict, str | None]:
     """Metrics and criteria of a log (``scitdog run``'s own functions); error text if they fail."""
-    from .experiments import METRICS, evaluate_criteria
-    from .run import log_view
+    from .run import metrics_of_run
 
-    view = log_view(run)
-    etype = view.experiment.get("type")
-    if etype not in METRICS:
-        raise ScitdogError(f"{run.path}: not a scitdog experiment log (no experiment type in metadata)")
     try:
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            metrics = METRICS[etype](view)
+            metrics, crit = metrics_of_run(run)
     except (KeyError, IndexError, ValueError) as e:  # e.g. a salvaged file cut before the impact
         return {}, {}, f"{type(e).__name__}: {e}"
-    crit = evaluate_criteria(view.experiment.get("criteria", {}), metrics)
     return metrics, crit, None
 
 

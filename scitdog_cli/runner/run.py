@@ -674,17 +674,22 @@ def log_view(run) -> LogView:
     return LogView(channels, exp, ctrl, robot)
 
 
+def metrics_of_run(run):
+    """Metrics and criteria of a read log (``RunLog``), by the experiment type in its metadata."""
+    view = log_view(run)
+    etype = view.experiment.get("type")
+    if etype not in METRICS:
+        raise ScitdogError(f"{run.path}: not a scitdog experiment log (no experiment type in metadata)")
+    metrics = METRICS[etype](view)
+    return metrics, evaluate_criteria(view.experiment.get("criteria", {}), metrics)
+
+
 def metrics_from_log(path: Path):
     """Read a finished (or salvaged) scitdog MCAP and recompute its metrics and criteria."""
     from ..logs.reader import read_run
 
     run = read_run(path)
-    view = log_view(run)
-    etype = view.experiment.get("type")
-    if etype not in METRICS:
-        raise ScitdogError(f"{path}: not a scitdog experiment log (no experiment type in metadata)")
-    metrics = METRICS[etype](view)
-    crit = evaluate_criteria(view.experiment.get("criteria", {}), metrics)
+    metrics, crit = metrics_of_run(run)
     return metrics, crit, run
 
 
