@@ -425,3 +425,141 @@ class Recorder:
                 w.close()
         if self.live is not None:
             self.live.stop()
+
+
+# ------------------------------------------------------------------------- in memory
+class MemoryRecorder:
+    """A run's signals kept in memory, the arrays the MCAP would hold, for metrics without a file.
+
+    Same interface as :class:`Recorder` (the run engine and the batched engine drive either):
+    ``/outer``, ``/truth`` (and ``/inner`` when the run logs it) are preallocated
+    ``(rows, values)`` float64 arrays laid out exactly as :func:`_open_channels` lays out the
+    log's channels (``np.empty``: the pages of rows never written are never touched, so a run
+    the protocol ends early costs only what it wrote); each tick copies its rows in (the
+    producers' declared vectors, one slice copy each, as the log's fast path). :meth:`view`
+    gives the :class:`~scitdog_cli.experiments.base.LogView` that
+    :func:`scitdog_cli.runner.run.log_view` would build from the finished file: fields as
+    ``(rows,)`` / ``(rows, count)`` column views, the resolved config through the same JSON
+    round trip as the log's metadata, the protocol numbers. No ``/timing``, ``/tf``, CAN or
+    live channels (wall clock and viewer extras, no metric reads them)."""
+
+    def __init__(self, path: Path, *, enabled: bool, flush_every_s: float, tf_rate_hz: float, dt_s: float,
+                 n_sub: int, use_can: bool, log_inner: bool, live_port: int | None = None, progress: bool = False):
+        if use_can:
+            raise ValueError("the in-memory recorder is for simulation runs (CAN runs write their log as they go)")
+        self.path, self.enabled, self.dt, self.n_sub, self.log_inner = Path(path), bool(enabled), float(dt_s), \
+            int(n_sub), bool(log_inner)
+        self.ch = None
+        self.events: list[tuple[float, str, str]] = []
+        self.frames: list = []
+        self.n_rows = 0
+        self.protocol: dict[str, float] = {}
+        self.resolved: dict = {}
+        self.error: str | None = None
+
+    def frame_logger(self, kind, t_ns, bus, arbitration_id, data) -> None:     # pragma: no cover (CAN only)
+        pass
+
+    def open(self, *, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, world, ctrl, variant,
+             code_version=None) -> None:
+        from ..control.leg_controller import OUTER_FIELDS
+        from ..model.kinematics import LegGeometry, LegKinematics, radial_of_knee
+
+        self.resolved = resolved
+        if not self.enabled:
+            return
+        n = int(round(float(resolved["duration_s"]) / backend.dt_outer_s))
+        truth0 = world.truth()
+        ch: dict[str, Any] = {}
+        ofields = [(name, c) for name, c, _ in OUTER_FIELDS]
+        tfields = [("t_s", 1)] + [(log_field_name(name)[0], int(np.size(a))) for name, a in truth0.items()] \
+            + [("r_true", N_LEGS)]
+        ch["/outer"] = (np.empty((n, sum(c for _, c in ofields))), ofields, 1)
+        ch["/truth"] = (np.empty((n, sum(c for _, c in tfields))), tfields, 1)
+        if self.log_inner:
+            ifields = [(log_field_name(name)[0], int(c)) for name, c in backend.inner_fields]
+            ch["/inner"] = (np.empty((n * backend.n_sub, sum(c for _, c in ifields))), ifields, backend.n_sub)
+        self.ch = ch
+        self._n = n
+        self._ctrl, self._world = ctrl, world
+        ovec = getattr(ctrl, "sig_vector", None)
+        tvec = getattr(world, "truth_vector", None)
+        declared = [f for f, _ in getattr(world, "truth_fields", ())]
+        self._fast = (ovec is not None and tvec is not None and ovec.shape == (ch["/outer"][0].shape[1],)
+                      and list(truth0) == declared and tvec.shape[0] + 1 + N_LEGS == ch["/truth"][0].shape[1])
+        self._ovec, self._tvec = ovec, tvec
+        self._nt = tvec.shape[0] if tvec is not None else 0
+        self._radial_of_knee, self._geom = radial_of_knee, LegGeometry.from_robot(project.robot)
+        self._q_knee = truth0["q_load"][2::3] if self._fast else None
+        self._kin = LegKinematics(self._geom)
+        self._tmap = [(log_field_name(name)[0], name) for name in truth0]
+
+    def event(self, t: float, level: str, msg: str) -> None:
+        self.events.append((t, level, msg))
+
+    def tick(self, k: int, t: float, ctrl, world, truth) -> None:
+        """The rows of tick ``k`` (the same values :meth:`Recorder.tick` writes)."""
+        ch = self.ch
+        if ch is None:
+            return
+        orow = ch["/outer"][0][k]
+        trow = ch["/truth"][0][k]
+        if self._fast:
+            orow[:] = self._ovec
+            nt = self._nt
+            trow[0] = t
+            trow[1:1 + nt] = self._tvec
+            self._radial_of_knee(self._q_knee, self._geom, trow[1 + nt:1 + nt + N_LEGS])
+        else:
+            self._fill(orow, ch["/outer"][1], ctrl.sig)
+            self._kin.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
+            vals = {"t_s": t, "r_true": self._kin.r, **{f: truth[name] for f, name in self._tmap}}
+            self._fill(trow, ch["/truth"][1], vals)
+        inner = ch.get("/inner")
+        if inner is not None:
+            buf, ns = world.inner_buf, inner[2]
+            inner[0][k * ns:(k + 1) * ns] = buf
+        self.n_rows = k + 1
+
+    @staticmethod
+    def _fill(row, fields, values) -> None:
+        off = 0
+        for name, c in fields:
+            row[off:off + c] = np.ravel(values[name])
+            off += c
+
+    def timing(self, k: int, controller_ns: int, backend_ns: int, logging_ns: int, period_ns: int) -> None:
+        pass
+
+    def finish(self, n_done: int, n_ticks: int) -> None:
+        if n_done < n_ticks:
+            self.event(n_done * self.dt, "INFO", "protocol end: the experiment's protocol is complete")
+        self.event(n_done * self.dt, "INFO", "end of run")
+
+    def fatal(self, level: str, msg: str) -> None:
+        self.error = msg
+
+    def close(self, backend, protocol: dict) -> None:
+        # the log's metadata stores repr(float(v)), read back with float(): the same number
+        self.protocol = {k: float(v) for k, v in protocol.items()}
+
+    def view(self):
+        """The :class:`LogView` of the rows recorded so far (see the class docstring)."""
+        from ..experiments.base import LogView
+
+        chans: dict[str, dict[str, np.ndarray]] = {}
+        for topic, (arr, fields, per_tick) in (self.ch or {}).items():
+            a = arr[: self.n_rows * per_tick]
+            out, off = {}, 0
+            for name, c in fields:
+                out[name] = a[:, off] if c == 1 else a[:, off:off + c]
+                off += c
+            chans[topic] = out
+        cfg = {k: json.loads(json.dumps(v, default=str)) for k, v in self.resolved.items()
+               if k in ("experiment", "controller", "robot")}
+        return LogView(chans, cfg.get("experiment", {}), cfg.get("controller"), cfg.get("robot", {}),
+                       protocol=dict(self.protocol))
+
+    def nbytes(self) -> int:
+        """Bytes of the rows written so far (the channels' touched memory)."""
+        return sum(arr[: self.n_rows * per_tick].nbytes for arr, _, per_tick in (self.ch or {}).values())

@@ -15,6 +15,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..config import Project, config_hash, to_plain
 from ..errors import HardwareFault, ScitdogError, SimulationDiverged
@@ -122,6 +123,131 @@ def default_out_path(out_dir: Path, exp_name: str, controller: str, params: dict
     return out_dir / f"{_slug(name)}.mcap"
 
 
+@dataclass
+class RunSetup:
+    """One run, built (:func:`build_run`) and started (:func:`start_run`): everything the tick
+    loop drives and everything its result names. ``scitdog run`` builds one; the batched engine
+    (:mod:`.batch`) builds one per robot with the same functions."""
+
+    project: Any
+    exp: Any
+    exp_raw: dict
+    spec: Any
+    resolved: dict
+    chash: str
+    cname: str
+    variant: str
+    params: dict
+    path: Path
+    use_can: bool
+    rec: Any
+    asm: Any
+    ctrl: Any
+    n_ticks: int
+    world: Any = None
+    hooks: Any = None
+    obs: Any = None
+
+    @property
+    def backend(self):
+        return self.asm.backend
+
+    @property
+    def seed(self) -> int:
+        return self.resolved["seed"]
+
+
+def build_run(project: Project, exp_name: str, controller: str | None, *, overrides=(), out_dir: Path | None = None,
+              out_path: Path | None = None, seed: int | None = None, ci: bool = False, wire_comp: bool | None = None,
+              log_inner: bool | None = None, log_enabled: bool = True, backend_opts: dict | None = None,
+              live_port: int | None = None, profiler=None, progress: bool = False, recorder=None) -> RunSetup:
+    """The objects of one run, resolved and constructed, not started: config (hash), controller,
+    recorder, backend. ``recorder``: a callable with :class:`.recorder.Recorder`'s constructor
+    signature (default ``Recorder``; the batched engine passes the in-memory one)."""
+    exp, exp_raw, spec, resolved, chash = resolve_run(project, exp_name, controller, overrides, ci=ci, seed=seed,
+                                                      wire_comp=wire_comp, backend_opts=backend_opts)
+    robot = project.robot
+    duration, seed = resolved["duration_s"], resolved["seed"]
+    ctrl = controller_from_configs(robot, exp, spec)
+    cname = controller or "none"
+    variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
+    params = run_params(exp, wire_comp)
+    out_dir = Path(out_dir) if out_dir else project.data_dir / "runs"   # ./data or $SCITDOG_DATA
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = Path(out_path) if out_path else default_out_path(out_dir, exp.name, cname, params, chash)
+    use_can = "backend" in resolved
+    n_sub = int(round(robot.inner_loop.rate_hz / robot.outer_loop.rate_hz))
+    dt = 1.0 / float(robot.outer_loop.rate_hz)
+    rec = (recorder or Recorder)(path, enabled=log_enabled, flush_every_s=exp.log.flush_every_s,
+                                 tf_rate_hz=exp.log.tf_rate_hz, dt_s=dt, n_sub=n_sub, use_can=use_can,
+                                 log_inner=exp.log.inner if log_inner is None else log_inner,
+                                 live_port=live_port, progress=progress)
+    asm = assemble(project, exp, seed=seed, backend_opts=dict(backend_opts or {}) if use_can else None,
+                   frame_logger=rec.frame_logger, profiler=profiler)
+    n_ticks = int(round(duration / asm.backend.dt_outer_s))
+    return RunSetup(project, exp, exp_raw, spec, resolved, chash, cname, variant, params, path, use_can, rec, asm,
+                    ctrl, n_ticks)
+
+
+def start_run(s: RunSetup, code_version: str | None = None) -> None:
+    """Open the backend (CAN: the buses), put the robot in its start state, reset the
+    controller, open the log (metadata, channels), build the experiment's hooks; sets
+    ``s.world``, ``s.obs``, ``s.hooks``."""
+    exp, rec, backend, use_can = s.exp, s.rec, s.backend, s.use_can
+    duration = s.resolved["duration_s"]
+    s.asm.open(exp)
+    if use_can:
+        rec.open_for_hardware(s.asm.world is not None)
+    s.world = world = s.asm.world
+    s.obs = obs = backend.initialize()
+    s.ctrl.reset(obs)
+    rec.open(project=s.project, exp=exp, exp_raw=s.exp_raw, cname=s.cname, spec=s.spec, resolved=s.resolved,
+             chash=s.chash, seed=s.seed, backend=backend, world=world, ctrl=s.ctrl, variant=s.variant,
+             code_version=code_version)
+    if use_can:           # bus state changes, bus-off restarts, --realtime: events in the log
+        backend.on_event = lambda level, msg: rec.event(backend.obs.t_s, level, msg)
+    rec.event(0.0, "INFO", f"start: {exp.name} / {s.cname}{' / ' + s.variant if s.variant else ''}, "
+                           f"{duration:g} s, seed {s.seed}, config {s.chash}")
+    etype = experiment_type(exp.type)
+    s.hooks = etype.hooks(exp, world, s.project.robot, ctrl=s.ctrl, event=rec.event, dt_s=backend.dt_outer_s,
+                          label=s.cname)
+    note = etype.duration_note(exp, duration)
+    if note:
+        rec.event(0.0, "WARNING", note)
+
+
+def record_failure(rec, e: BaseException) -> None:
+    """The last event of a run that ends with an error or a signal (the log is then finished)."""
+    if isinstance(e, SimulationDiverged):
+        rec.fatal("FATAL", f"simulation diverged: {e}")
+    elif isinstance(e, HardwareFault):
+        rec.fatal("FATAL", f"hardware fault, motors stopped: {e}")
+    elif isinstance(e, KeyboardInterrupt):
+        rec.fatal("ERROR", "interrupted (SIGINT): run stopped early")
+    elif isinstance(e, Terminated):
+        rec.fatal("ERROR", "terminated (SIGTERM): run stopped early")
+    else:
+        rec.fatal("FATAL", f"run failed: {type(e).__name__}: {e}")
+
+
+def close_run(s: RunSetup) -> None:
+    """Stop the backend (CAN: zero torque, exit motor mode) and finish the log; always called."""
+    try:
+        s.backend.shutdown()
+    finally:
+        s.rec.close(s.backend, s.hooks.protocol if s.hooks is not None else {})
+
+
+def run_result(s: RunSetup, n_done: int, wall: float, metrics: dict | None = None, crit: dict | None = None,
+               events: bool = True) -> RunResult:
+    """The :class:`RunResult` of a finished run (``n_done`` ticks; the protocol may end a run
+    before ``duration_s``)."""
+    duration = n_done * s.backend.dt_outer_s
+    ev = [{"t_s": t, "level": lv, "message": m} for t, lv, m in s.rec.events] if events else []
+    return RunResult(s.exp.name, s.exp.type, s.cname, s.path, metrics or {}, crit or {}, s.params, duration, wall,
+                     s.chash, s.variant, events=ev)
+
+
 def run_experiment(project: Project, exp_name: str, controller: str | None, *, overrides=(),
                    out_dir: Path | None = None, out_path: Path | None = None, seed: int | None = None,
                    ci: bool = False, progress: bool = True, wire_comp: bool | None = None,
@@ -140,30 +266,14 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     written (:mod:`scitdog_cli.logs.live`; 0 = any free port). ``profiler``: ``scitdog bench``'s
     per-tick instrumentation (simulation).
 
-    The pieces: :mod:`.assembly` builds the backend, the experiment type the controller and
-    hooks, :class:`.recorder.Recorder` writes the log; :func:`tick_loop` runs them.
+    The pieces: :func:`build_run` (config, controller, recorder, backend from :mod:`.assembly`)
+    and :func:`start_run` (start state, log opened, the experiment type's hooks), shared with
+    the batched engine (:mod:`.batch`); :func:`tick_loop` runs them.
     """
-    exp, exp_raw, spec, resolved, chash = resolve_run(project, exp_name, controller, overrides, ci=ci, seed=seed,
-                                                      wire_comp=wire_comp, backend_opts=backend_opts)
-    robot = project.robot
-    duration, seed = resolved["duration_s"], resolved["seed"]
-    ctrl = controller_from_configs(robot, exp, spec)
-    cname = controller or "none"
-    variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
-    params = run_params(exp, wire_comp)
-    out_dir = Path(out_dir) if out_dir else project.data_dir / "runs"   # ./data or $SCITDOG_DATA
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = Path(out_path) if out_path else default_out_path(out_dir, exp.name, cname, params, chash)
-    use_can = "backend" in resolved
-    n_sub = int(round(robot.inner_loop.rate_hz / robot.outer_loop.rate_hz))
-    dt = 1.0 / float(robot.outer_loop.rate_hz)
-    rec = Recorder(path, enabled=log_enabled, flush_every_s=exp.log.flush_every_s, tf_rate_hz=exp.log.tf_rate_hz,
-                   dt_s=dt, n_sub=n_sub, use_can=use_can, log_inner=exp.log.inner if log_inner is None else log_inner,
-                   live_port=live_port, progress=progress)
-    asm = assemble(project, exp, seed=seed, backend_opts=dict(backend_opts or {}) if use_can else None,
-                   frame_logger=rec.frame_logger, profiler=profiler)
-    backend = asm.backend
-    n_ticks = int(round(duration / backend.dt_outer_s))
+    s = build_run(project, exp_name, controller, overrides=overrides, out_dir=out_dir, out_path=out_path, seed=seed,
+                  ci=ci, wire_comp=wire_comp, log_inner=log_inner, log_enabled=log_enabled,
+                  backend_opts=backend_opts, live_port=live_port, profiler=profiler, progress=progress)
+    rec, backend, n_ticks = s.rec, s.backend, s.n_ticks
     t_wall0 = time.perf_counter()
     old_term = signal.getsignal(signal.SIGTERM)
 
@@ -174,59 +284,27 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
         signal.signal(signal.SIGTERM, _on_term)
     except ValueError:  # not in the main thread
         old_term = None
-    hooks = None
     n_done = 0
     try:
-        asm.open(exp)
-        if use_can:
-            rec.open_for_hardware(asm.world is not None)
-        world = asm.world
-        obs = backend.initialize()
-        ctrl.reset(obs)
-        rec.open(project=project, exp=exp, exp_raw=exp_raw, cname=cname, spec=spec, resolved=resolved, chash=chash,
-                 seed=seed, backend=backend, world=world, ctrl=ctrl, variant=variant, code_version=code_version)
-        if use_can:           # bus state changes, bus-off restarts, --realtime: events in the log
-            backend.on_event = lambda level, msg: rec.event(backend.obs.t_s, level, msg)
-        rec.event(0.0, "INFO", f"start: {exp.name} / {cname}{' / ' + variant if variant else ''}, "
-                               f"{duration:g} s, seed {seed}, config {chash}")
-        etype = experiment_type(exp.type)
-        hooks = etype.hooks(exp, world, robot, ctrl=ctrl, event=rec.event, dt_s=backend.dt_outer_s, label=cname)
-        note = etype.duration_note(exp, duration)
-        if note:
-            rec.event(0.0, "WARNING", note)
-        bar = _Progress(progress, f"{exp.name}/{cname}", n_ticks)
-        n_done = tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks, bar)
+        start_run(s, code_version)
+        bar = _Progress(progress, f"{s.exp.name}/{s.cname}", n_ticks)
+        n_done = tick_loop(backend, s.world, s.ctrl, s.hooks, rec, s.obs, n_ticks, bar)
         bar.close()
         rec.finish(n_done, n_ticks)
-    except SimulationDiverged as e:
-        rec.fatal("FATAL", f"simulation diverged: {e}")
-        raise
-    except HardwareFault as e:
-        rec.fatal("FATAL", f"hardware fault, motors stopped: {e}")
-        raise
-    except KeyboardInterrupt:
-        rec.fatal("ERROR", "interrupted (SIGINT): run stopped early")
-        raise
-    except Terminated:
-        rec.fatal("ERROR", "terminated (SIGTERM): run stopped early")
-        raise
-    except Exception as e:
-        rec.fatal("FATAL", f"run failed: {type(e).__name__}: {e}")
+    except (Exception, KeyboardInterrupt) as e:
+        record_failure(rec, e)
         raise
     finally:
         try:
-            backend.shutdown()       # CAN: zero torque, then exit motor mode, on every motor
+            close_run(s)
         finally:
-            rec.close(backend, hooks.protocol if hooks is not None else {})
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
     wall = time.perf_counter() - t_wall0
-    duration = n_done * backend.dt_outer_s       # the protocol may end a run before duration_s
     if not log_enabled:
-        return RunResult(exp.name, exp.type, cname, path, {}, {}, params, duration, wall, chash, variant)
-    metrics, crit, _ = metrics_from_log(path)
-    return RunResult(exp.name, exp.type, cname, path, metrics, crit, params, duration, wall, chash, variant,
-                     events=[{"t_s": t, "level": lv, "message": m} for t, lv, m in rec.events])
+        return run_result(s, n_done, wall, events=False)
+    metrics, crit, _ = metrics_from_log(s.path)
+    return run_result(s, n_done, wall, metrics, crit)
 
 
 def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar) -> int:
@@ -286,11 +364,16 @@ def log_view(run) -> LogView:
 
 def metrics_of_run(run):
     """Metrics and criteria of a read log (``RunLog``), by the experiment type in its metadata."""
-    view = log_view(run)
+    return metrics_of_view(log_view(run), run.path)
+
+
+def metrics_of_view(view: LogView, where="log"):
+    """Metrics and criteria of a run's signals (a read log's :func:`log_view`, or the batched
+    engine's in-memory :meth:`.recorder.MemoryRecorder.view`)."""
     try:
         etype = experiment_type(view.experiment.get("type", ""))
     except KeyError:
-        raise ScitdogError(f"{run.path}: not a scitdog experiment log (no known experiment type in metadata)") from None
+        raise ScitdogError(f"{where}: not a scitdog experiment log (no known experiment type in metadata)") from None
     metrics = etype.metrics(view)
     metrics.update(contact_estimate_metrics(view))
     return metrics, evaluate_criteria(view.experiment.get("criteria", {}), metrics)

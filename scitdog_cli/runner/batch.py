@@ -1,0 +1,256 @@
+"""The batched simulation engine: many independent robots in one process, split over threads.
+
+A sweep or a study is hundreds of short, independent simulation runs. Run one per process and
+each run pays its own interpreter, imports, model compile and, above all, a core held by its
+Python control loop. :func:`run_batch` runs N robots (different gains, peaks, seeds, even
+different experiments) in ONE process:
+
+* each robot is exactly the set of objects a single run uses, built by the same functions
+  (:func:`~scitdog_cli.runner.run.build_run`, :func:`~scitdog_cli.runner.run.start_run`):
+  its own ``MjModel``/``MjData`` (the sim backend toggles ``model.opt.disableflags`` inside
+  ``apply_action``, so robots never share a model), controller, firmware model, hooks and
+  recorder; its physics and control are therefore bit-identical to its single run;
+* the robots are stepped in lockstep, one 1 kHz tick of every robot of a chunk after the
+  other (:meth:`_Robot.tick` is the body of :func:`~scitdog_cli.runner.run.tick_loop`);
+* the robots are split over ``threads`` worker threads, each owning a fixed chunk (no
+  per-step barrier: the chunks share nothing). MuJoCo's Python bindings release the GIL in
+  ``mj_step1``/``mj_step2`` and the numba kernels are ``nogil``, so one thread's physics runs
+  while another runs its Python; the Python part of a robot-tick holds the GIL, which bounds
+  what threads add (docs/BENCHMARKS.md);
+* a robot whose hooks end the run (the impact protocol's ``hooks.done``) or that fails
+  (diverges, raises) is finished and dropped from its chunk; the others go on. Its error is
+  its own result (a failed run), exactly as a single run's;
+* metrics: without a log, from the in-memory signals
+  (:class:`~scitdog_cli.runner.recorder.MemoryRecorder`: the arrays the MCAP would hold, the
+  same :class:`~scitdog_cli.experiments.base.LogView`, no file written or read); with a log,
+  each robot writes its own MCAP through the run's own :class:`~scitdog_cli.runner.recorder.Recorder`
+  (identical to a single run's log: replay and reuse by config hash work on it) and its
+  metrics are read back from that file as ``scitdog run`` does.
+
+``mujoco.rollout`` (a persistent thread pool stepping many ``MjData`` in one call) was
+measured as the physics engine of a batch and not used: the firmware needs the plant at every
+physics step (the RL winding's back-EMF uses the rotor speed of the step, and the current
+noise and PI act per firmware tick), so a call could carry at most one step per robot, where
+the pool's per-call overhead dominates; and rollout does not hand back ``qacc_warmstart``, so
+a robot's next step would start the solver from another warm start than its single run
+(results would differ by solver tolerance, not rounding). See docs/BENCHMARKS.md.
+
+Signals: SIGTERM/SIGINT reach the main thread, which sets a stop flag; every chunk then ends
+its robots' runs as a single run ends on that signal (the log finished with an event) and the
+exception is re-raised.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .recorder import MemoryRecorder
+from .run import (RunResult, Terminated, build_run, close_run, metrics_from_log, metrics_of_view, record_failure,
+                  run_result, start_run)
+
+
+@dataclass
+class RobotRun:
+    """One robot of a batch: the arguments of a single :func:`~scitdog_cli.runner.run.run_experiment`.
+
+    ``log``: write its MCAP into ``out_dir`` (metrics read back from it); else metrics from memory.
+    """
+
+    project: Any
+    experiment: str
+    controller: str | None
+    overrides: tuple = ()
+    seed: int | None = None
+    ci: bool = False
+    wire_comp: bool | None = None
+    log: bool = False
+    out_dir: Path | None = None
+    code_version: str | None = None
+
+
+@dataclass
+class RobotResult:
+    """What became of one robot: its :class:`RunResult` or its error (a failed run)."""
+
+    result: RunResult | None = None
+    error: str | None = None
+    timestep_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None and self.result is not None
+
+
+def rss_bytes() -> int:
+    """The process's resident set size now (Linux ``/proc/self/statm``; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+class _Robot:
+    """One robot's run in a batch: its :class:`~scitdog_cli.runner.run.RunSetup` and loop state."""
+
+    def __init__(self, spec: RobotRun):
+        self.spec = spec
+        self.s = None
+        self.out = RobotResult()
+        self.n_ticks = 0
+        self.t0 = 0.0
+
+    def build(self) -> bool:
+        """Build and start the run (a failure is this robot's result); True if it is running."""
+        sp = self.spec
+        try:
+            self.s = s = build_run(sp.project, sp.experiment, sp.controller, overrides=list(sp.overrides),
+                                   out_dir=sp.out_dir, seed=sp.seed, ci=sp.ci, wire_comp=sp.wire_comp,
+                                   log_enabled=True, progress=False, recorder=None if sp.log else MemoryRecorder)
+        except Exception as e:
+            self.out.error = f"{type(e).__name__}: {e}"
+            return False
+        self.out.timestep_s = float(sp.project.robot.sim.timestep_s)
+        self.t0 = time.perf_counter()
+        try:
+            start_run(s, sp.code_version)
+        except Exception as e:
+            self.fail(e)
+            return False
+        self.n_ticks = s.n_ticks
+        self.dt = s.backend.dt_outer_s
+        self.record = s.rec.ch is not None
+        self.pc = time.perf_counter_ns
+        self.w_prev = self.pc()
+        return self.n_ticks > 0 or self.finish(0)
+
+    def tick(self, k: int) -> bool:
+        """Tick ``k`` of this robot, as :func:`~scitdog_cli.runner.run.tick_loop` runs it
+        (``hooks.before -> controller.step -> backend.apply_action -> hooks.after ->
+        recorder``; ``/truth`` read before the step); True when the run is over."""
+        s = self.s
+        backend, world, ctrl, hooks, rec, pc = s.backend, s.world, s.ctrl, s.hooks, s.rec, self.pc
+        t = k * self.dt
+        w0 = pc()
+        hooks.before(t, s.obs)
+        action = ctrl.step(s.obs, t)
+        w1 = pc()
+        truth = world.truth() if (self.record and world is not None) else None
+        applied = backend.apply_action(action)
+        w2 = pc()
+        ctrl.record_applied(applied)
+        s.obs = obs = backend.get_latest_observation()
+        hooks.after(t, obs)
+        rec.tick(k, t, ctrl, world, truth)
+        rec.timing(k, w1 - w0, w2 - w1, pc() - w2, w0 - self.w_prev)
+        self.w_prev = w0
+        return hooks.done or k + 1 >= self.n_ticks
+
+    def finish(self, n_done: int) -> bool:
+        """The run is over after ``n_done`` ticks: finish its log, compute its metrics, free it."""
+        s = self.s
+        try:
+            s.rec.finish(n_done, s.n_ticks)
+        except Exception as e:
+            self.fail(e)
+            return False
+        try:
+            close_run(s)
+            wall = time.perf_counter() - self.t0
+            if self.spec.log:
+                metrics, crit, _ = metrics_from_log(s.path)
+            else:
+                metrics, crit = metrics_of_view(s.rec.view(), s.path)
+            self.out.result = run_result(s, n_done, wall, metrics, crit)
+        except Exception as e:
+            self.out.error = f"{type(e).__name__}: {e}"
+        self.s = None            # the robot's model, data and signals can go
+        return False
+
+    def fail(self, e: BaseException) -> None:
+        """End the run on an error, as ``run_experiment`` does: an event in the log, the log
+        finished; the error is this robot's result."""
+        s = self.s
+        self.out.error = f"{type(e).__name__}: {e}"
+        if s is None:
+            return
+        try:
+            record_failure(s.rec, e)
+        finally:
+            try:
+                close_run(s)
+            except Exception:
+                pass
+            self.s = None
+
+
+def _drive(chunk: list[_Robot], stop: threading.Event, sample=None) -> None:
+    """One worker thread: tick its robots in lockstep until every one is over."""
+    active = [r for r in chunk if r.s is not None]
+    k = 0
+    while active:
+        if stop.is_set():
+            for r in active:
+                r.fail(Terminated("terminated (batch stopped): the log was finished"))
+            return
+        nxt = []
+        for r in active:
+            try:
+                over = r.tick(k)
+            except Exception as e:
+                r.fail(e)
+                continue
+            if over:
+                r.finish(k + 1)
+            else:
+                nxt.append(r)
+        active = nxt
+        k += 1
+        if sample is not None and k % 250 == 0:
+            sample()
+
+
+def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResult], dict]:
+    """Run every robot (:class:`RobotRun`) in this process on ``threads`` threads; returns one
+    :class:`RobotResult` per robot, in order, and the batch's statistics (robots, threads,
+    wall time, physics steps, resident memory before and at its sampled peak)."""
+    rs = [_Robot(r) for r in robots]
+    threads = max(1, min(int(threads), len(rs) or 1))
+    chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
+    rss0 = rss_bytes()
+    t_build = time.perf_counter()
+    for r in rs:            # here, not in the threads: config parsing and lazy tables are not thread-safe
+        r.build()
+    t_build = time.perf_counter() - t_build
+    peak = [rss_bytes()]
+
+    def sample():
+        peak[0] = max(peak[0], rss_bytes())
+
+    stop = threading.Event()
+    t0 = time.perf_counter() - t_build
+    workers = [threading.Thread(target=_drive, args=(c, stop, sample if i == 0 else None), daemon=True,
+                                name=f"scitdog-batch-{i}") for i, c in enumerate(chunks)]
+    try:
+        for w in workers:
+            w.start()
+        for w in workers:
+            while w.is_alive():
+                w.join(0.2)
+    except BaseException:
+        stop.set()            # every chunk finishes its robots' logs, then the signal goes on
+        for w in workers:
+            w.join()
+        raise
+    sample()
+    wall = time.perf_counter() - t0
+    out = [r.out for r in rs]
+    steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
+    stats = {"robots": len(rs), "threads": threads, "wall_s": wall, "build_s": t_build, "physics_steps": steps,
+             "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20,
+             "rss_peak_MB": peak[0] / 2 ** 20}
+    return out, stats
