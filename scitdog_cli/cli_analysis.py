@@ -296,10 +296,14 @@ def _split_peaks(args, peaks):
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
               help="where the runs go: this machine's processes, or a dask.distributed cluster")
 @click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address")
+@click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
+              help="robots per process in the batched engine (default 32; 1 = one process per run)")
+@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="threads per batch (MuJoCo's steps run outside the GIL)")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, seeds, match_jump,
-                reference, executor, scheduler, no_progress, as_json):
+                reference, executor, scheduler, batch, threads, no_progress, as_json):
     """Compare controllers (names or groups) or run logs (.mcap files) side by side.
 
     `scitdog compare linear nonlinear` compares, for the impact experiment, the four linear
@@ -327,7 +331,7 @@ def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fre
                      fig_dir=Path(fig_dir).resolve() if fig_dir else None, figures=not no_figures,
                      reuse=not fresh, jobs=jobs, ci=ci, seed=seed, progress=not no_progress,
                      quiet=as_json, note=_note(as_json), seeds=seeds, match_jump_m=match_jump, reference=reference,
-                     executor=executor, scheduler=scheduler)
+                     executor=executor, scheduler=scheduler, batch=batch, threads=threads)
     if as_json:
         out = {"experiment": result["experiment"], "type": result["type"],
                "rows": [public_row(r) for r in result["rows"]], "figures": result["figures"],

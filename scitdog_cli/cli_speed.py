@@ -85,6 +85,10 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
               help="where the runs go: this machine's processes, or a dask.distributed cluster")
 @click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address")
+@click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
+              help="robots per process in the batched engine (default 32; 1 = one process per run)")
+@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="threads per batch (MuJoCo's steps run outside the GIL)")
 @click.option("--ci", is_flag=True, help="use the experiment's shortened ci_duration_s")
 @click.option("--keep-logs", is_flag=True, help="keep every run's MCAP (default: metrics only)")
 @click.option("--named", "named", multiple=True,
@@ -92,7 +96,8 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
                    "--named none for none")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="directory for the plot/logs (default data/sweeps)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ci, keep_logs, named, out_dir, as_json):
+def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, batch, threads, ci, keep_logs, named,
+              out_dir, as_json):
     """Run EXPERIMENT over a grid of controller gains on every core; table and Pareto plot.
 
     Example: scitdog sweep impact --grid k_vs=500:1000:6 --grid k_d=50:150:5 --ci
@@ -105,7 +110,7 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ci
     named_list = None if not named else ([] if list(named) == ["none"] else list(named))
     say = (lambda m: click.echo(m, err=True))
     res = run_sweep(project, experiment, grid, base=base, overrides=ov, ci=ci, jobs=jobs, executor=executor,
-                    scheduler=scheduler,
+                    scheduler=scheduler, batch=batch, threads=threads,
                     keep_logs=keep_logs, out_dir=Path(out_dir) if out_dir else None, named=named_list,
                     progress=say)
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -113,7 +118,7 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ci
     keys = [DEFAULT_X, DEFAULT_Y, "knee_load_peak_Nm", "settling_time_s", "upright"]
     if as_json:
         emit_json({"experiment": res["experiment"], "base": res["base"], "ci": res["ci"], "workers": res["workers"],
-                   "executor": res["executor"],
+                   "executor": res["executor"], "batch": res["batch"], "threads": res["threads"],
                    "grid": res["grid"], "plot": str(plot) if plot else None, "log_dir": res["log_dir"],
                    "aggregate": res["aggregate"],
                    "points": [p.to_dict() for p in res["points"]],

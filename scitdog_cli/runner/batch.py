@@ -223,8 +223,14 @@ def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResul
     chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
     rss0 = rss_bytes()
     t_build = time.perf_counter()
-    for r in rs:            # here, not in the threads: config parsing and lazy tables are not thread-safe
-        r.build()
+    try:
+        for r in rs:        # here, not in the threads: config parsing and lazy tables are not thread-safe
+            r.build()
+    except BaseException as e:          # a signal while building: finish the logs already open
+        for r in rs:
+            if r.s is not None:
+                r.fail(e)
+        raise
     t_build = time.perf_counter() - t_build
     peak = [rss_bytes()]
 

@@ -273,14 +273,19 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             out_dir: Path | None = None, fig_dir: Path | None = None, figures: bool = True, reuse: bool = True,
             jobs: int = 2, ci: bool = False, seed: int | None = None, progress: bool = True, quiet: bool = False,
             seeds: int | None = None, match_jump_m: float | None = None, reference: str | None = None,
-            executor: str = "local", scheduler: str | None = None,
+            executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int = 1,
             note: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Plan, run (or reuse) and tabulate a comparison; with ``seeds`` a study with intervals.
 
     ``match_jump_m``: impact only; first find each controller's push peak for that jump height
-    (seed-0 runs, :func:`study.match_jump`), then compare at those peaks.
+    (seed-0 runs, :func:`study.match_jump`), then compare at those peaks. ``batch``, ``threads``:
+    the executor's batched engine (default :data:`.executor.DEFAULT_BATCH` robots per process;
+    1 = one process per run).
     """
+    from .executor import DEFAULT_BATCH
     from .study import match_jump, summarize
+
+    bkw = {"batch": DEFAULT_BATCH if batch is None else max(1, int(batch)), "threads": threads}
 
     names, files = split_args(list(args))
     rows: list[dict] = []
@@ -310,7 +315,7 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             reqs = [make_request(project, exp_name, c, [*base, ("inputs.peak_N", p)], ci=ci, seed=s0)
                     for c, p in peaks_by.items()]
             outs = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet,
-                           executor=executor, scheduler=scheduler)
+                           executor=executor, scheduler=scheduler, **bkw)
             res = {}
             for c, o in zip(peaks_by, outs):
                 if o.log is not None:
@@ -328,12 +333,12 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
                     peak_by_controller={c: v["peak_N"] for c, v in matched.items()},
                     extra_params={"jump": float(match_jump_m)})
         outcomes = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet, note=note,
-                           executor=executor, scheduler=scheduler)
+                           executor=executor, scheduler=scheduler, **bkw)
     elif names or not file_rows:
         reqs = plan(project, exp_name, names, list(overrides), compare=True, given=peaks, ci=ci, seed=seed,
                     seeds=seeds)
         outcomes = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet, note=note,
-                           executor=executor, scheduler=scheduler)
+                           executor=executor, scheduler=scheduler, **bkw)
     first_seed = min((o.request.seed for o in outcomes if o.request.seed is not None), default=None)
     for o in outcomes:
         if o.log is None:

@@ -7,22 +7,28 @@ writes it straight to that directory, which must then be shared storage at the s
 task that raises or whose worker is lost is retried once by the scheduler, then reported as a
 failed run, never silently dropped. Start a cluster with ``dask scheduler`` and ``dask worker
 tcp://HOST:8786`` (each worker with scitdog installed).
+
+``batch > 1``: the runs go to the cluster in groups of up to ``batch``, each group one task
+that runs the batched engine on its worker (:func:`executor.run_batch_tasks`; a retried group
+reruns all its runs).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..errors import ScitdogError
-from .executor import run_task
+from .executor import batches, run_batch_tasks, run_task
 
 
 class DaskExecutor:
     name = "dask"
 
-    def __init__(self, scheduler: str | None, *, shared: bool = False, retries: int = 1, timeout_s: float = 20.0):
+    def __init__(self, scheduler: str | None, *, shared: bool = False, retries: int = 1, timeout_s: float = 20.0,
+                 batch: int = 1, threads: int = 1):
         if not scheduler:
             raise ScitdogError("--executor dask needs --scheduler tcp://HOST:PORT (the dask scheduler's address)")
         self.scheduler, self.shared, self.retries, self.timeout_s = scheduler, bool(shared), int(retries), timeout_s
+        self.batch, self.threads = max(1, int(batch)), max(1, int(threads))
 
     def run(self, tasks: list[tuple[int, dict]], out_dir: Path):
         """Yield ``(index, result)`` as the cluster finishes the runs."""
@@ -39,24 +45,35 @@ class DaskExecutor:
             raise ScitdogError(f"--scheduler {self.scheduler}: cannot connect to a dask scheduler ({e})") from None
         out_dir = Path(out_dir)
         futures = {}
+        dest = str(out_dir) if self.shared else None
         try:
-            for i, t in tasks:
-                fut = client.submit(run_task, t, str(out_dir) if self.shared else None, not self.shared,
-                                    retries=self.retries, pure=False,
-                                    key=f"scitdog-{t.get('experiment_name')}-{t.get('config_hash')}-{i}")
-                futures[fut] = i
+            if self.batch > 1:              # one task per batch of runs (the batched engine on the worker)
+                n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+                for g in batches(tasks, n_workers, self.batch):    # at least one group per worker
+                    fut = client.submit(run_batch_tasks, g, dest, self.threads, not self.shared,
+                                        retries=self.retries, pure=False,
+                                        key=f"scitdog-batch-{g[0][1].get('config_hash')}-{g[0][0]}-{len(g)}")
+                    futures[fut] = [i for i, _ in g]
+            else:
+                for i, t in tasks:
+                    fut = client.submit(run_task, t, dest, not self.shared, retries=self.retries, pure=False,
+                                        key=f"scitdog-{t.get('experiment_name')}-{t.get('config_hash')}-{i}")
+                    futures[fut] = i
             for fut in as_completed(list(futures)):
-                i = futures[fut]
+                idx = futures[fut]
                 try:
-                    res = fut.result()
+                    got = fut.result()
+                    pairs = got[0] if isinstance(idx, list) else [(idx, got)]
                 except Exception as e:          # raised twice, or its worker was lost twice
-                    res = {"ok": False, "error": f"failed on the cluster after {self.retries} retry: "
+                    err = {"ok": False, "error": f"failed on the cluster after {self.retries} retry: "
                                                  f"{type(e).__name__}: {e}"}
-                if res.get("ok") and res.get("log_bytes") is not None:
-                    path = out_dir / res.pop("log_bytes_name", res["log_name"])
-                    path.write_bytes(res.pop("log_bytes"))
-                    res["log"] = str(path)
-                yield i, res
+                    pairs = [(i, dict(err)) for i in (idx if isinstance(idx, list) else [idx])]
+                for i, res in pairs:
+                    if res.get("ok") and res.get("log_bytes") is not None:
+                        path = out_dir / res.pop("log_bytes_name", res["log_name"])
+                        path.write_bytes(res.pop("log_bytes"))
+                        res["log"] = str(path)
+                    yield i, res
         except BaseException:
             client.cancel(list(futures))
             raise

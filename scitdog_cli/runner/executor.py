@@ -132,10 +132,12 @@ class LogIndex:
 
 
 # ------------------------------------------------------------------------------- tasks
-def task_for(project, req: RunRequest) -> dict:
+def task_for(project, req: RunRequest, log: bool = True) -> dict:
     """A self-contained description of one run: the resolved robot, controllers and experiment
     data (overrides applied), the controller, seed and options. A worker needs only the
-    installed package to run it, not the project directory (:func:`run_task`)."""
+    installed package to run it, not the project directory (:func:`run_task`). ``log=False``:
+    no MCAP, metrics from the in-memory signals (the batched engine; a single run
+    (:func:`run_task`) always writes its log)."""
     import copy
 
     from ..config import apply_override
@@ -150,7 +152,7 @@ def task_for(project, req: RunRequest) -> dict:
             "experiment_name": Path(req.experiment).stem, "controller": req.controller,
             "controller_overrides": [(k, v) for k, v in ov if k.startswith("controller.")],
             "seed": req.seed, "ci": req.ci, "wire_comp": req.wire_comp, "config_hash": req.config_hash,
-            "code_version": current_code_version(project.root)}
+            "code_version": current_code_version(project.root), "log": bool(log)}
 
 
 def current_code_version(root: Path) -> str:
@@ -171,22 +173,14 @@ def run_task(task: dict, out_dir: str | None = None, return_log: bool = False) -
     import shutil
     import tempfile
 
-    import yaml
-
     from .run import Terminated
 
     tmp = Path(tempfile.mkdtemp(prefix="scitdog-task-"))
     try:
-        (tmp / "configs").mkdir()
-        (tmp / "experiments").mkdir()
-        (tmp / "configs" / "robot.yaml").write_text(yaml.safe_dump(task["robot"], sort_keys=False))
-        (tmp / "configs" / "controllers.yaml").write_text(yaml.safe_dump(task["controllers"], sort_keys=False))
-        name = task["experiment_name"]
-        (tmp / "experiments" / f"{name}.yaml").write_text(yaml.safe_dump(task["experiment"], sort_keys=False))
-        from ..config import Project
         from .run import run_experiment
 
-        project = Project.load(tmp)
+        project = task_project(task, tmp)
+        name = task["experiment_name"]
         dest = Path(out_dir) if out_dir else tmp / "runs"
         r = run_experiment(project, name, task["controller"], overrides=list(task["controller_overrides"]),
                            out_dir=dest, seed=task["seed"], ci=task["ci"], progress=False,
@@ -212,6 +206,106 @@ def run_task(task: dict, out_dir: str | None = None, return_log: bool = False) -
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def task_project(task: dict, root: Path):
+    """The throwaway project directory ``root`` holding a task's configs, loaded."""
+    import yaml
+
+    from ..config import Project
+
+    root = Path(root)
+    (root / "configs").mkdir(parents=True)
+    (root / "experiments").mkdir()
+    (root / "configs" / "robot.yaml").write_text(yaml.safe_dump(task["robot"], sort_keys=False))
+    (root / "configs" / "controllers.yaml").write_text(yaml.safe_dump(task["controllers"], sort_keys=False))
+    name = task["experiment_name"]
+    (root / "experiments" / f"{name}.yaml").write_text(yaml.safe_dump(task["experiment"], sort_keys=False))
+    return Project.load(root)
+
+
+def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, threads: int = 1,
+                    return_log: bool = False) -> tuple[list[tuple[int, dict]], dict]:
+    """Run many tasks in this process through the batched engine (:func:`.batch.run_batch`,
+    ``threads`` threads); returns ``[(index, result)]`` (each result as :func:`run_task`'s) and
+    the batch's statistics. Tasks with ``log`` write their MCAP to ``out_dir`` (none: a
+    temporary directory, the bytes in the result with ``return_log``), the others keep their
+    signals in memory. Never raises for a failed run; SIGTERM ends every run with its log
+    finished (in a pool worker, then the worker)."""
+    import json as _json
+    import shutil
+    import signal
+    import tempfile
+
+    from .batch import RobotRun, run_batch
+    from .run import Terminated
+
+    tmp = Path(tempfile.mkdtemp(prefix="scitdog-batch-"))
+    projects: dict[str, Any] = {}
+    robots: list[RobotRun] = []
+    keep: list[tuple[int, dict]] = []
+    out: list[tuple[int, dict]] = []
+    dest = Path(out_dir) if out_dir else tmp / "runs"
+
+    def _on_term(signum, frame):
+        raise Terminated("terminated by SIGTERM; the logs were finished")
+
+    old_term = None
+    try:
+        old_term = signal.signal(signal.SIGTERM, _on_term)
+    except ValueError:  # not in the main thread
+        pass
+    try:
+        for i, t in items:
+            key = _json.dumps([t["robot"], t["controllers"], t["experiment"], t["experiment_name"]], sort_keys=True,
+                              default=str)
+            try:
+                if key not in projects:
+                    projects[key] = task_project(t, tmp / f"p{len(projects)}")
+            except Exception as e:
+                out.append((i, {"ok": False, "error": f"{type(e).__name__}: {e}"}))
+                continue
+            robots.append(RobotRun(projects[key], t["experiment_name"], t["controller"],
+                                   tuple(t["controller_overrides"]), seed=t["seed"], ci=t["ci"],
+                                   wire_comp=t["wire_comp"], log=bool(t.get("log", True)), out_dir=dest,
+                                   code_version=t.get("code_version")))
+            keep.append((i, t))
+        results, stats = run_batch(robots, threads)
+        for (i, t), rr in zip(keep, results):
+            if not rr.ok:
+                out.append((i, {"ok": False, "error": rr.error}))
+                continue
+            r = rr.result
+            logged = bool(t.get("log", True))
+            res = {"ok": True, "log": str(r.log) if logged and out_dir else None, "log_name": r.log.name if logged else None,
+                   "wall_s": r.wall_s, "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
+                   "timestep_s": rr.timestep_s}
+            if t.get("config_hash") and r.config_hash != t["config_hash"]:
+                res = {"ok": False, "error": f"the worker's config hash {r.config_hash} != planned {t['config_hash']} "
+                                             "(different scitdog versions on the worker and here?)"}
+            elif return_log and logged and not out_dir:
+                res["log_bytes"] = r.log.read_bytes()
+            out.append((i, res))
+        return out, stats
+    except Terminated:
+        if _IN_POOL:
+            os._exit(143)  # the logs are finished; the parent is stopping the pool: end this worker
+        raise
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def batches(tasks: list, jobs: int, batch: int) -> list[list]:
+    """``tasks`` in groups of at most ``batch``, at least one per worker (``jobs``), dealt
+    round-robin so that each group gets long and short runs alike (the executor sorts the
+    tasks longest first)."""
+    n = len(tasks)
+    if n == 0:
+        return []
+    k = max(-(-n // max(1, int(batch))), min(max(1, int(jobs)), n))
+    return [tasks[g::k] for g in range(k)]
+
+
 _IN_POOL = False
 
 
@@ -230,21 +324,39 @@ def _pool_call(args):
     return i, run_task(task, out_dir)
 
 
+def _pool_batch(args):
+    items, out_dir, threads = args
+    return run_batch_tasks(items, out_dir, threads)
+
+
+#: robots per batch (one process) by default: ``sweep``, ``compare``, ``report``, ``results``
+DEFAULT_BATCH = 32
+
+
 # ---------------------------------------------------------------------------- executors
 class LocalExecutor:
     """Runs tasks here: in this process (``jobs == 1``) or a ``spawn`` pool of ``jobs`` workers.
 
+    ``batch > 1``: the tasks go in groups of up to ``batch`` robots (:func:`batches`, at least
+    one group per worker), each group one batched run (:func:`run_batch_tasks`, ``threads``
+    threads) in one worker process; ``batch == 1``: one run per task (:func:`run_task`).
     One signal policy: the workers ignore SIGINT; on Ctrl-C or any error the parent terminates
     the pool (SIGTERM: every running log is finished with an event) and re-raises.
+    ``stats``: the statistics of every batch run (:func:`.batch.run_batch`).
     """
 
     name = "local"
 
-    def __init__(self, jobs: int = 2):
+    def __init__(self, jobs: int = 2, batch: int = 1, threads: int = 1):
         self.jobs = max(1, int(jobs))
+        self.batch, self.threads = max(1, int(batch)), max(1, int(threads))
+        self.stats: list[dict] = []
 
     def run(self, tasks: list[tuple[int, dict]], out_dir: Path):
         """Yield ``(index, result)`` as the runs finish."""
+        if self.batch > 1 and tasks:
+            yield from self._run_batches(tasks, out_dir)
+            return
         if len(tasks) <= 1 or self.jobs <= 1:
             for i, t in tasks:
                 yield i, run_task(t, str(out_dir))
@@ -262,15 +374,39 @@ class LocalExecutor:
         pool.close()
         pool.join()
 
+    def _run_batches(self, tasks, out_dir: Path):
+        groups = batches(tasks, self.jobs, self.batch)
+        if len(groups) == 1 or self.jobs <= 1:
+            for g in groups:
+                res, st = run_batch_tasks(g, str(out_dir), self.threads)
+                self.stats.append(st)
+                yield from res
+            return
+        import multiprocessing as mp
 
-def make_executor(name: str = "local", *, jobs: int = 2, scheduler: str | None = None):
-    """The executor called ``name``: ``local`` (default) or ``dask`` (needs ``scheduler``)."""
+        pool = mp.get_context("spawn").Pool(min(self.jobs, len(groups)), initializer=_worker_init)
+        try:
+            for res, st in pool.imap_unordered(_pool_batch, [(g, str(out_dir), self.threads) for g in groups]):
+                self.stats.append(st)
+                yield from res
+        except BaseException:
+            pool.terminate()
+            pool.join()
+            raise
+        pool.close()
+        pool.join()
+
+
+def make_executor(name: str = "local", *, jobs: int = 2, scheduler: str | None = None, batch: int = 1,
+                  threads: int = 1):
+    """The executor called ``name``: ``local`` (default) or ``dask`` (needs ``scheduler``);
+    ``batch`` robots per batched run (1 = one process per run), ``threads`` per batch."""
     if name == "local":
-        return LocalExecutor(jobs)
+        return LocalExecutor(jobs, batch, threads)
     if name == "dask":
         from .dask_executor import DaskExecutor
 
-        return DaskExecutor(scheduler)
+        return DaskExecutor(scheduler, batch=batch, threads=threads)
     from ..errors import ScitdogError
 
     raise ScitdogError(f"--executor {name!r}: expected local or dask")
@@ -324,10 +460,16 @@ class Outcome:
 def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool = True, jobs: int = 2,
             progress: bool = True, quiet: bool = False, code_version: str | None = None,
             note: Callable[[str], None] | None = None, executor: str = "local",
-            scheduler: str | None = None) -> list[Outcome]:
+            scheduler: str | None = None, batch: int = DEFAULT_BATCH, threads: int = 1,
+            logs: bool = True) -> list[Outcome]:
     """A log for every request: reused when a complete one with the same config hash exists
     (and, if ``code_version`` is given, written by that code version), else run by the
-    executor (``local`` process pool of ``jobs`` workers, or ``dask`` at ``scheduler``)."""
+    executor (``local`` process pool of ``jobs`` workers, or ``dask`` at ``scheduler``).
+
+    ``batch``: the runs still missing go to the batched engine in groups of up to ``batch``
+    robots per process (``threads`` threads each; :mod:`.batch`); ``batch=1`` is one process
+    per run. ``logs=False`` (batched runs only): no MCAP, metrics from memory (``Outcome.log``
+    None), for a sweep that keeps no logs."""
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     index = LogIndex(out_dir).scan() if reuse else None
@@ -346,8 +488,8 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     if note and index is not None:
         note(f"{len(seen)} runs: reusing {len(outcomes)} logs from {out_dir} (same config hash), running {len(todo)}")
     todo.sort(key=lambda i: -requests[i].duration_s)  # longest first: the workers finish together
-    ex = make_executor(executor, jobs=jobs, scheduler=scheduler)
-    tasks = [(i, task_for(project, requests[i])) for i in todo]
+    ex = make_executor(executor, jobs=jobs, scheduler=scheduler, batch=batch, threads=threads)
+    tasks = [(i, task_for(project, requests[i], log=logs or batch <= 1)) for i in todo]
     bar = RunProgress(len(todo), enabled=progress, quiet_lines=quiet)
     try:
         for i, res in ex.run(tasks, out_dir):

@@ -4,9 +4,11 @@ A base controller (default ``linear-hs-ld``) has its stiffness and/or damping re
 constants from the grid (``k_vs`` -> ``controller.stiffness = {type: constant, k: v}``,
 ``k_d`` -> ``controller.damping``); any other dotted key (``inputs.peak_N``,
 ``controller.span_damping``, ``robot.wire.K_w``) is passed on as an override. Every grid
-point is one :func:`~scitdog_cli.runner.run.run_experiment` (same seed), run by the one
-executor (:mod:`.executor`: a local process pool, one single-threaded MuJoCo per process, or a
-Dask cluster; results do not depend on the number of workers). The paper's named controllers for the experiment (group ``paper``) are run too,
+point is one run (same seed), run by the one executor (:mod:`.executor`): by default the
+batched engine (:mod:`.batch`: up to ``batch`` robots per process, metrics from memory unless
+the logs are kept), ``batch=1`` one :func:`~scitdog_cli.runner.run.run_experiment` per
+process; a local process pool or a Dask cluster; results depend neither on the number of
+workers nor on the batching. The paper's named controllers for the experiment (group ``paper``) are run too,
 or reused when one is exactly a grid point, and marked on a Pareto plot of knee load
 against COM deviation (impact).
 """
@@ -155,10 +157,13 @@ def _same_controller(project, a: SweepPoint, b: SweepPoint) -> bool:
 def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, base: str = "linear-hs-ld",
               overrides=(), ci: bool = False, jobs: int = 2, keep_logs: bool = False,
               out_dir: Path | None = None, named: list[str] | None = None, progress=None,
-              executor: str = "local", scheduler: str | None = None) -> dict:
+              executor: str = "local", scheduler: str | None = None, batch: int | None = None,
+              threads: int = 1) -> dict:
     """Run the sweep through the one executor; returns points, named controllers, Pareto front
-    and throughput."""
-    from .executor import execute
+    and throughput. ``batch``: robots per process of the batched engine (default
+    :data:`.executor.DEFAULT_BATCH`; 1 = one process per run), ``threads`` per batch; without
+    ``keep_logs`` the batched runs keep their signals in memory (no MCAP written)."""
+    from .executor import DEFAULT_BATCH, execute
     from .plan import make_request
 
     say = progress or (lambda msg: None)
@@ -180,8 +185,9 @@ def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, ba
     t0 = time.perf_counter()
     try:
         reqs = [make_request(project, exp_name, p.controller, [*gov, *p.overrides], ci=ci) for p in todo]
+        batch = DEFAULT_BATCH if batch is None else max(1, int(batch))
         outs = execute(project, reqs, log_dir, reuse=False, jobs=jobs, progress=False, quiet=True,
-                       executor=executor, scheduler=scheduler)
+                       executor=executor, scheduler=scheduler, batch=batch, threads=threads, logs=keep_logs)
         for i, (p, o) in enumerate(zip(todo, outs)):
             if o.error:
                 p.error = o.error
@@ -206,6 +212,7 @@ def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, ba
     exp, _ = project.experiment(exp_name, list(overrides))
     return {
         "experiment": exp_name, "type": exp.type, "base": base, "ci": ci, "workers": jobs, "executor": executor,
+        "batch": batch, "threads": threads,
         "grid": {n: v for n, v in grid}, "points": points, "named": extra, "pareto": front,
         "log_dir": str(log_dir) if keep_logs else None, "out_root": out_root,
         "aggregate": {"runs": len(ran), "failed": len(todo) - len(ran), "physics_steps": steps,
