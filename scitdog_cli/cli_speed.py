@@ -18,8 +18,14 @@ from .cli import emit_json, load_project, main, parse_overrides
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a value (as for `scitdog run`)")
 @click.option("--repeat", type=click.IntRange(1, 50), default=3, show_default=True,
               help="timed runs of each kind; the best is reported (the machine is shared and noisy)")
+@click.option("--sweep", "sweep_n", type=click.IntRange(1, 4096), metavar="N",
+              help="instead: the aggregate physics steps/s of an N-point impact sweep through the batched engine "
+                   "(all cores, metrics in memory) against bare mj_step on one core (sweep_vs_raw_core)")
+@click.option("--jobs", "-j", "jobs", type=click.IntRange(1, 64), help="--sweep: worker processes (default: CPUs)")
+@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="--sweep: threads per worker process")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
+def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, as_json):
     """Throughput of the whole stack against bare MuJoCo, and where the time goes.
 
     For each experiment: simulated seconds per wall second with logging, without logging and
@@ -27,6 +33,11 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
     (stack_vs_raw = with logging / raw: 1.0 would be free control and logging); the per-tick
     cost of the firmware inner loop, the physics, the outer loop and logging from one
     instrumented run; peak memory.
+
+    With --sweep N instead: an N-point impact sweep (constant k_vs over 500-1500 N/m on the
+    base controller, -c) through the batched engine on --jobs processes x --threads threads,
+    metrics from memory, no logs; its aggregate physics steps/s against bare mj_step on one
+    core (sweep_vs_raw_core), memory per robot, and mujoco.rollout's physics-alone ceiling.
     """
     from .runner.bench import bench
 
@@ -35,6 +46,9 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
     ov = parse_overrides(sets, peak)
     project = load_project(ov)
     say = None if as_json else (lambda m: click.echo(m, err=True))
+    if sweep_n is not None:
+        _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say)
+        return
     res = bench(project, list(experiments) or None, controller=controller, seconds=seconds, overrides=ov,
                 repeat=repeat, progress=say)
     if as_json:
@@ -69,6 +83,34 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, as_json):
     con.print("MB: peak resident set size of the process; per tick: inner_loop = the 5 firmware ticks, "
               "physics = the 5 MuJoCo steps", style="dim")
     con.print(f"stack_vs_raw (impact): {res['stack_vs_raw']}  target {res['target_stack_vs_raw']}", style="bold")
+
+
+def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say):
+    """``scitdog bench --sweep N``: the batched engine's aggregate throughput."""
+    from .runner.bench import bench_sweep, machine_info
+
+    exp = experiments[0] if experiments else "impact"
+    res = bench_sweep(project, n, jobs=jobs, threads=threads, seconds=seconds, overrides=ov, repeat=repeat,
+                      base=controller or "linear-hs-ld", experiment=exp, progress=say)
+    out = {"machine": machine_info(), "sweep_vs_raw_core": res["sweep_vs_raw_core"],
+           "target_sweep_vs_raw_core": res["target_sweep_vs_raw_core"], "sweep": res}
+    if as_json:
+        emit_json(out)
+        return
+    m = out["machine"]
+    click.echo(f"machine: {m['nproc']} CPUs, {m['cpu']}; MuJoCo {m['mujoco']}")
+    click.echo(f"{res['points']}-point {res['experiment']} sweep, {res['processes']} processes x {res['threads']} "
+               f"threads (robots per batch {res['robots_per_batch']}, failed {res['failed']}): "
+               f"{res['physics_steps']} physics steps in {res['wall_s']:.2f} s = {res['physics_steps_per_s']:.0f}/s")
+    click.echo(f"bare mj_step, one core: {res['raw_mj_step_core_steps_per_s']:.0f}/s")
+    mem = res["memory"]
+    click.echo(f"memory per robot: {mem['per_robot_MB']} MB (batch peak RSS {mem['batch_rss_peak_MB']} MB)")
+    ro = res.get("rollout_physics_only")
+    if ro:
+        click.echo(f"mujoco.rollout, physics alone, {ro['robots']} robots on {ro['nthread']} threads: "
+                   f"{ro['vs_raw_core_5_per_call']:.2f} x one core (5 steps per call), "
+                   f"{ro['vs_raw_core_1_per_call']:.2f} x (1 step per call)")
+    click.echo(f"sweep_vs_raw_core: {out['sweep_vs_raw_core']}  target {out['target_sweep_vs_raw_core']}")
 
 
 @main.command("sweep")

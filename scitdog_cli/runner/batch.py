@@ -217,15 +217,19 @@ def _drive(chunk: list[_Robot], stop: threading.Event, sample=None) -> None:
 def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResult], dict]:
     """Run every robot (:class:`RobotRun`) in this process on ``threads`` threads; returns one
     :class:`RobotResult` per robot, in order, and the batch's statistics (robots, threads,
-    wall time, physics steps, resident memory before and at its sampled peak)."""
+    wall time, physics steps, resident memory before, after the first robot was built (the
+    one-time costs: imports, compiled kernels) and at its sampled peak)."""
     rs = [_Robot(r) for r in robots]
     threads = max(1, min(int(threads), len(rs) or 1))
     chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
     rss0 = rss_bytes()
     t_build = time.perf_counter()
+    rss1 = rss0
     try:
-        for r in rs:        # here, not in the threads: config parsing and lazy tables are not thread-safe
+        for j, r in enumerate(rs):      # here, not in the threads: config parsing and lazy tables are not thread-safe
             r.build()
+            if j == 0:
+                rss1 = rss_bytes()      # after the one-time costs (imports, compiled kernels)
     except BaseException as e:          # a signal while building: finish the logs already open
         for r in rs:
             if r.s is not None:
@@ -257,6 +261,6 @@ def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResul
     out = [r.out for r in rs]
     steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
     stats = {"robots": len(rs), "threads": threads, "wall_s": wall, "build_s": t_build, "physics_steps": steps,
-             "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20,
+             "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20,
              "rss_peak_MB": peak[0] / 2 ** 20}
     return out, stats

@@ -196,3 +196,119 @@ def bench(project, experiments=None, *, controller: str | None = None, seconds: 
     head = by.get("impact", rows[0]["stack_vs_raw"] if rows else None)
     return {"machine": machine_info(), "stack_vs_raw": head, "stack_vs_raw_by_experiment": by,
             "target_stack_vs_raw": 0.55, "experiments": rows, "bench_wall_s": round(time.perf_counter() - t0, 2)}
+
+
+# --------------------------------------------------------------------------- sweep throughput
+def raw_rollout_rate(model, n_robots: int, nstep: int, calls: int, nthread: int, qpos=None) -> float:
+    """Physics steps per wall second of ``mujoco.rollout`` (persistent pool of ``nthread``
+    threads) stepping ``n_robots`` copies of ``model`` ``nstep`` steps per call, ``calls``
+    times, each call continuing from the states the last returned (physics alone, zero
+    controls): the ceiling of a batch whose physics goes through rollout."""
+    import mujoco
+    from mujoco import rollout
+
+    d0 = mujoco.MjData(model)
+    if qpos is not None:
+        d0.qpos[:] = qpos
+    mujoco.mj_forward(model, d0)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    s0 = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d0, s0, spec)
+    state = np.tile(s0, (int(n_robots), 1))
+    ctrl = np.zeros((int(n_robots), int(nstep), model.nu))
+    datas = [mujoco.MjData(model) for _ in range(int(nthread))]
+    models = [model] * int(n_robots)
+    with rollout.Rollout(nthread=int(nthread)) as r:
+        r.rollout(models, datas, state, ctrl, nstep=int(nstep))            # warm-up (pool start)
+        t0 = time.perf_counter()
+        for _ in range(int(calls)):
+            st, _ = r.rollout(models, datas, state, ctrl, nstep=int(nstep))
+            state = st[:, -1, :]
+        wall = time.perf_counter() - t0
+    return int(n_robots) * int(nstep) * int(calls) / wall
+
+
+def sweep_requests(project, n: int, *, base: str = "linear-hs-ld", overrides=(), experiment: str = "impact"):
+    """An ``n``-point sweep of ``experiment``: ``base`` with constant stiffness ``k_vs`` evenly
+    spaced over 500-1500 N/m (every point a different controller, same seed)."""
+    from .plan import make_request
+    from .sweep import point_overrides
+
+    vals = [1000.0] if n == 1 else [500.0 + 1000.0 * i / (n - 1) for i in range(n)]
+    return [make_request(project, experiment, base, [*overrides, *point_overrides({"k_vs": round(v, 9)})])
+            for v in vals]
+
+
+def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, seconds: float | None = None,
+                overrides=(), base: str = "linear-hs-ld", experiment: str = "impact", repeat: int = 3,
+                rollout: bool = True, progress=None) -> dict:
+    """``scitdog bench --sweep N``: the aggregate physics steps per wall second of an ``n``-point
+    sweep (:func:`sweep_requests`) through the batched engine (one batch per worker process,
+    ``jobs`` processes x ``threads`` threads, metrics from memory, no logs), against bare
+    ``mj_step`` on one core on the same model (best of ``repeat``): ``sweep_vs_raw_core``.
+    The sweep's wall time is everything from the first task sent to the last result back
+    (worker start, imports, model compile, runs, metrics). Memory: each batch's resident-set
+    growth from after its first robot was built (imports and compiled kernels are paid once per
+    process) to its sampled peak, divided by its robots. ``rollout``: also
+    the physics-alone ceiling of ``mujoco.rollout`` with ``n`` robots (5 steps = one firmware
+    period of one outer tick per call, and 1 step per call as the firmware's coupling would
+    need)."""
+    from ..backends.sim.backend import SimBackend, raw_mj_step_rate
+    from ..backends.sim.mjcf import stand_qpos
+    from .assembly import build_setup
+    from .executor import LocalExecutor, task_for
+
+    say = progress or (lambda msg: None)
+    n = max(1, int(n))
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    ov = list(overrides)
+    if seconds is not None:
+        ov.append(("duration_s", float(seconds)))
+    reqs = sweep_requests(project, n, base=base, overrides=ov, experiment=experiment)
+    tasks = [(i, task_for(project, r, log=False)) for i, r in enumerate(reqs)]
+    batch = -(-n // min(jobs, n))
+    ex = LocalExecutor(jobs, batch=max(2, batch), threads=threads)
+    tmp = Path(tempfile.mkdtemp(prefix="scitdog-bench-sweep-"))
+    say(f"sweep: {n} {experiment} runs, {min(jobs, n)} processes x {threads} threads")
+    try:
+        t0 = time.perf_counter()
+        results = dict(ex.run(tasks, tmp))
+        wall = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    ok = [r for r in results.values() if r.get("ok")]
+    steps = sum(int(round(r["sim_s"] / r["timestep_s"])) for r in ok)
+    exp, _ = project.experiment(experiment, ov)
+    setup = build_setup(exp, project.robot)
+    b = SimBackend(project.robot, setup=setup, seed=exp.seed)
+    qpos = stand_qpos(b.model, project.robot, setup)
+    say("raw mj_step on one core")
+    raw = max(raw_mj_step_rate(b.model, 20000, qpos=qpos) for _ in range(max(1, int(repeat))))
+    agg = steps / wall if wall > 0 else 0.0
+    per_robot = [(s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
+    out = {
+        "experiment": experiment, "base": base, "points": n, "processes": min(jobs, n), "threads": threads,
+        "robots_per_batch": [s["robots"] for s in ex.stats], "failed": n - len(ok),
+        "errors": sorted({r.get("error", "") for r in results.values() if not r.get("ok")})[:3],
+        "sim_s": round(sum(r["sim_s"] for r in ok), 3), "physics_steps": steps, "wall_s": round(wall, 3),
+        "engine_wall_s": round(max((s["wall_s"] for s in ex.stats), default=0.0), 3),
+        "build_s": round(max((s["build_s"] for s in ex.stats), default=0.0), 3),
+        "physics_steps_per_s": round(agg, 1),
+        "raw_mj_step_core_steps_per_s": round(raw, 1),
+        "sweep_vs_raw_core": round(agg / raw, 4) if raw > 0 else None,
+        "target_sweep_vs_raw_core": 1.2,
+        "memory": {"per_robot_MB": round(max(per_robot), 2) if per_robot else None,
+                   "batch_rss_peak_MB": [round(s["rss_peak_MB"], 1) for s in ex.stats],
+                   "robots_in_2GB": int(2048 // max(per_robot)) if per_robot and max(per_robot) > 0 else None},
+    }
+    if rollout:
+        say("mujoco.rollout, physics alone")
+        nth = jobs
+        out["rollout_physics_only"] = {
+            "robots": n, "nthread": nth,
+            "steps_per_s_5_per_call": round(raw_rollout_rate(b.model, n, 5, max(20, 4000 // n), nth, qpos), 1),
+            "steps_per_s_1_per_call": round(raw_rollout_rate(b.model, n, 1, max(100, 20000 // n), nth, qpos), 1)}
+        r5 = out["rollout_physics_only"]
+        r5["vs_raw_core_5_per_call"] = round(r5["steps_per_s_5_per_call"] / raw, 4)
+        r5["vs_raw_core_1_per_call"] = round(r5["steps_per_s_1_per_call"] / raw, 4)
+    return out
