@@ -1,0 +1,147 @@
+"""The batched engine (runner/batch.py): many robots per process, same results as single runs.
+
+Every robot of a batch is the same set of objects as its single run, so its metrics must be
+those of ``scitdog run`` (computed from the finished MCAP) to 1e-9 relative, over a mixed
+batch on two threads: two experiment types, two controllers, two push peaks, two seeds. The
+in-memory signals must be the very arrays the log holds; a diverging robot must fail alone;
+logs written by a batch must be reused by config hash like any other.
+"""
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from helpers import QUICK_IMPACT, ROOT, same_metrics
+from scitdog_cli.config import Project
+from scitdog_cli.runner.batch import RobotRun, run_batch
+from scitdog_cli.runner.executor import batches, execute, run_batch_tasks, task_for
+from scitdog_cli.runner.plan import make_request
+from scitdog_cli.runner.recorder import MemoryRecorder
+from scitdog_cli.runner.run import build_run, close_run, log_view, run_experiment, start_run, tick_loop
+
+SHORT_DROP = (("duration_s", 0.5),)
+SHORT_TROT = (("duration_s", 0.4),)
+
+
+def _close(a: dict, b: dict, rel: float = 1e-9) -> list[str]:
+    """Keys whose values differ by more than ``rel`` relative (NaN equals NaN, None is NaN)."""
+    assert a.keys() == b.keys()
+    bad = []
+    for k in a:
+        x, y = (math.nan if a[k] is None else a[k]), (math.nan if b[k] is None else b[k])
+        if math.isnan(x) and math.isnan(y):
+            continue
+        if not abs(x - y) <= rel * max(abs(x), abs(y), 1e-300):
+            bad.append(k)
+    return bad
+
+
+@pytest.fixture(scope="module")
+def project():
+    return Project.load(ROOT)
+
+
+def test_mixed_batch_equals_single_runs(project, tmp_path):
+    impact = [("nonlinear", 500.0, 1), ("linear-hs-ld", 800.0, 2), ("linear-hs-ld", 500.0, 1),
+              ("nonlinear", 800.0, 2)]
+    robots = [RobotRun(project, "impact", c, tuple(QUICK_IMPACT + [("inputs.peak_N", pk)]), seed=sd)
+              for c, pk, sd in impact]
+    robots += [RobotRun(project, "drop", "nonlinear", SHORT_DROP, seed=3),
+               RobotRun(project, "trot", "nonlinear", SHORT_TROT, seed=4)]
+    out, stats = run_batch(robots, threads=2)
+    assert stats["robots"] == 6 and stats["threads"] == 2 and stats["failed"] == 0, [o.error for o in out]
+    early = 0
+    for r, o in zip(robots, out):
+        single = run_experiment(project, r.experiment, r.controller, overrides=list(r.overrides), seed=r.seed,
+                                out_dir=tmp_path, progress=False)
+        assert o.result.config_hash == single.config_hash
+        assert o.result.duration_s == single.duration_s        # the protocol ended both at the same tick
+        early += o.result.duration_s < 1.6 - 1e-9 and r.experiment == "impact"
+        assert len(single.metrics) > (20 if r.experiment != "trot" else 4)
+        assert _close(o.result.metrics, single.metrics) == [], (r.experiment, r.controller)
+        assert same_metrics(o.result.metrics, single.metrics)   # in fact bit-identical
+        assert {k: c["pass"] for k, c in o.result.criteria.items()} == \
+            {k: c["pass"] for k, c in single.criteria.items()}
+    assert early == 4          # every impact run was ended by its hooks before duration_s, mid-batch
+    # physics steps: the runs' simulated time over the 0.2 ms step
+    assert stats["physics_steps"] == sum(round(o.result.duration_s / 2e-4) for o in out)
+
+
+def test_memory_signals_are_the_logged_arrays(project, tmp_path):
+    ov = list(QUICK_IMPACT) + [("duration_s", 0.35)]
+    s = build_run(project, "impact", "nonlinear", overrides=ov, seed=5, out_dir=tmp_path, recorder=MemoryRecorder)
+    start_run(s)
+    n = tick_loop(s.backend, s.world, s.ctrl, s.hooks, s.rec, s.obs, s.n_ticks, SimpleNamespace(update=lambda k: None))
+    s.rec.finish(n, s.n_ticks)
+    close_run(s)
+    mem = s.rec.view()
+    from scitdog_cli.logs.reader import read_run
+
+    single = run_experiment(project, "impact", "nonlinear", overrides=ov, seed=5, out_dir=tmp_path, progress=False)
+    logged = log_view(read_run(single.log))
+    assert n == 350 and set(mem.channels) == {"/outer", "/truth", "/inner"}
+    for topic, fields in mem.channels.items():
+        lf = logged.channels[topic]
+        assert list(fields) == list(lf), topic                  # the log's fields, in its order
+        for name, a in fields.items():
+            assert a.shape == lf[name].shape and a.dtype == lf[name].dtype, (topic, name)
+            assert np.array_equal(a, lf[name], equal_nan=True), (topic, name)
+    assert mem.channels["/inner"]["t_s"].shape == (5 * 350,)   # 5 firmware ticks per outer tick
+    assert (mem.experiment, mem.controller, mem.robot, mem.protocol) == \
+        (logged.experiment, logged.controller, logged.robot, logged.protocol)
+
+
+def test_a_diverging_robot_fails_alone(project, tmp_path):
+    good = make_request(project, "drop", "nonlinear", list(SHORT_DROP), seed=0)
+    bad = make_request(project, "drop", "nonlinear", [*SHORT_DROP, ("robot.sim.divergence_limit", 1e-3)], seed=0)
+    tasks = [(0, task_for(project, good, log=False)), (1, task_for(project, bad, log=False))]
+    res, stats = run_batch_tasks(tasks, str(tmp_path), threads=1)
+    res = dict(res)
+    assert res[1]["ok"] is False and res[1]["error"].startswith("SimulationDiverged: simulation diverged at t = ")
+    assert res[0]["ok"] and res[0]["log"] is None and not list(tmp_path.glob("*.mcap"))   # memory only
+    single = run_experiment(project, "drop", "nonlinear", overrides=list(SHORT_DROP), seed=0, out_dir=tmp_path,
+                            progress=False)
+    assert _close(res[0]["metrics"], single.metrics) == []
+    assert stats["failed"] == 1
+
+
+def test_batches_are_balanced_and_cover_every_task():
+    t = list(range(10))
+    g = batches(t, 2, 32)
+    assert g == [[0, 2, 4, 6, 8], [1, 3, 5, 7, 9]]        # one per worker, dealt round-robin
+    g = batches(t, 2, 3)
+    assert len(g) == 4 and sorted(x for b in g for x in b) == t and max(map(len, g)) == 3
+    assert batches(t[:1], 4, 32) == [[0]] and batches([], 2, 8) == []
+
+
+def test_batch_logs_are_reused_by_config_hash(project, tmp_path):
+    reqs = [make_request(project, "drop", c, list(SHORT_DROP), seed=0) for c in ("nonlinear", "linear-hs-ld")]
+    first = execute(project, reqs[:1], tmp_path, jobs=1, batch=8, progress=False)
+    assert not first[0].reused and first[0].log.exists()
+    both = execute(project, reqs, tmp_path, jobs=1, batch=8, progress=False)
+    assert both[0].reused and both[0].log == first[0].log     # only the missing run was run
+    assert not both[1].reused and both[1].log.exists()
+    again = execute(project, reqs, tmp_path, jobs=1, batch=8, progress=False)
+    assert all(o.reused for o in again)
+    single = run_experiment(project, "drop", "linear-hs-ld", overrides=list(SHORT_DROP), seed=0,
+                            out_dir=tmp_path / "single", progress=False)
+    assert _close(both[1].metrics, single.metrics) == []
+
+
+def test_bench_sweep_json(tmp_path):
+    from scitdog_cli.cli import main
+
+    r = CliRunner().invoke(main, ["--project", str(ROOT), "bench", "--sweep", "2", "--seconds", "0.2", "--repeat",
+                                  "1", "--jobs", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    s = out["sweep"]
+    assert s["failed"] == 0 and s["points"] == 2 and s["robots_per_batch"] == [2]
+    assert s["physics_steps"] == 2 * 1000                # 2 runs x 0.2 s / 0.2 ms
+    assert out["sweep_vs_raw_core"] == pytest.approx(s["physics_steps_per_s"] / s["raw_mj_step_core_steps_per_s"],
+                                                     rel=1e-3)
+    assert 0 < s["memory"]["per_robot_MB"] < 100 and s["rollout_physics_only"]["steps_per_s_5_per_call"] > 0
