@@ -113,3 +113,18 @@ def test_unreachable_scheduler_is_one_line(tmp_path):
                                   "--out", str(tmp_path), "--no-figures", "--executor", "dask",
                                   "--scheduler", f"tcp://127.0.0.1:{_free_port()}"])
     assert r.exit_code != 0 and "cannot connect to a dask scheduler" in r.output and "Traceback" not in r.output
+
+
+def test_one_run_per_task_on_the_cluster_equals_batches(cluster, tmp_path):
+    """--batch 1 sends one run per dask task (today's path); the default sends batches: same metrics."""
+    p = Project.load(ROOT)
+    grid = [("k_vs", [600.0, 900.0])]
+    ov = [("duration_s", 0.9), ("inputs.settle_s", 0.1), ("trajectory.amplitude_m", 0.02)]
+    one = run_sweep(p, "sine_tracking", grid, base="linear-750", overrides=ov, named=[], executor="dask",
+                    scheduler=cluster, out_dir=tmp_path / "one", batch=1)
+    many = run_sweep(p, "sine_tracking", grid, base="linear-750", overrides=ov, named=[], executor="dask",
+                     scheduler=cluster, out_dir=tmp_path / "many")
+    assert one["batch"] == 1 and many["batch"] > 1
+    assert one["aggregate"]["failed"] == 0 and many["aggregate"]["failed"] == 0
+    for a, b in zip(one["points"], many["points"]):
+        assert a.metrics["tracking_err_max_m"] > 0 and _same(a.metrics, b.metrics), a.label
