@@ -83,16 +83,32 @@ def test_memory_signals_are_the_logged_arrays(project, tmp_path):
 
     single = run_experiment(project, "impact", "nonlinear", overrides=ov, seed=5, out_dir=tmp_path, progress=False)
     logged = log_view(read_run(single.log))
-    assert n == 350 and set(mem.channels) == {"/outer", "/truth", "/inner"}
+    assert n == 350 and "/inner" in logged.channels
+    assert set(mem.channels) == {"/outer", "/truth"}           # impact's metrics read no /inner
+    _same_arrays(mem, logged)
+    assert (mem.experiment, mem.controller, mem.robot, mem.protocol) == \
+        (logged.experiment, logged.controller, logged.robot, logged.protocol)
+    assert mem.protocol and mem.experiment["type"] == "impact"
+    # a type whose metrics read the 5 kHz channel keeps it (no controller: the firmware alone)
+    ov = [("duration_s", 0.3)]
+    s = build_run(project, "pi_torque", None, overrides=ov, out_dir=tmp_path, recorder=MemoryRecorder)
+    start_run(s)
+    n = tick_loop(s.backend, s.world, s.ctrl, s.hooks, s.rec, s.obs, s.n_ticks, SimpleNamespace(update=lambda k: None))
+    close_run(s)
+    mem = s.rec.view()
+    single = run_experiment(project, "pi_torque", None, overrides=ov, out_dir=tmp_path, progress=False)
+    assert set(mem.channels) == {"/outer", "/truth", "/inner"}
+    assert mem.channels["/inner"]["t_s"].shape == (5 * 300,)   # 5 firmware ticks per outer tick
+    _same_arrays(mem, log_view(read_run(single.log)))
+
+
+def _same_arrays(mem, logged):
     for topic, fields in mem.channels.items():
         lf = logged.channels[topic]
         assert list(fields) == list(lf), topic                  # the log's fields, in its order
         for name, a in fields.items():
             assert a.shape == lf[name].shape and a.dtype == lf[name].dtype, (topic, name)
             assert np.array_equal(a, lf[name], equal_nan=True), (topic, name)
-    assert mem.channels["/inner"]["t_s"].shape == (5 * 350,)   # 5 firmware ticks per outer tick
-    assert (mem.experiment, mem.controller, mem.robot, mem.protocol) == \
-        (logged.experiment, logged.controller, logged.robot, logged.protocol)
 
 
 def test_a_diverging_robot_fails_alone(project, tmp_path):

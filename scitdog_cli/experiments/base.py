@@ -88,6 +88,10 @@ class ExperimentType:
     #: plan order: every controller at one condition, then the next (False: per controller,
     #: its conditions together, e.g. a spring with and without wire compensation)
     conditions_first = True
+    #: the channels :meth:`metrics` reads: a run whose signals stay in memory (the batched
+    #: engine) keeps only these (the 5 kHz ``/inner`` is the largest: leave it out only if no
+    #: metric of the type reads it)
+    metrics_channels: tuple[str, ...] = ("/outer", "/truth", "/inner")
 
     # ------------------------------------------------------------------ configuration
     def check(self, exp, file: str) -> None:

@@ -437,6 +437,7 @@ class _Landing(ExperimentType):
     """What impact and drop share: metrics, series, figures, tables, study."""
 
     study = True
+    metrics_channels = ("/outer", "/truth")        # metrics_impact reads no /inner
 
     def metrics(self, log):
         return metrics_impact(log)

@@ -217,12 +217,13 @@ def _drive(chunk: list[_Robot], stop: threading.Event, sample=None) -> None:
 def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResult], dict]:
     """Run every robot (:class:`RobotRun`) in this process on ``threads`` threads; returns one
     :class:`RobotResult` per robot, in order, and the batch's statistics (robots, threads,
-    wall time, physics steps, resident memory before, after the first robot was built (the
+    wall time, CPU time of the process (every thread), physics steps, resident memory before, after the first robot was built (the
     one-time costs: imports, compiled kernels) and at its sampled peak)."""
     rs = [_Robot(r) for r in robots]
     threads = max(1, min(int(threads), len(rs) or 1))
     chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
     rss0 = rss_bytes()
+    cpu0 = time.process_time()
     t_build = time.perf_counter()
     rss1 = rss0
     try:
@@ -258,9 +259,10 @@ def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResul
         raise
     sample()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
     out = [r.out for r in rs]
     steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
-    stats = {"robots": len(rs), "threads": threads, "wall_s": wall, "build_s": t_build, "physics_steps": steps,
+    stats = {"robots": len(rs), "threads": threads, "wall_s": wall, "cpu_s": cpu, "build_s": t_build, "physics_steps": steps,
              "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20,
              "rss_peak_MB": peak[0] / 2 ** 20}
     return out, stats

@@ -283,8 +283,13 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     b = SimBackend(project.robot, setup=setup, seed=exp.seed)
     qpos = stand_qpos(b.model, project.robot, setup)
     say("raw mj_step on one core")
-    raw = max(raw_mj_step_rate(b.model, 20000, qpos=qpos) for _ in range(max(1, int(repeat))))
+    raw, raw_cpu = 0.0, 0.0
+    for _ in range(max(1, int(repeat))):
+        c0 = time.process_time()
+        raw = max(raw, raw_mj_step_rate(b.model, 20000, qpos=qpos))
+        raw_cpu = max(raw_cpu, 20000 / max(time.process_time() - c0, 1e-9))
     agg = steps / wall if wall > 0 else 0.0
+    cpu = sum(s["cpu_s"] for s in ex.stats)
     per_robot = [(s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
     out = {
         "experiment": experiment, "base": base, "points": n, "processes": min(jobs, n), "threads": threads,
@@ -296,6 +301,12 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
         "physics_steps_per_s": round(agg, 1),
         "raw_mj_step_core_steps_per_s": round(raw, 1),
         "sweep_vs_raw_core": round(agg / raw, 4) if raw > 0 else None,
+        # the same per CPU second the workers got: what a core achieves when it is not shared
+        # (this machine is; wall-clock figures then drop with the other processes' load)
+        "worker_cpu_s": round(cpu, 3),
+        "physics_steps_per_cpu_s": round(steps / cpu, 1) if cpu > 0 else None,
+        "per_cpu_s_vs_raw_core": round(steps / cpu / raw_cpu, 4) if cpu > 0 and raw_cpu > 0 else None,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
         "target_sweep_vs_raw_core": 1.2,
         "memory": {"per_robot_MB": round(max(per_robot), 2) if per_robot else None,
                    "batch_rss_peak_MB": [round(s["rss_peak_MB"], 1) for s in ex.stats],

@@ -436,7 +436,9 @@ class MemoryRecorder:
     ``(rows, values)`` float64 arrays laid out exactly as :func:`_open_channels` lays out the
     log's channels (``np.empty``: the pages of rows never written are never touched, so a run
     the protocol ends early costs only what it wrote); each tick copies its rows in (the
-    producers' declared vectors, one slice copy each, as the log's fast path). :meth:`view`
+    producers' declared vectors, one slice copy each, as the log's fast path); ``/inner`` only
+    if the experiment type's metrics read it (``ExperimentType.metrics_channels``: 5 kHz rows
+    are 60 % of a run's signals). :meth:`view`
     gives the :class:`~scitdog_cli.experiments.base.LogView` that
     :func:`scitdog_cli.runner.run.log_view` would build from the finished file: fields as
     ``(rows,)`` / ``(rows, count)`` column views, the resolved config through the same JSON
@@ -476,7 +478,9 @@ class MemoryRecorder:
             + [("r_true", N_LEGS)]
         ch["/outer"] = (np.empty((n, sum(c for _, c in ofields))), ofields, 1)
         ch["/truth"] = (np.empty((n, sum(c for _, c in tfields))), tfields, 1)
-        if self.log_inner:
+        from ..registry import experiment_type
+
+        if self.log_inner and "/inner" in experiment_type(exp.type).metrics_channels:
             ifields = [(log_field_name(name)[0], int(c)) for name, c in backend.inner_fields]
             ch["/inner"] = (np.empty((n * backend.n_sub, sum(c for _, c in ifields))), ifields, backend.n_sub)
         self.ch = ch
@@ -523,9 +527,12 @@ class MemoryRecorder:
 
     @staticmethod
     def _fill(row, fields, values) -> None:
+        """The slow path (a producer without a declared vector): fields by name, absent ones 0."""
+        row[:] = 0.0
         off = 0
         for name, c in fields:
-            row[off:off + c] = np.ravel(values[name])
+            if name in values:
+                row[off:off + c] = np.ravel(values[name])
             off += c
 
     def timing(self, k: int, controller_ns: int, backend_ns: int, logging_ns: int, period_ns: int) -> None:
