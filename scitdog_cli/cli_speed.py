@@ -24,8 +24,10 @@ from .cli import emit_json, load_project, main, parse_overrides
 @click.option("--jobs", "-j", "jobs", type=click.IntRange(1, 64), help="--sweep: worker processes (default: CPUs)")
 @click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
               help="--sweep: threads per worker process")
+@click.option("--lockstep", is_flag=True,
+              help="--sweep: tick every robot of a thread in lockstep (default: one robot's run after the other)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, as_json):
+def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, lockstep, as_json):
     """Throughput of the whole stack against bare MuJoCo, and where the time goes.
 
     For each experiment: simulated seconds per wall second with logging, without logging and
@@ -47,7 +49,8 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     project = load_project(ov)
     say = None if as_json else (lambda m: click.echo(m, err=True))
     if sweep_n is not None:
-        _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say)
+        _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say,
+                     lockstep)
         return
     res = bench(project, list(experiments) or None, controller=controller, seconds=seconds, overrides=ov,
                 repeat=repeat, progress=say)
@@ -85,13 +88,13 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     con.print(f"stack_vs_raw (impact): {res['stack_vs_raw']}  target {res['target_stack_vs_raw']}", style="bold")
 
 
-def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say):
+def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say, lockstep):
     """``scitdog bench --sweep N``: the batched engine's aggregate throughput."""
     from .runner.bench import bench_sweep, machine_info
 
     exp = experiments[0] if experiments else "impact"
     res = bench_sweep(project, n, jobs=jobs, threads=threads, seconds=seconds, overrides=ov, repeat=repeat,
-                      base=controller or "linear-hs-ld", experiment=exp, progress=say)
+                      base=controller or "linear-hs-ld", experiment=exp, lockstep=lockstep, progress=say)
     out = {"machine": machine_info(), "sweep_vs_raw_core": res["sweep_vs_raw_core"],
            "target_sweep_vs_raw_core": res["target_sweep_vs_raw_core"], "sweep": res}
     if as_json:

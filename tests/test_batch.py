@@ -8,6 +8,11 @@ logs written by a batch must be reused by config hash like any other.
 """
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -66,7 +71,7 @@ def test_mixed_batch_equals_single_runs(project, tmp_path):
         assert same_metrics(o.result.metrics, single.metrics)   # in fact bit-identical
         assert {k: c["pass"] for k, c in o.result.criteria.items()} == \
             {k: c["pass"] for k, c in single.criteria.items()}
-    assert early == 4          # every impact run was ended by its hooks before duration_s, mid-batch
+    assert early == 4          # every impact run was ended by its hooks before duration_s
     # physics steps: the runs' simulated time over the 0.2 ms step
     assert stats["physics_steps"] == sum(round(o.result.duration_s / 2e-4) for o in out)
 
@@ -161,3 +166,41 @@ def test_bench_sweep_json(tmp_path):
     assert out["sweep_vs_raw_core"] == pytest.approx(s["physics_steps_per_s"] / s["raw_mj_step_core_steps_per_s"],
                                                      rel=1e-3)
     assert 0 < s["memory"]["per_robot_MB"] < 100 and s["rollout_physics_only"]["steps_per_s_5_per_call"] > 0
+
+
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "SIGINT")])
+def test_a_signal_finishes_every_log_of_a_batch(tmp_path, sig, code, word):
+    """Ctrl-C or SIGTERM during a batched comparison: every robot's log is finished and says why."""
+    env = dict(os.environ, SCITDOG_HOME=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "compare", "nonlinear", "linear-hs-ld", "--peak", "500",
+                          "--jobs", "1", "--no-progress", "--no-figures", "--out", str(tmp_path), "--set",
+                          "duration_s=30", "--set", "inputs.after_push_s=28"], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(tmp_path.glob("*.mcap"))) < 2:
+        time.sleep(0.1)
+    time.sleep(1.5)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == code, err
+    assert "Traceback" not in err
+    logs = list(tmp_path.glob("*.mcap"))
+    assert len(logs) == 2                               # one batch, two robots
+    from scitdog_cli.logs.reader import read_run
+
+    rows = []
+    for log in logs:
+        run = read_run(log, salvage=False)              # finished: indexed, no salvage needed
+        assert any(word in e["message"] for e in run.events), [e["message"] for e in run.events]
+        rows.append(len(run.channels["/outer"]))
+    assert max(rows) > 100          # the first robot ran (the second, one after the other, had not started)
+
+
+def test_sequential_order_gives_the_same_runs(project):
+    """lockstep=False (one robot's run after the other) changes the order, not the results."""
+    robots = [RobotRun(project, "drop", c, SHORT_DROP, seed=7) for c in ("nonlinear", "linear-ls-hd")]
+    a, _ = run_batch(robots, threads=1, lockstep=True)
+    b, _ = run_batch(robots, threads=1, lockstep=False)
+    for x, y in zip(a, b):
+        assert x.ok and y.ok and len(x.result.metrics) > 20 and same_metrics(x.result.metrics, y.result.metrics)
+    assert not same_metrics(a[0].result.metrics, a[1].result.metrics)      # two controllers, two results

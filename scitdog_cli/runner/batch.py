@@ -10,10 +10,14 @@ different experiments) in ONE process:
   its own ``MjModel``/``MjData`` (the sim backend toggles ``model.opt.disableflags`` inside
   ``apply_action``, so robots never share a model), controller, firmware model, hooks and
   recorder; its physics and control are therefore bit-identical to its single run;
-* the robots are stepped in lockstep, one 1 kHz tick of every robot of a chunk after the
-  other (:meth:`_Robot.tick` is the body of :func:`~scitdog_cli.runner.run.tick_loop`);
 * the robots are split over ``threads`` worker threads, each owning a fixed chunk (no
-  per-step barrier: the chunks share nothing). MuJoCo's Python bindings release the GIL in
+  per-step barrier: the chunks share nothing); a thread runs its robots one after the other
+  (default) or in lockstep (``lockstep=True``: one 1 kHz tick of every robot of the chunk,
+  then the next tick; :meth:`_Robot.tick` is the body of
+  :func:`~scitdog_cli.runner.run.tick_loop` either way). Nothing is shared per tick, so the
+  order changes no result; lockstep measured 8-10 % more CPU per robot on the unfused tick
+  (16 robots' working sets do not stay in cache), so it is the option a per-tick batched call
+  (a vectorised kernel over the robots, ``mujoco.rollout``) would need, not the default. MuJoCo's Python bindings release the GIL in
   ``mj_step1``/``mj_step2`` and the numba kernels are ``nogil``, so one thread's physics runs
   while another runs its Python; the Python part of a robot-tick holds the GIL, which bounds
   what threads add (docs/BENCHMARKS.md);
@@ -188,14 +192,21 @@ class _Robot:
             self.s = None
 
 
-def _drive(chunk: list[_Robot], stop: threading.Event, sample=None) -> None:
-    """One worker thread: tick its robots in lockstep until every one is over."""
+def _drive(chunk: list[_Robot], stop: threading.Event, why: list, sample=None, lockstep: bool = False) -> None:
+    """One worker thread: tick its robots in lockstep until every one is over (or ``stop``:
+    each run then ends as on the signal in ``why``). ``lockstep=False``: one robot's whole run
+    after the other (same results; measured 8-10 % less CPU on the unfused tick, the working
+    set of one robot staying in cache)."""
     active = [r for r in chunk if r.s is not None]
+    if not lockstep:
+        for r in active:
+            _drive([r], stop, why, sample, lockstep=True)
+        return
     k = 0
     while active:
         if stop.is_set():
             for r in active:
-                r.fail(Terminated("terminated (batch stopped): the log was finished"))
+                r.fail(why[0] if why else Terminated("terminated: the batch was stopped"))
             return
         nxt = []
         for r in active:
@@ -214,11 +225,13 @@ def _drive(chunk: list[_Robot], stop: threading.Event, sample=None) -> None:
             sample()
 
 
-def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResult], dict]:
+def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) -> tuple[list[RobotResult], dict]:
     """Run every robot (:class:`RobotRun`) in this process on ``threads`` threads; returns one
     :class:`RobotResult` per robot, in order, and the batch's statistics (robots, threads,
-    wall time, CPU time of the process (every thread), physics steps, resident memory before, after the first robot was built (the
-    one-time costs: imports, compiled kernels) and at its sampled peak)."""
+    wall time, CPU time of the process (every thread), physics steps, resident memory before,
+    after the first robot was built (the one-time costs: imports, compiled kernels) and at its
+    sampled peak). ``lockstep``: every robot of a thread's chunk one tick after the other,
+    else (default) one robot's run after the other (see :func:`_drive`)."""
     rs = [_Robot(r) for r in robots]
     threads = max(1, min(int(threads), len(rs) or 1))
     chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
@@ -242,27 +255,41 @@ def run_batch(robots: list[RobotRun], threads: int = 1) -> tuple[list[RobotResul
     def sample():
         peak[0] = max(peak[0], rss_bytes())
 
-    stop = threading.Event()
+    stop, why = threading.Event(), []
+    done = [threading.Event() for _ in chunks]
+
+    def work(i, chunk):
+        try:
+            _drive(chunk, stop, why, sample if i == 0 else None, lockstep)
+        finally:
+            done[i].set()
+
     t0 = time.perf_counter() - t_build
-    workers = [threading.Thread(target=_drive, args=(c, stop, sample if i == 0 else None), daemon=True,
-                                name=f"scitdog-batch-{i}") for i, c in enumerate(chunks)]
+    workers = [threading.Thread(target=work, args=(i, c), daemon=True, name=f"scitdog-batch-{i}")
+               for i, c in enumerate(chunks)]
+    # the main thread waits on Events, not Thread.join: a signal handler raising inside join()
+    # can leave the thread marked as finished while it still runs (CPython 3.11)
     try:
         for w in workers:
             w.start()
-        for w in workers:
-            while w.is_alive():
-                w.join(0.2)
-    except BaseException:
+        for d in done:
+            while not d.wait(0.2):
+                pass
+    except BaseException as e:
+        why.append(e)
         stop.set()            # every chunk finishes its robots' logs, then the signal goes on
-        for w in workers:
-            w.join()
+        for d in done:
+            while not d.wait(0.2):
+                pass
         raise
+    for w in workers:
+        w.join()
     sample()
     wall = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
     out = [r.out for r in rs]
     steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
-    stats = {"robots": len(rs), "threads": threads, "wall_s": wall, "cpu_s": cpu, "build_s": t_build, "physics_steps": steps,
+    stats = {"robots": len(rs), "threads": threads, "lockstep": bool(lockstep), "wall_s": wall, "cpu_s": cpu, "build_s": t_build, "physics_steps": steps,
              "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20,
              "rss_peak_MB": peak[0] / 2 ** 20}
     return out, stats

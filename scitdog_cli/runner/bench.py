@@ -241,7 +241,7 @@ def sweep_requests(project, n: int, *, base: str = "linear-hs-ld", overrides=(),
 
 def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, seconds: float | None = None,
                 overrides=(), base: str = "linear-hs-ld", experiment: str = "impact", repeat: int = 3,
-                rollout: bool = True, progress=None) -> dict:
+                rollout: bool = True, lockstep: bool = False, progress=None) -> dict:
     """``scitdog bench --sweep N``: the aggregate physics steps per wall second of an ``n``-point
     sweep (:func:`sweep_requests`) through the batched engine (one batch per worker process,
     ``jobs`` processes x ``threads`` threads, metrics from memory, no logs), against bare
@@ -249,7 +249,8 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     The sweep's wall time is everything from the first task sent to the last result back
     (worker start, imports, model compile, runs, metrics). Memory: each batch's resident-set
     growth from after its first robot was built (imports and compiled kernels are paid once per
-    process) to its sampled peak, divided by its robots. ``rollout``: also
+    process) to its sampled peak, divided by its robots (``lockstep``: every robot's signals
+    grow at once, the worst case; one after the other a finished robot's signals are freed). ``rollout``: also
     the physics-alone ceiling of ``mujoco.rollout`` with ``n`` robots (5 steps = one firmware
     period of one outer tick per call, and 1 step per call as the firmware's coupling would
     need)."""
@@ -267,7 +268,7 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     reqs = sweep_requests(project, n, base=base, overrides=ov, experiment=experiment)
     tasks = [(i, task_for(project, r, log=False)) for i, r in enumerate(reqs)]
     batch = -(-n // min(jobs, n))
-    ex = LocalExecutor(jobs, batch=max(2, batch), threads=threads)
+    ex = LocalExecutor(jobs, batch=max(2, batch), threads=threads, lockstep=lockstep)
     tmp = Path(tempfile.mkdtemp(prefix="scitdog-bench-sweep-"))
     say(f"sweep: {n} {experiment} runs, {min(jobs, n)} processes x {threads} threads")
     try:
@@ -293,6 +294,7 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     per_robot = [(s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
     out = {
         "experiment": experiment, "base": base, "points": n, "processes": min(jobs, n), "threads": threads,
+        "lockstep": bool(lockstep),
         "robots_per_batch": [s["robots"] for s in ex.stats], "failed": n - len(ok),
         "errors": sorted({r.get("error", "") for r in results.values() if not r.get("ok")})[:3],
         "sim_s": round(sum(r["sim_s"] for r in ok), 3), "physics_steps": steps, "wall_s": round(wall, 3),

@@ -223,7 +223,7 @@ def task_project(task: dict, root: Path):
 
 
 def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, threads: int = 1,
-                    return_log: bool = False) -> tuple[list[tuple[int, dict]], dict]:
+                    return_log: bool = False, lockstep: bool = False) -> tuple[list[tuple[int, dict]], dict]:
     """Run many tasks in this process through the batched engine (:func:`.batch.run_batch`,
     ``threads`` threads); returns ``[(index, result)]`` (each result as :func:`run_task`'s) and
     the batch's statistics. Tasks with ``log`` write their MCAP to ``out_dir`` (none: a
@@ -268,7 +268,7 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
                                    wire_comp=t["wire_comp"], log=bool(t.get("log", True)), out_dir=dest,
                                    code_version=t.get("code_version")))
             keep.append((i, t))
-        results, stats = run_batch(robots, threads)
+        results, stats = run_batch(robots, threads, lockstep=lockstep)
         for (i, t), rr in zip(keep, results):
             if not rr.ok:
                 out.append((i, {"ok": False, "error": rr.error}))
@@ -325,8 +325,8 @@ def _pool_call(args):
 
 
 def _pool_batch(args):
-    items, out_dir, threads = args
-    return run_batch_tasks(items, out_dir, threads)
+    items, out_dir, threads, lockstep = args
+    return run_batch_tasks(items, out_dir, threads, lockstep=lockstep)
 
 
 #: robots per batch (one process) by default: ``sweep``, ``compare``, ``report``, ``results``
@@ -339,7 +339,8 @@ class LocalExecutor:
 
     ``batch > 1``: the tasks go in groups of up to ``batch`` robots (:func:`batches`, at least
     one group per worker), each group one batched run (:func:`run_batch_tasks`, ``threads``
-    threads) in one worker process; ``batch == 1``: one run per task (:func:`run_task`).
+    threads; ``lockstep``: see :func:`.batch.run_batch`) in one worker process; ``batch == 1``:
+    one run per task (:func:`run_task`).
     One signal policy: the workers ignore SIGINT; on Ctrl-C or any error the parent terminates
     the pool (SIGTERM: every running log is finished with an event) and re-raises.
     ``stats``: the statistics of every batch run (:func:`.batch.run_batch`).
@@ -347,9 +348,9 @@ class LocalExecutor:
 
     name = "local"
 
-    def __init__(self, jobs: int = 2, batch: int = 1, threads: int = 1):
+    def __init__(self, jobs: int = 2, batch: int = 1, threads: int = 1, lockstep: bool = False):
         self.jobs = max(1, int(jobs))
-        self.batch, self.threads = max(1, int(batch)), max(1, int(threads))
+        self.batch, self.threads, self.lockstep = max(1, int(batch)), max(1, int(threads)), bool(lockstep)
         self.stats: list[dict] = []
 
     def run(self, tasks: list[tuple[int, dict]], out_dir: Path):
@@ -378,7 +379,7 @@ class LocalExecutor:
         groups = batches(tasks, self.jobs, self.batch)
         if len(groups) == 1 or self.jobs <= 1:
             for g in groups:
-                res, st = run_batch_tasks(g, str(out_dir), self.threads)
+                res, st = run_batch_tasks(g, str(out_dir), self.threads, lockstep=self.lockstep)
                 self.stats.append(st)
                 yield from res
             return
@@ -386,7 +387,8 @@ class LocalExecutor:
 
         pool = mp.get_context("spawn").Pool(min(self.jobs, len(groups)), initializer=_worker_init)
         try:
-            for res, st in pool.imap_unordered(_pool_batch, [(g, str(out_dir), self.threads) for g in groups]):
+            for res, st in pool.imap_unordered(_pool_batch, [(g, str(out_dir), self.threads, self.lockstep)
+                                                             for g in groups]):
                 self.stats.append(st)
                 yield from res
         except BaseException:
