@@ -169,6 +169,7 @@ class _Robot:
                 metrics, crit, _ = metrics_from_log(s.path)
             else:
                 metrics, crit = metrics_of_view(s.rec.view(), s.path)
+                s.rec.release()
             self.out.result = run_result(s, n_done, wall, metrics, crit)
         except Exception as e:
             self.out.error = f"{type(e).__name__}: {e}"

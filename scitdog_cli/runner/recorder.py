@@ -452,6 +452,7 @@ class MemoryRecorder:
         self.path, self.enabled, self.dt, self.n_sub, self.log_inner = Path(path), bool(enabled), float(dt_s), \
             int(n_sub), bool(log_inner)
         self.ch = None
+        self._arr = None
         self.events: list[tuple[float, str, str]] = []
         self.frames: list = []
         self.n_rows = 0
@@ -476,21 +477,21 @@ class MemoryRecorder:
         ofields = [(name, c) for name, c, _ in OUTER_FIELDS]
         tfields = [("t_s", 1)] + [(log_field_name(name)[0], int(np.size(a))) for name, a in truth0.items()] \
             + [("r_true", N_LEGS)]
-        ch["/outer"] = (np.empty((n, sum(c for _, c in ofields))), ofields, 1)
-        ch["/truth"] = (np.empty((n, sum(c for _, c in tfields))), tfields, 1)
+        # topic -> (fields, rows per tick, array shape); the arrays are made at the first tick
+        ch["/outer"] = (ofields, 1, (n, sum(c for _, c in ofields)))
+        ch["/truth"] = (tfields, 1, (n, sum(c for _, c in tfields)))
         from ..registry import experiment_type
 
         if self.log_inner and "/inner" in experiment_type(exp.type).metrics_channels:
             ifields = [(log_field_name(name)[0], int(c)) for name, c in backend.inner_fields]
-            ch["/inner"] = (np.empty((n * backend.n_sub, sum(c for _, c in ifields))), ifields, backend.n_sub)
+            ch["/inner"] = (ifields, backend.n_sub, (n * backend.n_sub, sum(c for _, c in ifields)))
         self.ch = ch
         self._n = n
-        self._ctrl, self._world = ctrl, world
         ovec = getattr(ctrl, "sig_vector", None)
         tvec = getattr(world, "truth_vector", None)
         declared = [f for f, _ in getattr(world, "truth_fields", ())]
-        self._fast = (ovec is not None and tvec is not None and ovec.shape == (ch["/outer"][0].shape[1],)
-                      and list(truth0) == declared and tvec.shape[0] + 1 + N_LEGS == ch["/truth"][0].shape[1])
+        self._fast = (ovec is not None and tvec is not None and ovec.shape == (ch["/outer"][2][1],)
+                      and list(truth0) == declared and tvec.shape[0] + 1 + N_LEGS == ch["/truth"][2][1])
         self._ovec, self._tvec = ovec, tvec
         self._nt = tvec.shape[0] if tvec is not None else 0
         self._radial_of_knee, self._geom = radial_of_knee, LegGeometry.from_robot(project.robot)
@@ -503,11 +504,13 @@ class MemoryRecorder:
 
     def tick(self, k: int, t: float, ctrl, world, truth) -> None:
         """The rows of tick ``k`` (the same values :meth:`Recorder.tick` writes)."""
-        ch = self.ch
-        if ch is None:
-            return
-        orow = ch["/outer"][0][k]
-        trow = ch["/truth"][0][k]
+        a = self._arr
+        if a is None:
+            if self.ch is None:
+                return
+            a = self._allocate()
+        orow = a["/outer"][k]
+        trow = a["/truth"][k]
         if self._fast:
             orow[:] = self._ovec
             nt = self._nt
@@ -515,15 +518,22 @@ class MemoryRecorder:
             trow[1:1 + nt] = self._tvec
             self._radial_of_knee(self._q_knee, self._geom, trow[1 + nt:1 + nt + N_LEGS])
         else:
-            self._fill(orow, ch["/outer"][1], ctrl.sig)
+            self._fill(orow, self.ch["/outer"][0], ctrl.sig)
             self._kin.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
             vals = {"t_s": t, "r_true": self._kin.r, **{f: truth[name] for f, name in self._tmap}}
-            self._fill(trow, ch["/truth"][1], vals)
-        inner = ch.get("/inner")
+            self._fill(trow, self.ch["/truth"][0], vals)
+        inner = a.get("/inner")
         if inner is not None:
-            buf, ns = world.inner_buf, inner[2]
-            inner[0][k * ns:(k + 1) * ns] = buf
+            ns = self._n_sub_inner
+            inner[k * ns:(k + 1) * ns] = world.inner_buf
         self.n_rows = k + 1
+
+    def _allocate(self) -> dict:
+        """The channels' arrays, made at the first tick (``np.empty``: untouched rows cost no
+        memory; robots run one after the other then reuse a finished robot's freed memory)."""
+        self._arr = {topic: np.empty(shape) for topic, (_, _, shape) in self.ch.items()}
+        self._n_sub_inner = self.ch["/inner"][1] if "/inner" in self.ch else 0
+        return self._arr
 
     @staticmethod
     def _fill(row, fields, values) -> None:
@@ -555,8 +565,9 @@ class MemoryRecorder:
         from ..experiments.base import LogView
 
         chans: dict[str, dict[str, np.ndarray]] = {}
-        for topic, (arr, fields, per_tick) in (self.ch or {}).items():
-            a = arr[: self.n_rows * per_tick]
+        arrs = self._arr if self._arr is not None else (self._allocate() if self.ch is not None else {})
+        for topic, (fields, per_tick, _) in (self.ch or {}).items():
+            a = arrs[topic][: self.n_rows * per_tick]
             out, off = {}, 0
             for name, c in fields:
                 out[name] = a[:, off] if c == 1 else a[:, off:off + c]
@@ -567,6 +578,14 @@ class MemoryRecorder:
         return LogView(chans, cfg.get("experiment", {}), cfg.get("controller"), cfg.get("robot", {}),
                        protocol=dict(self.protocol))
 
+    def release(self) -> None:
+        """Drop the signal arrays (the batched engine, once the metrics are computed: a finished
+        run's memory is returned at once, not when the cycle collector reaches its objects)."""
+        self.ch = self._arr = None
+        self._ovec = self._tvec = self._q_knee = None
+
     def nbytes(self) -> int:
         """Bytes of the rows written so far (the channels' touched memory)."""
-        return sum(arr[: self.n_rows * per_tick].nbytes for arr, _, per_tick in (self.ch or {}).values())
+        if self._arr is None:
+            return 0
+        return sum(self._arr[t][: self.n_rows * per_tick].nbytes for t, (_, per_tick, _) in self.ch.items())
