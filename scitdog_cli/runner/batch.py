@@ -201,6 +201,7 @@ def _drive(chunk: list[_Robot], stop: threading.Event, why: list, sample=None, l
     active = [r for r in chunk if r.s is not None]
     if not lockstep:
         for r in active:
+            r.t0 = time.perf_counter()          # its wall time: from its first tick
             _drive([r], stop, why, sample, lockstep=True)
         return
     k = 0
