@@ -17,10 +17,10 @@ different experiments) in ONE process:
   :func:`~scitdog_cli.runner.run.tick_loop` either way). Nothing is shared per tick, so the
   order changes no result; lockstep measured 8-10 % more CPU per robot on the unfused tick
   (16 robots' working sets do not stay in cache), so it is the option a per-tick batched call
-  (a vectorised kernel over the robots, ``mujoco.rollout``) would need, not the default. MuJoCo's Python bindings release the GIL in
-  ``mj_step1``/``mj_step2`` and the numba kernels are ``nogil``, so one thread's physics runs
-  while another runs its Python; the Python part of a robot-tick holds the GIL, which bounds
-  what threads add (docs/BENCHMARKS.md);
+  (a vectorised kernel over the robots, ``mujoco.rollout``) would need, not the default.
+  MuJoCo's Python bindings release the GIL in ``mj_step1``/``mj_step2`` and the numba kernels
+  are ``nogil``, so one thread's physics runs while another runs its Python; the Python part
+  of a robot-tick holds the GIL, which bounds what threads add (docs/BENCHMARKS.md);
 * a robot whose hooks end the run (the impact protocol's ``hooks.done``) or that fails
   (diverges, raises) is finished and dropped from its chunk; the others go on. Its error is
   its own result (a failed run), exactly as a single run's;
@@ -291,7 +291,7 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
     cpu = time.process_time() - cpu0
     out = [r.out for r in rs]
     steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
-    stats = {"robots": len(rs), "threads": threads, "lockstep": bool(lockstep), "wall_s": wall, "cpu_s": cpu, "build_s": t_build, "physics_steps": steps,
-             "failed": sum(1 for o in out if not o.ok), "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20,
-             "rss_peak_MB": peak[0] / 2 ** 20}
+    stats = {"robots": len(rs), "threads": threads, "lockstep": bool(lockstep), "wall_s": wall, "cpu_s": cpu,
+             "build_s": t_build, "physics_steps": steps, "failed": sum(1 for o in out if not o.ok),
+             "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20, "rss_peak_MB": peak[0] / 2 ** 20}
     return out, stats

@@ -275,8 +275,8 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
                 continue
             r = rr.result
             logged = bool(t.get("log", True))
-            res = {"ok": True, "log": str(r.log) if logged and out_dir else None, "log_name": r.log.name if logged else None,
-                   "wall_s": r.wall_s, "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
+            res = {"ok": True, "log": str(r.log) if logged and out_dir else None,
+                   "log_name": r.log.name if logged else None, "wall_s": r.wall_s, "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
                    "timestep_s": rr.timestep_s}
             if t.get("config_hash") and r.config_hash != t["config_hash"]:
                 res = {"ok": False, "error": f"the worker's config hash {r.config_hash} != planned {t['config_hash']} "
