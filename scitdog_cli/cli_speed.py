@@ -198,7 +198,8 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
     con.print(t)
     a = res["aggregate"]
     con.print(f"{a['runs']} runs, {a['physics_steps']} physics steps in {a['wall_s']:.1f} s on {res['workers']} "
-              f"workers: {a['physics_steps_per_s']:.0f} physics steps/s aggregate "
+              f"workers (batches of up to {res['batch']} robots): {a['physics_steps_per_s']:.0f} physics steps/s "
+              "aggregate "
               f"({a['sim_s_per_wall_s']:.2f} simulated s per wall s)")
     if plot:
         con.print(f"Pareto plot: {plot}")
