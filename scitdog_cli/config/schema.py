@@ -219,6 +219,27 @@ TRAJECTORY = OneOf(options={
     }),
 })
 
+# Beyond the paper (issue 15): the gait types' stance-phase balance and foot placement
+# (scitdog_cli/control/balance.py has the laws); `inputs.balance` / `inputs.foot_placement` of
+# the gait, gait_ramp and terrain experiments. Defaults: see experiments/trot_speed.yaml.
+BALANCE = Obj(name="BalanceConfig", fields={
+    "enabled": Bool(default=False),
+    "kp_height_Npm": Num(**NONNEG, hi=1e5, default=1000.0, unit="N/m"),
+    "kd_height_Nspm": Num(**NONNEG, hi=1e4, default=100.0, unit="N s/m"),
+    "kp_att_Nmprad": Num(**NONNEG, hi=1e4, default=200.0, unit="Nm/rad"),
+    "kd_att_Nmsprad": Num(**NONNEG, hi=1e3, default=15.0, unit="Nm s/rad"),
+    "kp_speed_Nspm": Num(**NONNEG, hi=1e4, default=0.0, unit="N s/m"),
+    "height_m": Num(**NONNEG, hi=1.0, default=0.0, unit="m", doc="0: the nominal stand's height"),
+    "max_force_N": Num(**POS, hi=1000.0, default=60.0, unit="N"),
+}, default={})
+
+FOOT_PLACEMENT = Obj(name="FootPlacementConfig", fields={
+    "enabled": Bool(default=False),
+    "k_v_s": Num(**NONNEG, hi=1.0, default=0.05, unit="s"),
+    "max_offset_m": Num(**POS, hi=0.2, default=0.05, unit="m"),
+    "velocity_filter_hz": Num(**POS, hi=500.0, default=10.0, unit="Hz"),
+}, default={})
+
 PASS_RULE = Obj(name="PassRule", fields={
     "min": Num(default=-math.inf), "max": Num(default=math.inf),
     "claim": Str(default=""),
@@ -340,7 +361,7 @@ def kind_of(path: str | Path) -> str:
 
 __all__ = [
     "load_robot", "load_controllers", "load_experiment", "validate_experiment", "read_yaml",
-    "kind_of", "to_plain", "ROBOT", "CONTROLLERS", "EXPERIMENT",
+    "kind_of", "to_plain", "ROBOT", "CONTROLLERS", "EXPERIMENT", "BALANCE", "FOOT_PLACEMENT",
 ]
 
 

@@ -286,7 +286,7 @@ class LegController:
         # task force (impact push), J^T f through the feed-forward path
         tau_task = s["tau_task"]
         if self.task_force is not None:
-            f = self.task_force(t_s, contact, self._R)
+            f = self.task_force(t_s, contact, self._R, law.x, law.xd, obs.imu_gyro)
             s["f_task"][:] = f.ravel()
             np.einsum("lij,li->lj", law.J, f, out=self._tau_task)
 

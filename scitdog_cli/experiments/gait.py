@@ -26,7 +26,8 @@ import math
 import numpy as np
 
 from .. import N_LEGS
-from ..config.spec import Int, List, Num, Obj, Str
+from ..config.schema import BALANCE, FOOT_PLACEMENT
+from ..config.spec import Bool, Int, List, Num, Obj, Str
 from ..errors import ConfigError
 from ..registry import register
 from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, nominal_feet,
@@ -88,6 +89,28 @@ class GaitTrajectory:
         self.cpg.evaluate(tau, pos, vel, acc)
 
 
+def balanced(robot, traj: GaitTrajectory, task, bal, fp):
+    """The trajectory and task force of a gait with the balance term and/or the foot placement
+    (:mod:`scitdog_cli.control.balance`; ``bal``/``fp`` the validated ``inputs.balance`` /
+    ``inputs.foot_placement``). The balance acts from the gait's start; its height reference is
+    ``bal.height_m``, or with 0 the nominal stand's (minus the mean z of the nominal feet
+    below the hips, the stand the CPG starts from)."""
+    from ..control import balance
+    from ..model.kinematics import LegGeometry
+
+    geom = LegGeometry.from_robot(robot)
+    est = balance.StanceEstimator(geom.hip_pos_m, 1.0 / float(robot.outer_loop.rate_hz),
+                                  float(fp.velocity_filter_hz))
+    out_traj = balance.RaibertPlacement(traj, est, float(fp.k_v_s), float(fp.max_offset_m)) if fp.enabled else traj
+    law = None
+    if bal.enabled:
+        h = float(bal.height_m) or -float(np.mean(nominal_feet(robot)[:, 2] + geom.hip_pos_m[:, 2]))
+        law = balance.BalanceLaw(bal.kp_height_Npm, bal.kd_height_Nspm, bal.kp_att_Nmprad, bal.kd_att_Nmsprad,
+                                 h, bal.max_force_N, bal.kp_speed_Nspm)
+    v_cmd = lambda: float(traj.cpg.step_length_m) / traj.beta_T   # noqa: E731
+    return out_traj, balance.BalanceTask(task, est, law, active=lambda: traj.started, v_cmd=v_cmd)
+
+
 def flight_fraction(offsets, duty_factor: float, n: int = 2000) -> float:
     """Fraction of a period in which no leg is in its planned stance (phase < duty factor)."""
     ph = (np.arange(n)[:, None] / n + np.asarray(offsets, float)[None, :]) % 1.0
@@ -118,7 +141,7 @@ class GaitTask:
         if protocol.get("t_gait_start_s") is not None:
             self.traj.start(float(protocol["t_gait_start_s"]))
 
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
         self.f.fill(0.0)
         n = int(contact.sum())
         if not n:
@@ -390,6 +413,13 @@ GAIT_INPUTS = {
     "contact_merge_s": Num(lo=0.0, hi=1.0, default=0.03, unit="s"),
     # a trunk tilt (|roll| or |pitch|, IMU) beyond this ends the run as a fall
     "fall_tilt_rad": Num(**POS, hi=math.pi, default=0.8, unit="rad"),
+    # beyond the paper: stance-phase balance (virtual model, J^T f) and Raibert foot placement
+    # (scitdog_cli/control/balance.py; the defaults are explained in experiments/trot_speed.yaml)
+    "balance": BALANCE,
+    "foot_placement": FOOT_PLACEMENT,
+    # `scitdog compare -e NAME`: run every controller with the balance off and on (in this order;
+    # empty: as the file says)
+    "compare_balance": List(item=Bool(), default=[]),
 }
 
 TERRAIN_INPUTS = {
@@ -440,13 +470,33 @@ class Gait(ExperimentType):
         g = cpg.CPG(tr.step_length_m, tr.step_height_m, tr.period_s, tr.duty_factor, tr.gait, nominal_feet(robot))
         traj = GaitTrajectory(g, float(i.ramp_step_mps), float(i.ramp_stage_s), float(i.ramp_max_mps))
         task = GaitTask(robot, traj, float(i.body_weight_ff), float(i.flight_push))
-        return LegController(robot, spec, traj, task_force=task)
+        bal, fp = i.balance, i.foot_placement
+        if not (bal.enabled or fp.enabled):
+            return LegController(robot, spec, traj, task_force=task)
+        traj_b, task_b = balanced(robot, traj, task, bal, fp)
+        return LegController(robot, spec, traj_b, task_force=task_b)
 
     def hooks(self, exp, world, robot, *, ctrl, event, dt_s, label=""):
         return GaitHooks(exp, world, ctrl, event, dt_s)
 
     def metrics(self, log):
         return gait_metrics(log)
+
+    def params(self, exp, wire_comp=None):
+        """Beside the controller: ``bal`` / ``fp`` (1) when the balance / foot placement is on."""
+        i = exp["inputs"]
+        on = {"bal": int(bool((i.get("balance") or {}).get("enabled"))),
+              "fp": int(bool((i.get("foot_placement") or {}).get("enabled")))}
+        return {**{k: v for k, v in on.items() if v}, **super().params(exp, wire_comp)}
+
+    def conditions(self, exp, overrides=(), *, compare=False, given=None):
+        """A comparison runs the balance off and on when ``inputs.compare_balance`` says so."""
+        if given:
+            raise ValueError(f"{self.name} takes no condition values")
+        set_here = any(k in ("inputs.balance.enabled", "inputs.balance") for k, _ in overrides)
+        if compare and list(exp.inputs.compare_balance) and not set_here:
+            return [Condition(overrides=(("inputs.balance.enabled", bool(b)),)) for b in exp.inputs.compare_balance]
+        return [Condition()]
 
     def duration_note(self, exp, duration):
         i, tr = exp.inputs, exp.trajectory

@@ -287,7 +287,7 @@ class ImpactPush:
     def started(self) -> bool:
         return math.isfinite(self.t0)
 
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
         self.f.fill(0.0)
         F = half_sine(t_s, self.t0, self.T, self.peak, self.profile) if self.started else 0.0
         self.F_now = F

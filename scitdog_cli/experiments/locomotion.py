@@ -16,7 +16,7 @@ class BodyWeightSupport:
         self.w_body = float(fraction) * float(robot.body.total_mass_kg) * gravity_mps2(robot)
         self.f = np.zeros((N_LEGS, 3))
 
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
         self.f.fill(0.0)
         n = int(contact.sum())
         if n:
