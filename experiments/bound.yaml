@@ -9,7 +9,7 @@ description: "CPG bound (8 cm steps, 0.3 s period, duty 0.4) from the settled st
 backend: sim
 setup: {base: free}
 duration_s: 4.0
-ci_duration_s: 1.5
+ci_duration_s: 2.8       # CI: room for the CAN backend's 1 s soft start + settling (gait from ~1.85 s over CAN)
 controllers: [nonlinear]
 trajectory: {type: cpg, gait: bound, step_length_m: 0.08, step_height_m: 0.04, period_s: 0.3, duty_factor: 0.4}
 inputs:

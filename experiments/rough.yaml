@@ -8,7 +8,7 @@ description: "trot at 0.6 m/s over unknown rough ground (2 cm random height fiel
 backend: sim
 setup: {base: free}
 duration_s: 4.0
-ci_duration_s: 1.5
+ci_duration_s: 2.8       # CI: room for the CAN backend's 1 s soft start + settling (gait from ~1.85 s over CAN)
 controllers: [nonlinear]
 trajectory: {type: cpg, gait: trot, step_length_m: 0.09, step_height_m: 0.05, period_s: 0.3, duty_factor: 0.5}
 inputs:

@@ -15,7 +15,7 @@ description: "trot at 0.6 m/s over an unexpected 4 cm step down"
 backend: sim
 setup: {base: free}
 duration_s: 3.2
-ci_duration_s: 1.9
+ci_duration_s: 3.0       # CI: over CAN (1 s soft start, gait from ~1.85 s) the front feet still reach the step
 controllers: [nonlinear]
 trajectory: {type: cpg, gait: trot, step_length_m: 0.09, step_height_m: 0.05, period_s: 0.3, duty_factor: 0.5}
 inputs:

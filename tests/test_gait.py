@@ -176,3 +176,28 @@ def test_rerun_reproduces_the_gait_start_and_push(runs):
     assert rr["passed"] and rr["differing"] == []
     compared = {s["name"]: s for s in rr["signals"] if s["status"] == "compared"}
     assert {"tau_ref", "x_des", "f_task"} <= set(compared)
+
+
+def test_rough_ground_follows_the_run_seed(tmp_path):
+    """`compare -e rough --seeds 5`: every seed of the study stands on its own ground (terrain
+    seed = inputs.terrain_seed + the run's seed), the height fields differ, and the log records
+    the seed of the ground it saw (scitdog.protocol terrain_seed)."""
+    from scitdog_cli.logs.reader import read_run
+    from scitdog_cli.runner.assembly import build_setup
+    from scitdog_cli.runner.plan import plan
+    from scitdog_cli.runner.run import run_experiment
+
+    project = Project.load()
+    exp, _ = project.experiment("rough")
+    reqs = plan(project, "rough", ["nonlinear"], compare=True, seeds=5)
+    assert sorted(r.seed for r in reqs) == [0, 1, 2, 3, 4]
+    setups = [build_setup(exp, project.robot, seed=r.seed) for r in reqs]
+    assert [s.terrain_seed for s in setups] == [exp.inputs.terrain_seed + k for k in range(5)]
+    fields = [mjcf.build_model(project.robot, s).hfield_data.copy() for s in setups]
+    for i in range(5):
+        for j in range(i):
+            assert not np.array_equal(fields[i], fields[j])
+    assert build_setup(exp, project.robot).terrain_seed == exp.inputs.terrain_seed     # no seed: the file's
+    r = run_experiment(project, "rough", "nonlinear", out_dir=tmp_path, seed=3, progress=False,
+                       overrides=[("duration_s", 0.05)])
+    assert float(read_run(r.log).metadata["scitdog.protocol"]["terrain_seed"]) == exp.inputs.terrain_seed + 3

@@ -320,3 +320,77 @@ def fig_signals(s: dict, path: Path, title: str = "") -> Path:
     axs[0].legend(fontsize=7, ncol=4, loc="upper right")
     fig.suptitle(title or f"{s['label']}: key signals")
     return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------ locomotion
+def _loco_label(s: dict) -> str:
+    extra = [n for n, k in (("balance", "bal"), ("foot placement", "fp")) if s.get(k)]
+    return s["controller"] + (" + " + " + ".join(extra) if extra else "")
+
+
+def fig_speed_ramp(series: list[dict], path: Path, title: str = "") -> Path:
+    """Speed ramp: the reached speed of each completed stage against its commanded speed, per
+    controller; solid without the balance term, dashed with it (``stage_cmd``, ``stage_speed``)."""
+    fig = _figure(7.5, 5)
+    ax = fig.subplots()
+    top = 0.5
+    for i, s in enumerate(series):
+        c, v = np.asarray(s["stage_cmd"]), np.asarray(s["stage_speed"])
+        if not c.size:
+            continue
+        top = max(top, float(np.max(c)))
+        ax.plot(c, v, color=color_for(s["controller"], i), ls="--" if s.get("bal") else "-",
+                marker="o" if not s.get("fp") else "s", ms=3, lw=1.3, label=_loco_label(s))
+    ax.plot([0, top], [0, top], color="0.6", lw=0.8, ls=":", label="reached = commanded")
+    ax.set_xlabel("commanded speed [m/s]")
+    ax.set_ylabel("reached speed (second half of the stage) [m/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(title or "speed ramp: reached against commanded (a line ends at the last completed stage)")
+    return _save(fig, path)
+
+
+def fig_knee_load_distribution(series: list[dict], path: Path, title: str = "") -> Path:
+    """Box plot of the knee load peak of every contact (``knee_peaks``, Nm) per run (controller,
+    balance, foot placement): median, quartiles, 5-95 % whiskers."""
+    fig = _figure(max(6.0, 1.0 + 0.9 * len(series)), 4.5)
+    ax = fig.subplots()
+    data = [np.asarray(s["knee_peaks"], float) for s in series]
+    data = [d[np.isfinite(d)] if d.size else np.array([np.nan]) for d in data]
+    bp = ax.boxplot(data, whis=(5, 95), showfliers=False, patch_artist=True)
+    for i, (patch, s) in enumerate(zip(bp["boxes"], series)):
+        patch.set_facecolor(color_for(s["controller"], i))
+        patch.set_alpha(0.35 if s.get("bal") else 0.7)
+        patch.set_hatch("//" if s.get("bal") else "")
+    ax.set_xticks(range(1, len(series) + 1), [_loco_label(s) for s in series], rotation=30, ha="right", fontsize=7)
+    ax.set_ylabel("knee load peak per contact [Nm]")
+    ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(title or "knee load peak per contact (box: quartiles, whiskers: 5-95 %)")
+    return _save(fig, path)
+
+
+def fig_step_traces(series: list[dict], path: Path, title: str = "") -> Path:
+    """Unknown ground: the trunk height above the stance feet (``h_feet``, m) and the largest
+    knee load (``knee_max``, Nm) against the time since the first unplanned contact
+    (``t_unplanned``), per controller."""
+    fig = _figure(10, 6.5)
+    a, b = fig.subplots(2, 1, sharex=True)
+    for i, s in enumerate(series):
+        t0 = s.get("t_unplanned", np.nan)
+        if not np.isfinite(t0):
+            continue
+        x = np.asarray(s["t"]) - t0
+        col = color_for(s["controller"], i)
+        ls = "--" if s.get("bal") else "-"
+        a.plot(x, 1e3 * np.asarray(s["h_feet"]), color=col, ls=ls, lw=1.1, label=_loco_label(s))
+        b.plot(x, s["knee_max"], color=col, ls=ls, lw=1.0, label=_loco_label(s))
+    for ax in (a, b):
+        ax.axvline(0.0, color="0.4", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(-0.6, 1.2)
+    a.set_ylabel("trunk height above the stance feet [mm]")
+    b.set_ylabel("largest knee load [Nm]")
+    b.set_xlabel("time since the first contact on the unplanned ground [s]")
+    a.legend(fontsize=7, loc="lower left")
+    fig.suptitle(title or "unknown ground: trunk height and knee load around the unplanned contact")
+    return _save(fig, path)

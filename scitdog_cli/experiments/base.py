@@ -93,8 +93,9 @@ class ExperimentType:
     def check(self, exp, file: str) -> None:
         """Cross-field checks of a validated experiment (raise ConfigError)."""
 
-    def setup(self, exp, robot) -> dict:
-        """Keyword arguments of the simulated scene (``SimSetup``) beyond the file's ``setup:``."""
+    def setup(self, exp, robot, seed: int | None = None) -> dict:
+        """Keyword arguments of the simulated scene (``SimSetup``) beyond the file's ``setup:``
+        (``seed``: the run's seed, e.g. for a random ground)."""
         return {}
 
     def params(self, exp: dict, wire_comp: bool | None = None) -> dict:

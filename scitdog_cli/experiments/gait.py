@@ -161,7 +161,18 @@ class GaitTask:
 
 
 class GaitHooks(Hooks):
-    """Stand until settled, start the gait, stop at a fall or after the last ramp stage."""
+    """Stand until settled, start the gait, stop at a fall or after the last ramp stage.
+
+    A backend that ramps the controller's torque in (the CAN backend's ``safety.soft_start_s``)
+    delays the protocol's clock: while the torque the backend applied to the joints below the
+    torque limit is less than ``READY_FRACTION`` of the controller's (least squares over those
+    joints), the stand is not yet the controller's and the settle detector does not run;
+    ``settle_s`` and ``settle_timeout_s`` count from the first tick after that
+    (``t_torque_ready_s`` in the log's protocol). In simulation the applied torque is the
+    controller's from the first tick, and nothing changes.
+    """
+
+    READY_FRACTION = 0.98
 
     def __init__(self, exp, world, ctrl, event, dt_s: float):
         from ..analysis.impact import SettleDetector
@@ -175,20 +186,37 @@ class GaitHooks(Hooks):
                                      dim=3 if world is not None else 1)
         self.fall_tilt = float(i.fall_tilt_rad)
         self.t_end = math.inf
+        self.t_ready = 0.0
         self.protocol.update(settle_window_s=self.settle.window_s)
+        st = getattr(world, "setup", None) if world is not None else None
+        if st is not None and getattr(st, "terrain", ""):
+            self.protocol["terrain_seed"] = float(st.terrain_seed)    # the ground this run saw
+
+    def _torque_ramping(self) -> bool:
+        """The last tick's applied torque fell short of the controller's (soft start)."""
+        s = self.ctrl.sig
+        ref, app = s["tau_ref"], s["tau_applied"]
+        free = np.abs(ref) < 0.9 * float(self.ctrl.tau_max)
+        nr = float(ref[free] @ ref[free])
+        return nr > 0.0 and float(app[free] @ ref[free]) < self.READY_FRACTION * nr
 
     def before(self, t, obs):
         if self.traj.started:
             return
+        if self._torque_ramping():
+            self.t_ready = t + self.dt
+            self.protocol["t_torque_ready_s"] = self.t_ready
+            return
+        tc = t - self.t_ready                     # the protocol's clock (module docstring)
         if self.world is not None:
             tr = self.world.truth()
-            ok = self.settle.update(t, tr["com_m"], tr["dq_load"])
+            ok = self.settle.update(tc, tr["com_m"], tr["dq_load"])
         else:     # hardware: the kinematic height estimate and the motor speeds
             from ..analysis.impact import kinematic_height
 
             h = kinematic_height(self.ctrl.sig["x"][None, :], obs.imu_quat[None, :], obs.foot_contact[None, :])[0]
-            ok = self.settle.update(t, np.array([h if np.isfinite(h) else 0.0]), obs.dq_motor)
-        late = t >= float(self.exp.inputs.settle_timeout_s) - 1e-9
+            ok = self.settle.update(tc, np.array([h if np.isfinite(h) else 0.0]), obs.dq_motor)
+        late = tc >= float(self.exp.inputs.settle_timeout_s) - 1e-9
         if ok or late:
             self.traj.start(t)
             self.protocol.update(t_gait_start_s=t, settled=float(ok))
@@ -250,7 +278,14 @@ def gait_metrics(log: LogView) -> dict[str, float]:
     ``speed_cmd_mps`` (the first stage's command), ``speed_ratio``. Ramp: per stage ``k``
     completed before the end, ``stage{k}_cmd_mps`` and ``stage{k}_speed_mps`` (mean COM speed
     over the stage's second half), ``speed_top_mps`` (the highest reached), ``speed_cmd_top_mps``
-    (the highest commanded stage completed upright). ``fell``, ``t_fall_s``, ``upright``,
+    (the highest commanded stage completed upright); **stable** stages: ``stage{k}_tilt_max_rad``
+    is the stage's largest |roll| or |pitch| (truth); a stage is stable when it and every stage
+    before it was completed without a fall and with that tilt below ``inputs.stable_tilt_rad``,
+    and the stage itself reached at least ``inputs.stable_speed_ratio`` x its commanded speed
+    (a speed deficit at a lower stage is a tracking error, not instability);
+    ``speed_cmd_stable_mps`` (the top stable commanded speed), ``speed_stable_mps`` (the speed
+    reached at it), ``stages_stable``, ``knee_load_peak_p95_stable_Nm`` (p95 of the knee load
+    peaks of the contacts in the stable stages). ``fell``, ``t_fall_s``, ``upright``,
     ``roll_max_rad``, ``pitch_max_rad``. Energy (when ``/inner`` was logged): ``cost_of_transport``
     (no regeneration) and ``cost_of_transport_regen``, :func:`~scitdog_cli.analysis.steps.electrical_power_W`
     of the winding currents ``i_out_A`` and motor speeds at the output, over the measured gait.
@@ -284,15 +319,25 @@ def gait_metrics(log: LogView) -> dict[str, float]:
         dt = float(t[1] - t[0]) if t.size > 1 else 0.0
         t_ok = float(t_fall) if t_fall is not None else t_last + dt     # the last tick lasts dt
         top, cmd_top = NAN, NAN
+        tilt_ok, ratio_ok = float(inp.get("stable_tilt_rad", 0.3)), float(inp.get("stable_speed_ratio", 0.8))
+        upright_so_far, n_stable, t_stable_end = True, 0, t_start
+        cmd_st = v_st = NAN
         k = 0
         while t_start + (k + 1) * S <= t_ok + 1e-9 and v_cmd + k * dv <= vmax + 1e-9:
             c = v_cmd + k * dv
             v = steps.mean_speed(t, com[:, 0], t_start + (k + 0.5) * S, t_start + (k + 1) * S)
             m[f"stage{k}_cmd_mps"], m[f"stage{k}_speed_mps"] = c, v
+            sel = (t >= t_start + k * S - 1e-12) & (t < t_start + (k + 1) * S - 1e-12)
+            tilt = float(max(np.max(np.abs(roll[sel]), initial=0.0), np.max(np.abs(pitch[sel]), initial=0.0)))
+            m[f"stage{k}_tilt_max_rad"] = tilt
+            upright_so_far = upright_so_far and tilt < tilt_ok
+            if upright_so_far and v >= ratio_ok * c:
+                n_stable, cmd_st, v_st, t_stable_end = k + 1, c, v, t_start + (k + 1) * S
             top = v if not np.isfinite(top) else max(top, v)
             cmd_top = c
             k += 1
         m["speed_top_mps"], m["speed_cmd_top_mps"], m["stages_completed"] = top, cmd_top, float(k)
+        m["speed_cmd_stable_mps"], m["speed_stable_mps"], m["stages_stable"] = cmd_st, v_st, float(n_stable)
     # per contact
     contact = tr["contact"] > 0.5
     knee = np.abs(tr["tau_wire"])
@@ -307,6 +352,9 @@ def gait_metrics(log: LogView) -> dict[str, float]:
         nxt.append(steps.Contact(c.leg, c.i0, later[0] if later else t.size, bool(later)))
     wire, _ = steps.contact_peak_impulse(t, knee, nxt)
     _dist(m, "knee_load_peak", peak, "Nm")
+    if "stages_stable" in m:        # the knee loads of the stable stages only (the top-speed table)
+        ok = np.array([t[c.i0] < t_stable_end - 1e-12 for c in cs], bool)
+        m["knee_load_peak_p95_stable_Nm"] = steps.distribution(peak[ok] if ok.size else peak)["p95"]
     _dist(m, "knee_impulse", imp, "Nms")
     _dist(m, "wire_peak", wire, "Nm")
     _dist(m, "touchdown_speed", steps.touchdown_speed(t, feet, cs), "mps")
@@ -329,6 +377,29 @@ def gait_metrics(log: LogView) -> dict[str, float]:
                                          float(mo["K_I_NmPerA"]), regeneration=regen)
             m[key] = steps.cost_of_transport(steps.energy_J(ti, P, t_meas, t1), mass, g, dist)
     return m
+
+
+def contact_knee_peaks(log: LogView) -> np.ndarray:
+    """The knee load peak of every contact of the measured gait (:func:`gait_metrics`'s
+    ``knee_load_peak_*`` sample), Nm."""
+    from ..analysis import steps
+
+    tr = log.ch("/truth")
+    t = tr["t_s"].ravel()
+    _, t_meas, _ = _gait_window(log)
+    cs = [c for c in steps.contacts(tr["contact"] > 0.5, t, float(log.experiment["inputs"].get("contact_merge_s", 0.03)))
+          if t[c.i0] >= t_meas - 1e-12]
+    return steps.contact_peak_impulse(t, np.abs(tr["tau_wire"]), cs)[0]
+
+
+def trunk_height_above_feet(tr: dict) -> np.ndarray:
+    """``COM z - mean z of the feet in contact`` (truth; NaN with no foot down), m."""
+    t = tr["t_s"].ravel()
+    contact = tr["contact"] > 0.5
+    feet = tr["foot_pos_world"].reshape(t.size, N_LEGS, 3)
+    n = contact.sum(axis=1)
+    zf = np.where(contact, feet[:, :, 2], 0.0).sum(axis=1) / np.where(n > 0, n, 1)
+    return np.where(n > 0, tr["com"][:, 2] - zf, np.nan)
 
 
 def terrain_metrics(log: LogView, m: dict) -> dict[str, float]:
@@ -364,10 +435,7 @@ def terrain_metrics(log: LogView, m: dict) -> dict[str, float]:
     peak, _ = steps.contact_peak_impulse(t, knee, cs)
     te = float(t[cs[0].i0])
     out.update(t_unplanned_s=te, knee_load_unplanned_Nm=float(peak[0]), knee_load_terrain_max_Nm=float(np.max(peak)))
-    with np.errstate(invalid="ignore"):
-        n = contact.sum(axis=1)
-        zf = np.where(contact, feet[:, :, 2], 0.0).sum(axis=1) / np.where(n > 0, n, 1)
-    h = np.where(n > 0, tr["com"][:, 2] - zf, np.nan)
+    h = trunk_height_above_feet(tr)
     roll, pitch, _ = roll_pitch_yaw(tr["trunk_quat_wxyz"])
     pre = (t >= t_meas - 1e-12) & (t < te - 1e-12)
     post = t >= te - 1e-12
@@ -408,6 +476,11 @@ GAIT_INPUTS = {
     "ramp_step_mps": Num(lo=0.0, hi=2.0, default=0.0, unit="m/s"),
     "ramp_stage_s": Num(**POS, hi=60.0, default=2.0, unit="s"),
     "ramp_max_mps": Num(**POS, hi=5.0, default=2.0, unit="m/s"),
+    # a ramp stage is "stable" (speed_cmd_stable_mps) when it and every stage before it ended
+    # upright with |roll|, |pitch| below stable_tilt_rad, and it reached at least
+    # stable_speed_ratio x its command (definitions, not tuned: 0.3 rad = 17 deg, 80 %)
+    "stable_tilt_rad": Num(**POS, hi=math.pi, default=0.3, unit="rad"),
+    "stable_speed_ratio": Num(lo=0.0, hi=1.0, default=0.8),
     # per-step metrics: a foot off the ground for less than this after a touchdown is bouncing,
     # still in the same contact (shorter than any planned swing: 0.18 s in the bound)
     "contact_merge_s": Num(lo=0.0, hi=1.0, default=0.03, unit="s"),
@@ -482,6 +555,29 @@ class Gait(ExperimentType):
     def metrics(self, log):
         return gait_metrics(log)
 
+    def series(self, view, metrics, label, controller):
+        """Per-contact knee load peaks and the ramp's stages (commanded, reached) for the figures."""
+        s = super().series(view, metrics, label, controller)
+        s["bal"] = int(bool(view.experiment["inputs"].get("balance", {}).get("enabled")))
+        s["fp"] = int(bool(view.experiment["inputs"].get("foot_placement", {}).get("enabled")))
+        s["knee_peaks"] = contact_knee_peaks(view)
+        k = [int(n[5:-8]) for n in metrics if n.startswith("stage") and n.endswith("_cmd_mps")]
+        s["stage_cmd"] = np.array([metrics[f"stage{i}_cmd_mps"] for i in sorted(k)])
+        s["stage_speed"] = np.array([metrics[f"stage{i}_speed_mps"] for i in sorted(k)])
+        return s
+
+    def figures(self, rows, fig_dir, prefix):
+        """Knee load distribution per controller; the ramp: reached against commanded speed."""
+        from ..analysis import plots
+
+        ss = [r["_series"] for r in rows]
+        out = [plots.fig_knee_load_distribution(ss, fig_dir / f"{prefix}_knee_load.png",
+                                                title=f"{prefix}: knee load peak per contact")]
+        if any(len(s["stage_cmd"]) for s in ss):
+            out.append(plots.fig_speed_ramp(ss, fig_dir / f"{prefix}_speed.png",
+                                            title=f"{prefix}: reached against commanded speed"))
+        return out
+
     def params(self, exp, wire_comp=None):
         """Beside the controller: ``bal`` / ``fp`` (1) when the balance / foot placement is on."""
         i = exp["inputs"]
@@ -514,7 +610,8 @@ class SpeedRamp(Gait):
     """A gait whose commanded speed rises in stages (``inputs.ramp_step_mps`` > 0)."""
 
     name = "gait_ramp"
-    key_metrics = ("speed_cmd_top_mps", "speed_top_mps", "stages_completed", "fell", "t_fall_s",
+    key_metrics = ("speed_cmd_stable_mps", "speed_stable_mps", "speed_cmd_top_mps", "speed_top_mps",
+                   "stages_completed", "fell", "t_fall_s", "knee_load_peak_p95_stable_Nm",
                    "knee_load_peak_median_Nm", "knee_load_peak_max_Nm", "pitch_osc_median_rad", "slip_median_m")
 
     def check(self, exp, file):
@@ -544,7 +641,9 @@ class Terrain(Gait):
         if i.terrain == "step" and i.terrain_height_m == 0:
             raise ConfigError(file, "inputs.terrain_height_m", "expected a non-zero step height (negative: down)")
 
-    def setup(self, exp, robot):
+    def setup(self, exp, robot, seed=None):
+        """The ground beyond ``terrain_x_m``; a rough ground's profile seed is
+        ``inputs.terrain_seed`` + the run's seed (``--seeds N``: N different grounds)."""
         i = exp.inputs
         feet_x = nominal_feet(robot)[:, 0] + np.array([1, 1, -1, -1]) * float(robot.body.hip_offset_m[0])
         front = float(np.max(feet_x)) + float(exp.trajectory.step_length_m) / 2 + float(robot.leg.foot_radius_m)
@@ -552,7 +651,7 @@ class Terrain(Gait):
             raise ConfigError(exp.name, "inputs.terrain_x_m", f"expected beyond the front feet's reach at the start "
                                                               f"({front:.3f} m), got {i.terrain_x_m:g}")
         return {"terrain": i.terrain, "terrain_x_m": float(i.terrain_x_m), "terrain_height_m": float(i.terrain_height_m),
-                "terrain_cell_m": float(i.terrain_cell_m), "terrain_seed": int(i.terrain_seed)}
+                "terrain_cell_m": float(i.terrain_cell_m), "terrain_seed": int(i.terrain_seed) + int(seed or 0)}
 
     def params(self, exp, wire_comp=None):
         return {"ground": float(exp["inputs"]["terrain_height_m"]), **super().params(exp, wire_comp)}
@@ -567,6 +666,27 @@ class Terrain(Gait):
         m = gait_metrics(log)
         m.update(terrain_metrics(log, m))
         return m
+
+    def series(self, view, metrics, label, controller):
+        """Plus the trunk height above the stance feet and the largest knee load, against time
+        from the unplanned contact."""
+        s = super().series(view, metrics, label, controller)
+        tr = view.channels["/truth"]
+        s["h_feet"] = trunk_height_above_feet(tr)
+        s["knee_max"] = np.abs(tr["tau_wire"]).max(axis=1)
+        s["t_unplanned"] = float(metrics.get("t_unplanned_s", NAN))
+        s["ground"] = float(view.experiment["inputs"]["terrain_height_m"])
+        return s
+
+    def figures(self, rows, fig_dir, prefix):
+        from ..analysis import plots
+
+        out = super().figures(rows, fig_dir, prefix)
+        for g in sorted({r["_series"]["ground"] for r in rows}):
+            ss = [r["_series"] for r in rows if r["_series"]["ground"] == g]
+            out.append(plots.fig_step_traces(ss, fig_dir / f"{prefix}_traces{g:+g}.png",
+                                             title=f"{prefix}: unknown ground {1e3 * g:+.0f} mm"))
+        return out
 
 
 register(Gait())

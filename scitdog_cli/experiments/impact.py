@@ -599,7 +599,7 @@ class Drop(_Landing):
     key_metrics = ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
                    "wire_torque_max_Nm", "touchdown_stagger_s", "settling_time_s", "upright")
 
-    def setup(self, exp, robot):
+    def setup(self, exp, robot, seed=None):
         from ..backends.sim.mjcf import standing_height_m
 
         return {"base_height_m": standing_height_m(robot) + float(exp.inputs.drop_height_m)}

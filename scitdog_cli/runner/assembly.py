@@ -33,8 +33,9 @@ class Assembly:
             raise ScitdogError(f"{exp.name} needs the simulated world (press plate): add --simulate-motors")
 
 
-def build_setup(exp, robot):
-    """The simulated scene: the file's ``setup:`` plus what the experiment type adds."""
+def build_setup(exp, robot, seed: int | None = None):
+    """The simulated scene: the file's ``setup:`` plus what the experiment type adds (given the
+    run's ``seed``: a rough ground differs per seed)."""
     from ..backends.sim.mjcf import SimSetup
 
     s = exp.setup
@@ -43,7 +44,7 @@ def build_setup(exp, robot):
         kw["base_height_m"] = float(s.base_height_m)
     if s.press_leg >= 0:
         kw["press_leg"] = int(s.press_leg)
-    kw.update(experiment_type(exp.type).setup(exp, robot))
+    kw.update(experiment_type(exp.type).setup(exp, robot, seed=seed))
     return SimSetup(**kw)
 
 
@@ -55,7 +56,7 @@ def assemble(project, exp, *, seed: int, backend_opts: dict | None, frame_logger
     from ..backends.sim import backend as _sim  # noqa: F401  (registers 'sim')
 
     robot = project.robot
-    setup = build_setup(exp, robot)
+    setup = build_setup(exp, robot, seed=seed)
     if backend_opts is not None:
         from .hardware import make_can_backend
 

@@ -765,6 +765,7 @@ class CanBackend(Backend):
             self._stop_motors(damping=False)
             raise HardwareFault("after enter-motor-mode: " + "; ".join(problems))
         self._update_obs(got)
+        self._read_imu()
         self._applied[:] = 0.0
         self._last_reply_cycle[:] = 0
         self._netdown_seen = [c.tx_netdown for c in self.buses.counters]
@@ -775,6 +776,19 @@ class CanBackend(Backend):
         self.obs.t_s = 0.0
         self._initialized = True
         return self.obs
+
+    def _read_imu(self) -> None:
+        """The robot's IMU is not on the motor buses. Behind simulated boards driving the MuJoCo
+        robot, that robot's simulated IMU (its noise, bias and rate as robot.yaml's sensors say)
+        fills the observation's IMU fields each cycle, as an IMU driver would on the robot; with
+        real motors (or the per-joint plant) they stay as initialised (level, at rest)."""
+        sim = getattr(getattr(self.node, "actuator", None), "sim", None) if self.node is not None else None
+        if sim is None:
+            return
+        src = sim.get_latest_observation()
+        np.copyto(self.obs.imu_quat, src.imu_quat)
+        np.copyto(self.obs.imu_gyro, src.imu_gyro)
+        np.copyto(self.obs.imu_acc, src.imu_acc)
 
     def soft_start_factor(self) -> float:
         T = self._s.soft_start_s
@@ -871,6 +885,7 @@ class CanBackend(Backend):
         readings = self._joint_readings()
         problems = self._reading_problems(got, check_jump=True, readings=readings)
         self._update_obs(got, readings)
+        self._read_imu()
         self._last_reply_cycle[got] = self._cycle
         for k in np.flatnonzero(self._consecutive >= s.max_missed_replies):
             problems.append(f"{self._motor_label(k)}: no reply for {self._consecutive[k]} consecutive cycles")

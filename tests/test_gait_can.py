@@ -1,0 +1,65 @@
+"""The gaits over CAN (python-can virtual buses, simulated MIT boards driving the MuJoCo robot):
+the robot walks as in simulation once the backend's soft start has ramped the torque in, and a
+run that ends at a fall or at a latched fault leaves every motor with zero torque, then
+exit-motor-mode (checked from the logged frames)."""
+from pathlib import Path
+
+import pytest
+
+from scitdog_cli.backends.can import mit
+from scitdog_cli.config import Project
+from scitdog_cli.logs.reader import read_run
+from scitdog_cli.runner.run import run_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+RANGES = mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
+SIM_CAN = {"interface": "virtual", "simulate_motors": True, "plant": "mujoco"}
+
+
+@pytest.fixture(scope="module")
+def project():
+    return Project.load(ROOT)
+
+
+def _assert_bounded_stop(run):
+    """Per motor (bus, id): the last frame sent is exit-motor-mode, the one before it a
+    zero-torque, zero-gain command."""
+    c = run.channels["/can/tx"]
+    seen = {}
+    for b, a, d in zip(c["bus"].astype(int), c["arbitration_id"].astype(int), c["data"]):
+        seen.setdefault((b, a), []).append(bytes(d))
+    assert len(seen) == 12
+    for key, seq in seen.items():
+        assert seq[-1] == mit.EXIT_MOTOR_MODE, key
+        p, v, kp, kd, t = mit.unpack_command(seq[-2], RANGES)
+        assert kp == 0 and kd == 0 and abs(t) < 0.01, (key, kp, kd, t)
+
+
+def test_bound_over_can_walks_after_the_soft_start(project, tmp_path):
+    r = run_experiment(project, "bound", "nonlinear", out_dir=tmp_path, ci=True, progress=False,
+                       backend_opts=SIM_CAN)
+    m = r.metrics
+    run = read_run(r.log)
+    proto = run.metadata["scitdog.protocol"]
+    # the CAN map's soft start is 1 s (configs/can.yaml): the settle clock starts after it
+    soft = float(project.root.joinpath("configs", "can.yaml").read_text().split("soft_start_s:")[1].split()[0])
+    assert float(proto["t_torque_ready_s"]) == pytest.approx(0.98 * soft, abs=0.01)
+    assert m["settled"] == 1.0 and m["t_gait_start_s"] > float(proto["t_torque_ready_s"]) + 0.3
+    assert m["fell"] == 0.0 and m["n_contacts"] >= 4
+    assert m["speed_mps"] > 0.1                       # it travels forward (0.67 m/s commanded)
+    _assert_bounded_stop(run)
+
+
+def test_a_fall_over_can_ends_in_the_bounded_stop(project, tmp_path):
+    """A forced fall: a 5 m/s bound (0.4 m steps at a 0.2 s period) from the settled stand pitches
+    the trunk over within half a second; the fall detector (the IMU's tilt, here the simulated
+    robot's IMU read beside the motor buses) ends the run early and every motor gets zero
+    torque, then exit-motor-mode."""
+    r = run_experiment(project, "bound", "nonlinear", out_dir=tmp_path, progress=False,
+                       overrides=[("duration_s", 3.0), ("trajectory.step_length_m", 0.4),
+                                  ("trajectory.period_s", 0.2)], backend_opts=SIM_CAN)
+    m = r.metrics
+    assert m["fell"] == 1.0 and m["t_gait_start_s"] < m["t_fall_s"] < 3.0
+    assert r.duration_s == pytest.approx(m["t_fall_s"] + 0.001, abs=1e-6)      # stopped at the fall
+    assert any("fall: trunk tilt" in e["message"] for e in r.events)
+    _assert_bounded_stop(read_run(r.log))
