@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import platform
+import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,8 +153,19 @@ class Results:
         self.note("trot")
         out["trot"] = self.compare("trot", [], seeds=None)
         self.note(f"beyond the paper: step down x {n_small} seeds, trot speed ramp")
-        out["step_down"] = self.compare("step_down", ["linear", "nonlinear"], seeds=n_small, failures_count=False)
-        out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None, failures_count=False)
+        out.update(self.run_locomotion(n_small))
+        return out
+
+    def run_locomotion(self, n_small: int) -> dict[str, Any]:
+        """The locomotion studies (issue 15): the step down over seeds, the trot speed ramp with the
+        balance off and on (the file's ``compare_balance``), and the foot-placement ablation."""
+        out: dict[str, Any] = {}
+        out["step_down"] = self.compare("step_down", ["linear", "nonlinear"], seeds=n_small, figures="step_down",
+                                        failures_count=False)
+        out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None, figures="trot_speed",
+                                         failures_count=False)
+        out["trot_speed_fp"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None,
+                                            overrides=[("inputs.foot_placement.enabled", True)], failures_count=False)
         return out
 
 
@@ -244,6 +256,83 @@ def _figs(L: list[str], res_part: dict, base: Path | None, which=("_study", "_pe
             except ValueError:
                 continue
             L.append(f"![{p.stem}]({rel})\n")
+
+
+def _ramp_rows(part: dict | None) -> dict[tuple[str, int], dict]:
+    """(controller, balance on) -> metrics of a speed-ramp comparison's rows."""
+    out = {}
+    for row in (part or {}).get("rows", []):
+        if row.get("metrics"):
+            out[(row["controller"], int(row["params"].get("bal", 0)))] = row["metrics"]
+    return out
+
+
+def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None:
+    """The locomotion section (beyond the paper; issue 15): step down, top stable trot speed per
+    controller with and without the balance term, the foot-placement ablation, the figures."""
+    sd, ts, fp = res.get("step_down"), res.get("trot_speed"), res.get("trot_speed_fp")
+    if not (sd or ts):
+        return
+    L.append("## Beyond the paper: dynamic locomotion, unknown ground and balance\n")
+    if sd and sd.get("study"):
+        sst = sd["study"]
+        sconds = _conds(sst)
+        sctrls = [g["controller"] for g in sst["groups"] if g["condition"] == sconds[0]]
+        L.append(f"**Unexpected step down** (`scitdog compare linear nonlinear -e step_down --seeds "
+                 f"{len(sst.get('seeds', []))}`): the robot trots from its settled stand onto ground the controller "
+                 "is not told about.\n")
+        L.append("| controller | knee load at the unplanned contact [Nm] | largest knee load on the terrain [Nm] | "
+                 "trunk height deviation [mm] | recovery time [s] | falls |")
+        L.append("|---|---|---|---|---|---|")
+        for c in sctrls:
+            g = _group(sst, c, sconds[0]) or {"metrics": {}}
+            m = g["metrics"]
+            L.append(f"| {c} | {_iv(m.get('knee_load_unplanned_Nm'))} | {_iv(m.get('knee_load_terrain_max_Nm'))} | "
+                     f"{_iv(m.get('height_dev_max_m'), 1e3)} | {_iv(m.get('recovery_time_s'))} | "
+                     f"{_f((m.get('fell') or {}).get('mean'))} |")
+        L.append("")
+        _figs(L, sd, base, which=("_traces", "_knee_load"))
+    rr = _ramp_rows(ts)
+    if rr:
+        ctrls = list(dict.fromkeys(c for c, _ in rr))
+        L.append("**Top stable trot speed, with and without the balance term** (`scitdog compare linear nonlinear "
+                 "-e trot_speed`: every controller with `inputs.balance.enabled` false and true). The commanded speed "
+                 "rises by 0.25 m/s every 2 s up to 4 m/s (beyond the legs' reach at the 0.3 s period) or a fall. A "
+                 "stage is *stable* when it and every stage before it ended upright with |roll| and |pitch| below "
+                 "0.3 rad, and it reached at least 80 % of its command (`speed_cmd_stable_mps`, docstring of "
+                 "`gait_metrics`). The balance term (beyond the paper, `scitdog_cli/control/balance.py`) holds the "
+                 "trunk height and attitude through the stance feet (a virtual model, J^T f); its gains come from "
+                 "the trunk's mass and inertia, not from this ramp.\n")
+        L.append("| controller | balance | top stable commanded [m/s] | reached there [m/s] | "
+                 "knee load peak p95 (stable stages) [Nm] | highest stage completed [m/s] | fell at [s] | "
+                 "median tilt per stage [rad] |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for c in ctrls:
+            for b in (0, 1):
+                m = rr.get((c, b))
+                if m is None:
+                    continue
+                tilts = [m[k] for k in m if k.startswith("stage") and k.endswith("_tilt_max_rad")]
+                L.append(f"| {c} | {'on' if b else 'off'} | {_f(m.get('speed_cmd_stable_mps'))} | "
+                         f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('knee_load_peak_p95_stable_Nm'))} | "
+                         f"{_f(m.get('speed_cmd_top_mps'))} | {_f(m.get('t_fall_s'))} | "
+                         f"{_f(statistics.median(tilts) if tilts else None)} |")
+        L.append("")
+        _figs(L, ts, base, which=("_speed", "_knee_load"))
+    rf = _ramp_rows(fp)
+    if rf:
+        L.append("**Ablation: Raibert foot placement** (the same ramp with `--set inputs.foot_placement.enabled=true`, "
+                 "balance off and on): touchdown at T_stance/2 v + k_v (v - v_cmd) from the stroke centre, v from the "
+                 "stance legs' kinematics.\n")
+        L.append("| controller | balance | top stable commanded [m/s] | reached there [m/s] | highest stage completed "
+                 "[m/s] | without foot placement: top stable [m/s] |")
+        L.append("|---|---|---|---|---|---|")
+        for (c, b), m in rf.items():
+            base_m = rr.get((c, b)) or {}
+            L.append(f"| {c} | {'on' if b else 'off'} | {_f(m.get('speed_cmd_stable_mps'))} | "
+                     f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
+                     f"{_f(base_m.get('speed_cmd_stable_mps'))} |")
+        L.append("")
 
 
 def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command: str,
@@ -469,38 +558,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                  f"{_f(m.get('speed_planned_mps'))} planned, body height std {_f(m.get('body_height_std_m'), 1e3)} mm, "
                  f"roll max {_f(m.get('roll_max_rad'))} rad, knee load mean {_f(m.get('knee_load_mean_Nm'))} Nm, peak "
                  f"{_f(m.get('knee_load_peak_Nm'))} Nm.\n")
-    # ---- locomotion (beyond the paper's experiments; issue 15, first part)
-    sd, ts = res.get("step_down"), res.get("trot_speed")
-    if sd or ts:
-        L.append("## Beyond the paper: unknown ground and speed (first part of the locomotion study)\n")
-    if sd and sd.get("study"):
-        sst = sd["study"]
-        sconds = _conds(sst)
-        sctrls = [g["controller"] for g in sst["groups"] if g["condition"] == sconds[0]]
-        L.append(f"**Unexpected step down** (`scitdog compare linear nonlinear -e step_down --seeds "
-                 f"{len(sst.get('seeds', []))}`): the robot trots from its settled stand onto ground the controller "
-                 "is not told about.\n")
-        L.append("| controller | knee load at the unplanned contact [Nm] | largest knee load on the terrain [Nm] | "
-                 "trunk height deviation [mm] | recovery time [s] | falls |")
-        L.append("|---|---|---|---|---|---|")
-        for c in sctrls:
-            g = _group(sst, c, sconds[0]) or {"metrics": {}}
-            m = g["metrics"]
-            L.append(f"| {c} | {_iv(m.get('knee_load_unplanned_Nm'))} | {_iv(m.get('knee_load_terrain_max_Nm'))} | "
-                     f"{_iv(m.get('height_dev_max_m'), 1e3)} | {_iv(m.get('recovery_time_s'))} | "
-                     f"{_f((m.get('fell') or {}).get('mean'))} |")
-        L.append("")
-    if ts and ts.get("rows"):
-        L.append("**Trot speed ramp** (`scitdog compare linear nonlinear -e trot_speed`): the commanded speed rises "
-                 "by 0.25 m/s every 2 s up to the experiment's limit or a fall.\n")
-        L.append("| controller | top reached speed [m/s] | at commanded [m/s] | stages | fell | knee load peak p95 [Nm] |")
-        L.append("|---|---|---|---|---|---|")
-        for row in ts["rows"]:
-            m = row.get("metrics") or {}
-            L.append(f"| {row['controller']} | {_f(m.get('speed_top_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
-                     f"{_f(m.get('stages_completed'))} | {_f(m.get('fell'))} | {_f(m.get('knee_load_peak_p95_Nm'))} |")
-        L.append("\nNo balance term and no foot placement yet (issue 15's next part): this is how far the paper's "
-                 "compliance alone carries the trot in this model.\n")
+    render_locomotion(L, res, base)
     # ---- what does not reproduce
     L.append("## What does not reproduce, and why\n")
     bad = [c for c in claims if c["verdict"] != "PASS"]
