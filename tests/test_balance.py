@@ -206,3 +206,31 @@ def test_balanced_controller_runs_a_gait_tick():
     assert np.all(np.isfinite(f)) and np.abs(extra).max() > 1.0
     W = wrench_of(-extra, ctrl.task_force.est.p_feet_m, np.ones(4, bool))
     assert W[4] < 0                                     # nose down -> a nose-up moment
+
+
+def test_balanced_gait_reruns_bit_for_bit(tmp_path):
+    """`replay --rerun` of a bound with the balance and the foot placement on: the controller
+    rebuilt from the log (gait start from the protocol) gives the same commands, and the balance
+    acts only from the gait's start (the settled stand as without it)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from scitdog_cli.cli import main
+    from scitdog_cli.logs.reader import read_run
+    from scitdog_cli.runner.run import run_experiment
+
+    p = Project.load()
+    ov = [("inputs.balance.enabled", True), ("inputs.foot_placement.enabled", True), ("duration_s", 1.0)]
+    r = run_experiment(p, "bound", "nonlinear", out_dir=tmp_path, progress=False, overrides=ov)
+    r0 = run_experiment(p, "bound", "nonlinear", out_dir=tmp_path / "plain", progress=False, overrides=[("duration_s", 1.0)])
+    t_start = r.metrics["t_gait_start_s"]
+    assert t_start == r0.metrics["t_gait_start_s"]                    # the same settled stand
+    a, b = (read_run(x.log).channels["/outer"].fields for x in (r, r0))
+    before = a["t_s"].ravel() < t_start - 1e-9
+    np.testing.assert_array_equal(a["tau_ref"][before], b["tau_ref"][before])
+    assert np.abs(a["f_task"][~before] - b["f_task"][~before]).max() > 1.0   # then the balance acts
+    out = CliRunner().invoke(main, ["replay", str(r.log), "--rerun", "--json"], catch_exceptions=False)
+    assert out.exit_code == 0, out.output
+    rr = json.loads(out.stdout)["rerun"]
+    assert rr["passed"] and rr["differing"] == []

@@ -205,11 +205,11 @@ class BalanceTask:
     the ``base`` task's forces (e.g. the gait's body-weight feed-forward) plus the balance
     law's, and the stance estimate updated every tick (the foot placement reads it).
 
-    ``law`` None: estimate only (foot placement without balance). The balance acts once
-    ``active()`` is true (the gait has started: the settled stand is the same with and without
-    it). ``v_cmd()`` gives the commanded forward speed (for ``kp_speed``)."""
+    ``law`` None: estimate only (foot placement without balance). The balance acts at the ticks
+    ``t_s`` with ``active(t_s)`` true (from the gait's start: the settled stand is the same with
+    and without it). ``v_cmd()`` gives the commanded forward speed (for ``kp_speed``)."""
 
-    def __init__(self, base, estimator: StanceEstimator, law: BalanceLaw | None, active=lambda: True,
+    def __init__(self, base, estimator: StanceEstimator, law: BalanceLaw | None, active=lambda t_s: True,
                  v_cmd=lambda: 0.0):
         self.base, self.est, self.law = base, estimator, law
         self.active, self.v_cmd = active, v_cmd
@@ -228,7 +228,7 @@ class BalanceTask:
         if feet_m is None or R is None:
             return self.f
         self.est.update(contact, R, feet_m, feet_vel_mps, gyro_radps)
-        if self.law is not None and self.active() and self.est.n_stance:
+        if self.law is not None and self.active(t_s) and self.est.n_stance:
             self.f += self.law.foot_forces(self.est, contact, R, gyro_radps, self.v_cmd())
         return self.f
 

@@ -108,7 +108,7 @@ def balanced(robot, traj: GaitTrajectory, task, bal, fp):
         law = balance.BalanceLaw(bal.kp_height_Npm, bal.kd_height_Nspm, bal.kp_att_Nmprad, bal.kd_att_Nmsprad,
                                  h, bal.max_force_N, bal.kp_speed_Nspm)
     v_cmd = lambda: float(traj.cpg.step_length_m) / traj.beta_T   # noqa: E731
-    return out_traj, balance.BalanceTask(task, est, law, active=lambda: traj.started, v_cmd=v_cmd)
+    return out_traj, balance.BalanceTask(task, est, law, active=lambda t_s: t_s >= traj.t0, v_cmd=v_cmd)
 
 
 def flight_fraction(offsets, duty_factor: float, n: int = 2000) -> float:
