@@ -307,16 +307,30 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
                  "knee load peak p95 (stable stages) [Nm] | highest stage completed [m/s] | fell at [s] | "
                  "median tilt per stage [rad] |")
         L.append("|---|---|---|---|---|---|---|---|")
+        med: dict[tuple[str, int], float] = {}
         for c in ctrls:
             for b in (0, 1):
                 m = rr.get((c, b))
                 if m is None:
                     continue
                 tilts = [m[k] for k in m if k.startswith("stage") and k.endswith("_tilt_max_rad")]
-                L.append(f"| {c} | {'on' if b else 'off'} | {_f(m.get('speed_cmd_stable_mps'))} | "
+                med[(c, b)] = statistics.median(tilts) if tilts else math.nan
+                top = _f(m.get('speed_cmd_stable_mps')) if m.get("stages_stable", 1) else "none"
+                L.append(f"| {c} | {'on' if b else 'off'} | {top} | "
                          f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('knee_load_peak_p95_stable_Nm'))} | "
                          f"{_f(m.get('speed_cmd_top_mps'))} | {_f(m.get('t_fall_s'))} | "
-                         f"{_f(statistics.median(tilts) if tilts else None)} |")
+                         f"{_f(med[(c, b)])} |")
+        both = [c for c in ctrls if (c, 0) in rr and (c, 1) in rr]
+        if both:
+            def top(c, b):
+                v = rr[(c, b)].get("speed_cmd_stable_mps")
+                return v if isinstance(v, (int, float)) and math.isfinite(v) else 0.0
+            calmer = sum(1 for c in both if med[(c, 1)] < med[(c, 0)])
+            up = [c for c in both if top(c, 1) > top(c, 0)]
+            down = [c for c in both if top(c, 1) < top(c, 0)]
+            L.append(f"\nWith the balance on, the median per-stage tilt is lower for {calmer} of {len(both)} controllers; "
+                     f"the top stable speed rises for {len(up)} ({', '.join(up) or 'none'}), falls for {len(down)} "
+                     f"({', '.join(down) or 'none'}) and is unchanged for the others.")
         L.append("")
         _figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
