@@ -201,3 +201,20 @@ def test_rough_ground_follows_the_run_seed(tmp_path):
     r = run_experiment(project, "rough", "nonlinear", out_dir=tmp_path, seed=3, progress=False,
                        overrides=[("duration_s", 0.05)])
     assert float(read_run(r.log).metadata["scitdog.protocol"]["terrain_seed"]) == exp.inputs.terrain_seed + 3
+
+
+def test_compare_figures_of_the_gait_types(runs, tmp_path):
+    """The figures `compare` writes for a gait (knee load per contact) and for unknown ground
+    (plus trunk height and knee load around the unplanned contact), from the runs' logs."""
+    from scitdog_cli.runner.compare import row_from_log, write_figures
+
+    rb, rs = row_from_log(runs["bound"].log), row_from_log(runs["step_down"].log)
+    s = rs["_series"]
+    assert s["t_unplanned"] == pytest.approx(runs["step_down"].metrics["t_unplanned_s"])
+    assert len(s["knee_peaks"]) == runs["step_down"].metrics["n_contacts"]
+    assert np.nanmax(s["knee_peaks"]) == pytest.approx(runs["step_down"].metrics["knee_load_peak_max_Nm"])
+    fb = write_figures("gait", [rb], tmp_path, "bound")
+    fs = write_figures("terrain", [rs], tmp_path, "step_down")
+    assert [p.name for p in fb] == ["bound_knee_load.png"]
+    assert [p.name for p in fs] == ["step_down_knee_load.png", "step_down_traces-0.04.png"]
+    assert all(p.stat().st_size > 10_000 for p in fb + fs)
