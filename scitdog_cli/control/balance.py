@@ -87,15 +87,48 @@ def distribute_wrench(wrench: np.ndarray, p_feet_m: np.ndarray, stance: np.ndarr
                       out: np.ndarray | None = None) -> np.ndarray:
     """Forces ``g`` (4, 3) of the ground on the stance feet that make ``wrench`` = ``[F; M]`` (6,)
     on the trunk: the minimum-norm least-squares solution ``g = pinv(A) W`` (module docstring);
-    zero rows for the feet not in stance (and all zero with no foot in stance)."""
+    zero rows for the feet not in stance (and all zero with no foot in stance).
+
+    Computed as ``g = A^T pinv(A A^T) W`` (the same solution) on the 6 x 6 matrix
+    ``B = A A^T = [[n I, -[c]x], [[c]x, sum(|p|^2 I - p p^T)]]`` (``c = sum p_i``), so
+    ``g_i = l_F + l_M x p_i`` with ``l = pinv(B) W``: a 6 x 6 solve when ``B`` is regular (three or
+    more feet, not collinear), its eigen-decomposition otherwise (two feet, the trot).
+    """
     g = np.zeros((N_LEGS, 3)) if out is None else out
     g.fill(0.0)
     st = np.asarray(stance, bool)
-    if not st.any():
+    n = int(st.sum())
+    if not n:
         return g
-    A = wrench_map(p_feet_m, st)
-    sol = np.linalg.pinv(A, rcond=1e-9) @ np.asarray(wrench, float)
-    g[st] = sol.reshape(-1, 3)
+    P = np.asarray(p_feet_m, float)[st]
+    c = P.sum(axis=0)
+    B = np.zeros((6, 6))
+    B[0, 0] = B[1, 1] = B[2, 2] = n
+    cx = _skew(c)
+    B[3:, :3] = cx
+    B[:3, 3:] = -cx
+    S = B[3:, 3:]
+    S -= P.T @ P
+    S[np.diag_indices(3)] += float(np.einsum("ij,ij->", P, P))
+    W = np.asarray(wrench, float)
+    lam = None
+    if n >= 3:
+        try:
+            lam = np.linalg.solve(B, W)
+            if not np.all(np.isfinite(lam)):
+                lam = None
+        except np.linalg.LinAlgError:
+            lam = None
+    if lam is None:
+        ev, V = np.linalg.eigh(B)
+        keep = ev > 1e-9 * ev[-1]
+        lam = V[:, keep] @ ((V[:, keep].T @ W) / ev[keep])
+    lf, lm = lam[:3], lam[3:]
+    gs = np.empty_like(P)
+    gs[:, 0] = lf[0] + lm[1] * P[:, 2] - lm[2] * P[:, 1]        # l_F + l_M x p_i
+    gs[:, 1] = lf[1] + lm[2] * P[:, 0] - lm[0] * P[:, 2]
+    gs[:, 2] = lf[2] + lm[0] * P[:, 1] - lm[1] * P[:, 0]
+    g[st] = gs
     return g
 
 
