@@ -73,3 +73,23 @@ def test_locomotion_section_renders_the_top_speed_table():
     assert "| nonlinear | on | 2.5 | 2.11 | 61.2 | 2.75 | 19.5 | 0.06 |" in md
     assert "-e trot_speed" in md and "foot_placement.enabled=true" in md
     assert "| nonlinear | off | 1.75 | 1.73 | 2 | 2.25 |" in md
+
+
+def test_balance_is_a_condition_of_a_study():
+    """`compare -e step_down --seeds N --set 'inputs.compare_balance=[false,true]'`: the runs with
+    the balance on form their own groups (not averaged with the runs without it)."""
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.plan import plan
+    from scitdog_cli.runner.study import condition_of, summarize
+
+    p = Project.load()
+    reqs = plan(p, "step_down", ["nonlinear"], [("inputs.compare_balance", [False, True])], compare=True, seeds=2)
+    assert [(r.params_dict.get("bal", 0), r.seed) for r in reqs] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert {condition_of(r.params_dict) for r in reqs} == {"ground -0.04 m", "ground -0.04 m + balance"}
+    rows = [{"controller": "nonlinear", "params": r.params_dict, "seed": r.seed,
+             "metrics": {"fell": 0.0, "knee_load_unplanned_Nm": 30.0 + 10.0 * r.params_dict.get("bal", 0) + r.seed}}
+            for r in reqs]
+    st = summarize(rows)
+    means = {g["condition"]: g["metrics"]["knee_load_unplanned_Nm"]["mean"] for g in st["groups"]}
+    assert means == {"ground -0.04 m": 30.5, "ground -0.04 m + balance": 40.5}
+    assert condition_of({"bal": 1, "fp": 1}) == "gait + balance + foot placement"

@@ -660,7 +660,8 @@ class Terrain(Gait):
         hs = given or [v for k, v in overrides if k == "inputs.terrain_height_m"] or (
             (list(exp.inputs.compare_heights_m) or [exp.inputs.terrain_height_m]) if compare
             else [exp.inputs.terrain_height_m])
-        return [Condition(overrides=(("inputs.terrain_height_m", float(h)),)) for h in hs]
+        bal = super().conditions(exp, overrides, compare=compare)         # balance off/on (compare_balance)
+        return [Condition(overrides=(("inputs.terrain_height_m", float(h)), *b.overrides)) for h in hs for b in bal]
 
     def metrics(self, log):
         m = gait_metrics(log)

@@ -34,8 +34,13 @@ LOWER_IS_BETTER = ("knee_load_mean_Nm", "knee_load_peak_Nm", "knee_load_mean_all
 
 def condition_of(row_or_params: dict) -> str:
     """The condition a run belongs to, beside its controller: ``peak 800 N``, ``drop 0.15 m``,
-    ``jump 0.1 m`` (matched jump), or ``-``."""
+    ``jump 0.1 m`` (matched jump), or ``-``; a gait's balance / foot placement (``bal``, ``fp``,
+    experiments/gait.py) is part of it (`` + balance``)."""
     p = row_or_params.get("params", row_or_params)
+    extra = "".join(s for k, s in (("bal", " + balance"), ("fp", " + foot placement")) if p.get(k))
+    if extra:
+        base = condition_of({k: v for k, v in p.items() if k not in ("bal", "fp")})
+        return ("gait" if base == "-" else base) + extra
     if "jump" in p:
         return f"jump {p['jump']:g} m"
     if "peak" in p:
