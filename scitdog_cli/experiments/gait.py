@@ -614,6 +614,26 @@ class SpeedRamp(Gait):
                    "stages_completed", "fell", "t_fall_s", "knee_load_peak_p95_stable_Nm",
                    "knee_load_peak_median_Nm", "knee_load_peak_max_Nm", "pitch_osc_median_rad", "slip_median_m")
 
+    def print_table(self, result, console):
+        """Top stable speed per controller, balance and foot placement (the runs' table repeats
+        the controller name for each)."""
+        from rich.markup import escape
+        from rich.table import Table
+
+        from ..analysis.tables import fmt
+
+        t = Table(title="speed ramp: top stable speed (upright, tilt < inputs.stable_tilt_rad, reached >= "
+                        "inputs.stable_speed_ratio of the command)")
+        for name in ("controller", "balance", "foot placement", "top stable cmd [m/s]", "reached [m/s]",
+                     "knee p95 stable [Nm]", "top completed [m/s]", "fell at [s]"):
+            t.add_column(escape(name), justify="left" if name == "controller" else "right")
+        for r in result["rows"]:
+            m, p = r.get("metrics") or {}, r["params"]
+            t.add_row(r["controller"], "on" if p.get("bal") else "off", "on" if p.get("fp") else "off",
+                      *[fmt(m.get(k)) for k in ("speed_cmd_stable_mps", "speed_stable_mps", "knee_load_peak_p95_stable_Nm",
+                                                "speed_cmd_top_mps", "t_fall_s")])
+        console.print(t)
+
     def check(self, exp, file):
         super().check(exp, file)
         if not exp.inputs.ramp_step_mps > 0:
