@@ -343,9 +343,11 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
         L.append("|---|---|---|---|---|---|")
         for (c, b), m in rf.items():
             base_m = rr.get((c, b)) or {}
-            L.append(f"| {c} | {'on' if b else 'off'} | {_f(m.get('speed_cmd_stable_mps'))} | "
+            def top_of(x):
+                return _f(x.get('speed_cmd_stable_mps')) if x.get("stages_stable", 1) else "none"
+            L.append(f"| {c} | {'on' if b else 'off'} | {top_of(m)} | "
                      f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
-                     f"{_f(base_m.get('speed_cmd_stable_mps'))} |")
+                     f"{top_of(base_m) if base_m else 'n/a'} |")
         L.append("")
 
 
