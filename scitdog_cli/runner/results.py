@@ -330,7 +330,10 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             down = [c for c in both if top(c, 1) < top(c, 0)]
             L.append(f"\nWith the balance on, the median per-stage tilt is lower for {calmer} of {len(both)} controllers; "
                      f"the top stable speed rises for {len(up)} ({', '.join(up) or 'none'}), falls for {len(down)} "
-                     f"({', '.join(down) or 'none'}) and is unchanged for the others.")
+                     f"({', '.join(down) or 'none'}) and is unchanged for the others. One run per controller and "
+                     "setting: the top of a ramp is chaotic (a change of the last bits of the balance's arithmetic "
+                     "moved it by one 0.25 m/s stage), so a difference of one stage is within the run-to-run "
+                     "variation; `--seeds N` repeats every ramp with N sensor-noise seeds.")
         L.append("")
         _figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
