@@ -2,6 +2,7 @@
 the robot walks as in simulation once the backend's soft start has ramped the torque in, and a
 run that ends at a fall or at a latched fault leaves every motor with zero torque, then
 exit-motor-mode (checked from the logged frames)."""
+import math
 from pathlib import Path
 
 import pytest
@@ -62,4 +63,17 @@ def test_a_fall_over_can_ends_in_the_bounded_stop(project, tmp_path):
     assert m["fell"] == 1.0 and m["t_gait_start_s"] < m["t_fall_s"] < 3.0
     assert r.duration_s == pytest.approx(m["t_fall_s"] + 0.001, abs=1e-6)      # stopped at the fall
     assert any("fall: trunk tilt" in e["message"] for e in r.events)
+    _assert_bounded_stop(read_run(r.log))
+
+
+def test_no_imu_no_gait(project, tmp_path):
+    """Real motors give no simulated world; an IMU that never moves through the stand is taken as
+    missing (here: simulated boards with per-joint motor models, no body, no IMU): the gait does
+    not start, the run ends with an ERROR event and the bounded stop."""
+    r = run_experiment(project, "bound", "nonlinear", out_dir=tmp_path, ci=True, progress=False,
+                       backend_opts={**SIM_CAN, "plant": "paper"})
+    assert r.metrics["imu_missing"] == 1.0 and r.metrics["measured_signals"] == 1.0
+    assert math.isnan(r.metrics["t_gait_start_s"]) and r.duration_s < 2.8 - 0.5
+    assert any(e["level"] == "ERROR" and "IMU" in e["message"] for e in r.events)
+    assert r.criteria["speed_mps"]["pass"] is False
     _assert_bounded_stop(read_run(r.log))

@@ -166,13 +166,19 @@ class GaitHooks(Hooks):
     A backend that ramps the controller's torque in (the CAN backend's ``safety.soft_start_s``)
     delays the protocol's clock: while the torque the backend applied to the joints below the
     torque limit is less than ``READY_FRACTION`` of the controller's (least squares over those
-    joints), the stand is not yet the controller's and the settle detector does not run;
+    joints; shortfalls below ``TORQUE_RESOLUTION_NM`` per joint are quantisation), the stand is not yet the controller's and the settle detector does not run;
     ``settle_s`` and ``settle_timeout_s`` count from the first tick after that
     (``t_torque_ready_s`` in the log's protocol). In simulation the applied torque is the
     controller's from the first tick, and nothing changes.
+
+    The fall detector reads the IMU. Without a simulated world (real motors) an IMU whose
+    attitude and rate never changed during the whole stand is taken as missing (a real IMU is
+    never that still): the gait does not start, the run ends (the backend's bounded stop) with an
+    ERROR event and ``imu_missing = 1`` in the protocol, since a fall could not be detected.
     """
 
     READY_FRACTION = 0.98
+    TORQUE_RESOLUTION_NM = 0.05     # the MIT protocol's 12-bit torque over +-36 Nm: ~0.02 Nm steps
 
     def __init__(self, exp, world, ctrl, event, dt_s: float):
         from ..analysis.impact import SettleDetector
@@ -187,6 +193,8 @@ class GaitHooks(Hooks):
         self.fall_tilt = float(i.fall_tilt_rad)
         self.t_end = math.inf
         self.t_ready = 0.0
+        self._imu0: np.ndarray | None = None
+        self._imu_moved = world is not None       # with a simulated world the truth watches too
         self.protocol.update(settle_window_s=self.settle.window_s)
         st = getattr(world, "setup", None) if world is not None else None
         if st is not None and getattr(st, "terrain", ""):
@@ -198,11 +206,19 @@ class GaitHooks(Hooks):
         ref, app = s["tau_ref"], s["tau_applied"]
         free = np.abs(ref) < 0.9 * float(self.ctrl.tau_max)
         nr = float(ref[free] @ ref[free])
-        return nr > 0.0 and float(app[free] @ ref[free]) < self.READY_FRACTION * nr
+        short = nr - float(app[free] @ ref[free])
+        # a shortfall below TORQUE_RESOLUTION_NM per joint is the link's torque quantisation
+        return short > max((1.0 - self.READY_FRACTION) * nr, int(free.sum()) * self.TORQUE_RESOLUTION_NM ** 2)
 
     def before(self, t, obs):
-        if self.traj.started:
+        if self.traj.started or self.done:
             return
+        if not self._imu_moved:
+            if self._imu0 is None:
+                self._imu0 = np.concatenate([obs.imu_quat, obs.imu_gyro])
+            else:
+                self._imu_moved = not (np.array_equal(obs.imu_quat, self._imu0[:4])
+                                       and np.array_equal(obs.imu_gyro, self._imu0[4:]))
         if self._torque_ramping():
             self.t_ready = t + self.dt
             self.protocol["t_torque_ready_s"] = self.t_ready
@@ -217,6 +233,12 @@ class GaitHooks(Hooks):
             h = kinematic_height(self.ctrl.sig["x"][None, :], obs.imu_quat[None, :], obs.foot_contact[None, :])[0]
             ok = self.settle.update(tc, np.array([h if np.isfinite(h) else 0.0]), obs.dq_motor)
         late = tc >= float(self.exp.inputs.settle_timeout_s) - 1e-9
+        if (ok or late) and not self._imu_moved:
+            self.protocol["imu_missing"] = 1.0
+            self.event(t, "ERROR", "the IMU read the same attitude and rate through the whole stand (no IMU "
+                                   "source?): a fall could not be detected, so the gait does not start")
+            self.done = True
+            return
         if ok or late:
             self.traj.start(t)
             self.protocol.update(t_gait_start_s=t, settled=float(ok))
@@ -377,6 +399,17 @@ def gait_metrics(log: LogView) -> dict[str, float]:
                                          float(mo["K_I_NmPerA"]), regeneration=regen)
             m[key] = steps.cost_of_transport(steps.energy_J(ti, P, t_meas, t1), mass, g, dist)
     return m
+
+
+def protocol_metrics(log: LogView) -> dict[str, float]:
+    """A gait log without ``/truth`` (real motors): what the protocol recorded (gait start, settled,
+    fall, ``imu_missing``), ``measured_signals = 1``; the per-step metrics need the simulator's
+    truth (contacts, COM, wire torques) and are not computed from the robot's signals yet."""
+    p = log.protocol
+    t_fall = p.get("t_fall_s")
+    return {"t_gait_start_s": float(p.get("t_gait_start_s", NAN)), "settled": float(p.get("settled", NAN)),
+            "fell": float(t_fall is not None), "t_fall_s": float(t_fall) if t_fall is not None else NAN,
+            "imu_missing": float(p.get("imu_missing", 0.0)), "measured_signals": 1.0}
 
 
 def contact_knee_peaks(log: LogView) -> np.ndarray:
@@ -553,7 +586,7 @@ class Gait(ExperimentType):
         return GaitHooks(exp, world, ctrl, event, dt_s)
 
     def metrics(self, log):
-        return gait_metrics(log)
+        return gait_metrics(log) if "/truth" in log.channels else protocol_metrics(log)
 
     def series(self, view, metrics, label, controller):
         """Per-contact knee load peaks and the ramp's stages (commanded, reached) for the figures."""
@@ -684,6 +717,8 @@ class Terrain(Gait):
         return [Condition(overrides=(("inputs.terrain_height_m", float(h)), *b.overrides)) for h in hs for b in bal]
 
     def metrics(self, log):
+        if "/truth" not in log.channels:
+            return protocol_metrics(log)
         m = gait_metrics(log)
         m.update(terrain_metrics(log, m))
         return m
