@@ -1,7 +1,6 @@
 """Stance-phase balance (virtual model) and Raibert foot placement (control/balance.py), against
 independent references: wrenches summed with np.cross, scipy's null space, a closed-form moment
 split, finite differences of a rigid-body motion, hand-computed Raibert offsets."""
-import math
 
 import numpy as np
 import pytest
@@ -185,7 +184,7 @@ def test_balanced_controller_runs_a_gait_tick():
     """The gait controller with both switches on: the task force is the gait's plus the balance
     law's (the stance estimate fed by the controller's own kinematics), finite."""
     from scitdog_cli.interfaces import Observation
-    from scitdog_cli.control.leg_controller import LegController, ControllerSpec
+    from scitdog_cli.control.leg_controller import ControllerSpec
 
     p = Project.load()
     exp, _ = p.experiment("trot_speed", [("inputs.balance.enabled", True), ("inputs.foot_placement.enabled", True)])
