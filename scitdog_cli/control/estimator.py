@@ -113,6 +113,14 @@ class LoadVelocityEstimator:
         self.omega_l_hat[idx] = w[idx]
         return self.omega_l_hat
 
+    def zoh_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(coef, state, shift)``: the (6, n) coefficient rows ``a11 a12 a21 a22 b1 b2`` of
+        the exact discretisation, the (6, n) state rows ``x1 x2 t1 t2 omega_m_held omega_l_hat``
+        that :meth:`step` (``hold="zoh"``) updates in place, and the (n,) ``c_w / J_l`` of the
+        state shift (:meth:`reset`). For a compiled caller that fuses this step into a larger
+        one (the leg controller's tick, :mod:`scitdog_cli._fused`); the arrays are live."""
+        return self._coef, self._state, self._shift
+
     def step(self, omega_m) -> np.ndarray:
         """Advance one cycle to the new motor velocity ``omega_m`` (n,); returns ``omega_l_hat``.
 

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _kernels
+from .. import _fused, _kernels
 
 __all__ = ["InnerLoopParams", "InnerLoop", "closed_loop_tf", "closed_loop_tf_rl", "torque_tracking_metrics"]
 
@@ -163,16 +163,20 @@ class InnerLoop:
         self._a = params.filter_alpha
         self._inv_KI = 1.0 / params.K_I_NmPerA
         n = self.n
-        self.i_des_A = np.zeros(n)
-        self.i_meas_A = np.zeros(n)
-        self.i_out_A = np.zeros(n)
-        self.tau_filtered_Nm = np.zeros(n)
-        self.tau_out_Nm = np.zeros(n)
-        self.voltage_V = np.zeros(n)
+        # the float state as rows of one array (rows: scitdog_cli._fused.FW_*), so that a fused
+        # caller (the simulated robot's firmware tick) passes the whole loop as one argument
+        self.state_rows = np.zeros((_fused.FW_ROWS, n))
+        r = self.state_rows
+        self.i_des_A = r[_fused.FW_IDES]
+        self.i_meas_A = r[_fused.FW_IMEAS]
+        self.i_out_A = r[_fused.FW_IOUT]
+        self.tau_filtered_Nm = r[_fused.FW_TAUF]
+        self.tau_out_Nm = r[_fused.FW_TAUO]
+        self.voltage_V = r[_fused.FW_VOLT]
         self.saturated = np.zeros(n, dtype=bool)
-        self.integral_As = np.zeros(n)
-        self.noise_A = np.zeros(n)   # the current-sensor noise of the last tick (drawn by tick())
-        self._y = np.zeros(n)        # filter state [A]
+        self.integral_As = r[_fused.FW_INTEG]
+        self.noise_A = r[_fused.FW_NOISE]   # the current-sensor noise of the last tick (drawn by tick())
+        self._y = r[_fused.FW_Y]            # filter state [A]
         self._e = np.zeros(n)
         self._u = np.zeros(n)
         self._tmp = np.zeros(n)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import N_JOINTS, N_LEGS, _kernels
+from .. import N_JOINTS, N_LEGS, _fused, _kernels
 from ..interfaces import Action, Observation
 from ..config.spec import to_plain
 from ..model.kinematics import LegGeometry, LegKinematics, foot_position, inverse_kinematics
@@ -33,7 +33,7 @@ from ..model.transmission import KneeDrive
 from .compliance import ComplianceLaw, radial_wire_stiffness
 from .estimator import LoadVelocityEstimator
 from .feedforward import FeedForward
-from .gains import make_schedule
+from .gains import ConstantGain, ErfDamping, ExponentialSpring, SechStiffness, make_schedule, wire_compensation
 
 G = 9.81   # only the default when a robot config has no sim.gravity_mps2
 
@@ -180,6 +180,112 @@ class LegController:
         self._law_tau_flat = self.law.tau.reshape(-1)
         if not np.shares_memory(self._law_tau_flat, self.law.tau):
             self.use_kernel = False
+        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+        self._fz_obs = None
+
+    #: run the whole tick in :mod:`scitdog_cli._fused` (one numba call, two around a task-force
+    #: callback) when available and the configuration is supported; the block-by-block path
+    #: below is the reference and the fallback (same results to rounding, tests/test_kernels.py)
+    use_fused = _fused.AVAILABLE
+
+    def _fused_setup(self):
+        """The fused tick's parameter vector, work vector and offsets (None: not supported)."""
+        F = _fused
+        P = np.zeros(F.P_SIZE)
+        g, m, mlp, law = self.geom, self.mass, self.mlp, self.law
+        sched = []
+        for sc in (law.stiffness, law.damping):
+            if isinstance(sc, ConstantGain):
+                sched.append((F.SCHED_CONSTANT, sc.k, 0.0, 0.0, 0.0))
+            elif isinstance(sc, SechStiffness):
+                sched.append((F.SCHED_SECH, sc.k1, sc.k2, sc.kc, 0.0))
+            elif isinstance(sc, ErfDamping):
+                sched.append((F.SCHED_ERF, sc.k1, sc.k2, sc.kc, 0.0))
+            elif isinstance(sc, ExponentialSpring):
+                cap = 700.0 if sc.e_max_m is None else min(sc.e_max_m / sc.e_unit_m, 700.0)   # gains: arg cap
+                sched.append((F.SCHED_EXP, sc.k, 1.0 / sc.e_unit_m, cap, 0.0))
+            else:
+                return None
+        eps = float(mlp.coulomb_eps_radps)
+        if self.est.hold != "zoh" or not eps > 0.0 or m.masses_kg.size != 4:
+            return None
+        P[F.P_ST_KIND:F.P_ST_3 + 1] = sched[0]
+        P[F.P_DA_KIND:F.P_DA_3 + 1] = sched[1]
+        P[F.P_L1], P[F.P_L2], P[F.P_D] = g.l1_m, g.l2_m, g.span_offset_m
+        P[F.P_CR2], P[F.P_CR0], P[F.P_CRD] = 2.0 * g.l1_m * g.l2_m, g.l1_m * g.l1_m + g.l2_m * g.l2_m, -g.l1_m * g.l2_m
+        mk = m.masses_kg
+        P[F.P_MA], P[F.P_MB] = float(np.dot(mk, m.a_m)), float(np.dot(mk, m.b_m))   # LegMassModel's point
+        P[F.P_MSD:F.P_MSD + 4] = float(mk.sum()) * g.side_d_m
+        P[F.P_G] = -self._g_world[2]
+        P[F.P_EPS] = eps
+        P[F.P_GRAV_FF] = float(bool(self.gravity_ff))
+        P[F.P_COUPLED] = float(self.drive.coupled)
+        P[F.P_CLAMP_JOINT], P[F.P_TAU_MAX] = self._clamp_joint, self.tau_max
+        P[F.P_KSPAN] = law.span_damping_const
+        P[F.P_SIDE:F.P_SIDE + 4] = g.side
+        P[F.P_SD:F.P_SD + 4] = g.side_d_m
+        if law.K_w_cart is not None:
+            P[F.P_USE_WC] = 1.0
+            P[F.P_KW:F.P_KW + 4] = law.K_w_cart
+            if not np.isfinite(law.stiffness.bounds()[1]):       # ComplianceLaw: k_des <= K_w / 2
+                P[F.P_USE_CAP] = 1.0
+                P[F.P_CAP:F.P_CAP + 4] = 0.5 * law.K_w_cart
+        P[F.P_JK:F.P_JK + 4] = np.asarray(mlp.J_m, float).reshape(-1, 3)[:, 2]
+        P[F.P_MASS:F.P_MASS + 4], P[F.P_AM:F.P_AM + 4], P[F.P_BM:F.P_BM + 4] = mk, m.a_m, m.b_m
+        n = N_JOINTS
+        for o, v in ((F.P_JFF, mlp.J_m + mlp.J_l), (F.P_CFM, mlp.tau_cfm), (F.P_CFL, mlp.tau_cfl),
+                     (F.P_BMV, mlp.B_m), (F.P_BLV, mlp.B_l)):
+            P[o:o + n] = np.broadcast_to(np.asarray(v, float), (n,))
+        coef, state, shift = self.est.zoh_arrays()
+        P[F.P_SHIFT:F.P_SHIFT + n] = shift
+        off = np.array([OUTER_SLICES[k].start for k in F.OUTER_OFFSET_FIELDS], dtype=np.int64)
+        return {"P": P, "W": np.zeros(F.W_SIZE), "off": off, "coef": coef, "state": state}
+
+    def _fused_ok(self, obs) -> bool:
+        """The observation's arrays are what the compiled tick takes (checked once per object)."""
+        arrs = (obs.q_motor, obs.dq_motor, obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro)
+        key = (id(obs),) + tuple(id(a) for a in arrs) + (id(obs.foot_contact),)
+        if key == self._fz_obs:
+            return True
+        ok = (all(a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous for a in arrs)
+              and obs.q_motor.shape == obs.dq_motor.shape == obs.tau_measured_Nm.shape == (N_JOINTS,)
+              and obs.imu_quat.shape == (4,) and obs.imu_gyro.shape == (3,)
+              and obs.foot_contact.dtype == np.bool_ and obs.foot_contact.shape == (N_LEGS,))
+        self._fz_obs = key if ok else None
+        return ok
+
+    def _step_fused(self, obs: Observation, t_s: float) -> Action:
+        fz = self._fz
+        sv = self.sig_vector
+        sv.fill(0.0)
+        self.traj.evaluate(t_s, self._x_des, self._xd_des, self._xdd_des)
+        out = self._action.tau_ref_Nm
+        contact = obs.foot_contact
+        if self.task_force is None:
+            rc = _fused.outer_tick(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor,
+                                   obs.dq_motor, obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro, contact,
+                                   self._prev_contact, self._start, self._xdd_des, self._R, float(t_s), out)
+            if rc != _fused.OK:
+                self._fused_error(rc)
+            return self._action
+        rc = _fused.outer_pre(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor, obs.dq_motor,
+                              obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro, contact, self._prev_contact,
+                              self._start, self._xdd_des, self._R, float(t_s))
+        if rc != _fused.OK:
+            self._fused_error(rc)
+        f = self.task_force(t_s, contact, self._R)
+        if not (type(f) is np.ndarray and f.dtype == np.float64 and f.shape == (N_LEGS, 3) and f.flags.c_contiguous):
+            f = np.ascontiguousarray(np.reshape(f, (N_LEGS, 3)), dtype=float)
+        _fused.outer_post(sv, fz["off"], fz["P"], fz["W"], f, True, obs.q_motor, obs.dq_motor, contact, self._start,
+                          obs.imu_quat, obs.imu_gyro, out)
+        return self._action
+
+    def _fused_error(self, rc: int) -> None:
+        """Raise the owner's error for a fused tick that could not finish."""
+        if rc == _fused.ERR_WIRE:            # paper eq. (10): K_des >= K_w
+            k = self._fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
+            wire_compensation(k, self.law.K_w_cart, out=k)
+        raise RuntimeError(f"fused outer tick failed with code {rc}")  # pragma: no cover
 
     #: run the end of :meth:`step` (torque sum, clamp, signal copies) in
     #: :func:`scitdog_cli._kernels.controller_tail` (numba) when available; the numpy code is
@@ -204,6 +310,8 @@ class LegController:
         self.sig_vector.fill(0.0)
 
     def step(self, obs: Observation, t_s: float) -> Action:
+        if self.use_fused and self._fz is not None and self._fused_ok(obs):
+            return self._step_fused(obs, t_s)
         s = self.sig
         self.sig_vector.fill(0.0)     # zero the command struct every tick (no stale values)
         s["t_s"][0] = t_s

@@ -54,7 +54,7 @@ from math import cos, exp, isfinite, pi, sin, sqrt
 
 import numpy as np
 
-from ... import JOINT_NAMES, N_JOINTS, N_LEGS, _kernels
+from ... import JOINT_NAMES, N_JOINTS, N_LEGS, _fused, _kernels
 from ...errors import ScitdogError, SimulationDiverged
 from ..base import Action, Backend, Observation, register_backend
 from .mjcf import SimSetup, build_mjcf, model_index, reflected_motor_inertia, stand_qpos, wire_damping
@@ -239,12 +239,14 @@ class SimBackend(Backend):
         self._Sv[np.arange(N_JOINTS), ix.motor_dadr] = 1.0
         if ix.knee_coupling != self.drive.c:
             raise ScitdogError("MuJoCo model and robot.leg.knee_drive disagree (internal error)")
-        self._omega = np.zeros(N_JOINTS)       # motor speeds of the physics step
-        self._theta = np.zeros(N_JOINTS)       # encoder sample (quantised), motor space
-        self._theta_prev = np.zeros(N_JOINTS)
-        self._vel_f = np.zeros(N_JOINTS)       # firmware velocity (filtered difference)
+        # encoder and drive state as rows of one array (rows: scitdog_cli._fused.EN_*)
+        self._en = np.zeros((5, N_JOINTS))
+        self._omega = self._en[_fused.EN_OMEGA]        # motor speeds of the physics step
+        self._theta = self._en[_fused.EN_THETA]        # encoder sample (quantised), motor space
+        self._theta_prev = self._en[_fused.EN_PREV]
+        self._vel_f = self._en[_fused.EN_VELF]         # firmware velocity (filtered difference)
         self._vtmp = np.zeros(N_JOINTS)
-        self._tau_m = np.zeros(N_JOINTS)       # motor torque references
+        self._tau_m = self._en[_fused.EN_TAUM]         # motor torque references
         self._cur_noise = np.zeros((self.n_sub, N_JOINTS))
         self._enc_noise = np.zeros((self.n_sub, N_JOINTS))
 
@@ -336,6 +338,62 @@ class SimBackend(Backend):
         self._warn_count = 0
         self._initialized = False
         self.profiler = profiler
+        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+
+    #: run each outer period through the fused kernels of :mod:`scitdog_cli._fused` (one call
+    #: per firmware tick and physics step between the MuJoCo calls, one for the period's end:
+    #: rows, divergence test, sensors, latency, contact) when available; the numpy code below
+    #: is the reference and the fallback (same results to rounding, tests/test_kernels.py)
+    use_fused = _fused.AVAILABLE
+
+    def _fused_setup(self) -> dict:
+        F = _fused
+        il, se = self.inner_loop, self.robot.sensors
+        p = il.params
+        B = np.zeros(F.B_SIZE)
+        B[F.B_INV_KI], B[F.B_IMAX], B[F.B_DT] = 1.0 / p.K_I_NmPerA, p.i_max_A, il.dt_s
+        B[F.B_KP], B[F.B_KI], B[F.B_A], B[F.B_KI_NM] = p.kp, p.ki, p.filter_alpha, p.K_I_NmPerA
+        B[F.B_YMAX] = il.V_max_V / il.R_ohm if il.rl else p.i_max_A
+        B[F.B_R], B[F.B_SIGMA_I], B[F.B_SD_Q] = il.R_ohm, self._sigma_i, self._sd_q
+        B[F.B_ENC_RES], B[F.B_ENC_INV], B[F.B_INV_DT], B[F.B_VEL_A] = (self._enc_res, self._enc_inv,
+                                                                        self._inv_dt_fw, self._vel_a)
+        if il.rl:
+            el = il.elec
+            B[F.B_E], B[F.B_F], B[F.B_INV_R], B[F.B_KE] = el.E, el.F, el.inv_R, el.K
+            el_i, el_im = el.i_A, el.i_mean_A
+        else:
+            el_i, el_im = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+        B[F.B_RL] = float(il.rl)
+        B[F.B_ROBOT_SENSORS] = float(not self.ideal_sensors)
+        B[F.B_COUPLED] = float(self.drive.coupled)
+        B[F.B_SD_DQ], B[F.B_SD_TILT], B[F.B_SD_GYRO], B[F.B_SD_ACC] = (self._sd_dq, self._sd_tilt, self._sd_gyro,
+                                                                        self._sd_acc)
+        B[F.B_DIV_LIMIT], B[F.B_CONTACT_N], B[F.B_G] = self._div_limit, self._contact_N, self._g
+        B[F.B_IDEAL_CONTACT] = float(self.ideal_contact)
+        ce = self.contact_estimator
+        B[F.B_ON_N], B[F.B_OFF_N] = ce.on_N, ce.off_N
+        g, mm = ce.geom, ce.mass
+        mk = mm.masses_kg
+        B[F.B_L1], B[F.B_L2] = g.l1_m, g.l2_m
+        B[F.B_MA], B[F.B_MB] = float(np.dot(mk, mm.a_m)), float(np.dot(mk, mm.b_m))    # LegMassModel's point
+        B[F.B_SD:F.B_SD + 4] = g.side_d_m
+        B[F.B_MSD:F.B_MSD + 4] = float(mk.sum()) * g.side_d_m
+        B[F.B_PRESS] = -1.0 if self.setup.press_leg is None else float(self.setup.press_leg)
+        B[F.B_TAU_MAX] = self.tau_max_Nm
+        B[F.B_GRF] = float(self._grf_idx is not None)
+        sl = self.inner_slices
+        col = np.array([sl[f].start for f in _INNER_ARRAYS], dtype=np.int64)
+        noise = np.zeros(self._enc_noise.size + 12 + 9)
+        n_enc = self._enc_noise.size if (not self.ideal_sensors and self._sd_q > 0.0) else 0
+        ms = np.array([self._ms[f].start for f, _ in _MEAS], dtype=np.int64)
+        return {"B": B, "el_i": el_i, "el_im": el_im, "col": col, "ms": ms,
+                "grf_idx": self._grf_idx if self._grf_idx is not None else np.zeros((N_LEGS, 3), dtype=np.intp),
+                "s_quat": self._s_quat.start, "s_gyro": self._s_gyro.start, "s_acc": self._s_acc.start,
+                "s_press": -1 if self._s_press is None else self._s_press.start,
+                "noise": noise, "noise_enc": noise[:self._enc_noise.size].reshape(self._enc_noise.shape),
+                "noise_meas": noise[n_enc:], "n_enc": n_enc, "tilt": np.zeros(4), "cw": np.zeros(51),
+                "qadr": np.ascontiguousarray(self.ix.motor_qadr, dtype=np.intp),
+                "dadr": np.ascontiguousarray(self.ix.motor_dadr, dtype=np.intp)}
 
     # ------------------------------------------------------------------ properties / extras
     @property
@@ -453,6 +511,8 @@ class SimBackend(Backend):
         """
         if not self._initialized:
             self.initialize()
+        if self.use_fused and self._fz is not None:
+            return self._apply_fused(action)
         prof = self.profiler
         if prof is not None:
             t0 = time.perf_counter_ns()
@@ -519,6 +579,99 @@ class SimBackend(Backend):
         self._check_divergence()
         self._measure()
         self._publish()
+        if prof is not None:
+            row = prof.ns[prof.tick]
+            row[PROF_INNER] = t_fw
+            row[PROF_PHYSICS] = t2 - t0 - t_fw
+            row[PROF_BACKEND] = time.perf_counter_ns() - t2
+        return self._applied
+
+    def _apply_fused(self, action: Action) -> Action:
+        """:meth:`apply_action` through :mod:`scitdog_cli._fused` (same operations, same random
+        streams in the same order)."""
+        prof = self.profiler
+        if prof is not None:
+            t0 = time.perf_counter_ns()
+            t_fw = 0
+        fz = self._fz
+        F = _fused
+        m, d = self.model, self.data
+        tau_ref = action.tau_ref_Nm
+        if not (type(tau_ref) is np.ndarray and tau_ref.dtype == np.float64 and tau_ref.shape == (N_JOINTS,)
+                and tau_ref.flags.c_contiguous):
+            tau_ref = np.ascontiguousarray(tau_ref, dtype=float).reshape(N_JOINTS)
+        if self._fext_on:
+            self._update_fext()
+        robot_sensors = not self.ideal_sensors
+        if self._sigma_i > 0.0:
+            self._rng_il.standard_normal(out=self._cur_noise)
+        # every draw of the sensor generator this period, in the numpy path's order: encoder
+        # noise (n_sub x 12), then at the period's end velocity noise (12) and the IMU's (3 per
+        # noisy channel, only at an IMU sample)
+        t_end = (self._steps + self.n_sub * self.n_phys) * self.timestep_s
+        imu_sample = t_end + 1e-12 >= self._imu_next_t
+        n_enc = fz["n_enc"]
+        nd = n_enc + (12 if (robot_sensors and self._sd_dq > 0.0) else 0)
+        if imu_sample:
+            nd += 3 * ((self._sd_tilt > 0.0) + (self._sd_gyro > 0.0) + (self._sd_acc > 0.0))
+        noise = fz["noise"]
+        if nd:
+            self._rng.standard_normal(out=noise[:nd])
+        step1, step2 = self._mj.mj_step1, self._mj.mj_step2
+        qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
+        B, FW, EN, sat = fz["B"], self.inner_loop.state_rows, self._en, self.inner_loop.saturated
+        el_i, el_im, qadr, dadr, col = fz["el_i"], fz["el_im"], fz["qadr"], fz["dadr"], fz["col"]
+        cur, enc, ibuf, raw = self._cur_noise, fz["noise_enc"], self.inner_buf, self._raw
+        fw_tick, substep, applied = F.fw_tick, F.substep, self._applied.tau_ref_Nm
+        opt = m.opt
+        flags = opt.disableflags
+        opt.disableflags = flags | self._dsbl_sensor
+        n_phys = self.n_phys
+        try:
+            last = self.n_sub - 1
+            for k in range(self.n_sub):
+                if prof is not None:
+                    ta = time.perf_counter_ns()
+                fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur, enc, ibuf, col, raw,
+                        tau_ref, applied)
+                if prof is not None:
+                    t_fw += time.perf_counter_ns() - ta
+                for p in range(n_phys):
+                    if p:
+                        substep(B, FW, EN, el_i, el_im, qvel, ctrl, dadr)
+                    if k == last and p == n_phys - 1:
+                        opt.disableflags = flags
+                    step2(m, d)
+                    step1(m, d)
+        finally:
+            opt.disableflags = flags
+        if prof is not None:
+            t2 = time.perf_counter_ns()
+        self._steps += self.n_sub * n_phys
+        if imu_sample:
+            self._imu_next_t += self._imu_period
+            if self._imu_next_t <= t_end:
+                self._imu_next_t = t_end + self._imu_period
+            tb = fz["tilt"]
+            tb[0], tb[1], tb[2], tb[3] = self._tilt_bias
+        L = self._latency
+        if L:
+            self._ring_w = (self._ring_w + 1) % (L + 1)
+            w, r = self._ring_w, (self._ring_w - L) % (L + 1)
+        else:
+            w = r = 0
+        ce = self.contact_estimator
+        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, col, raw, self.n_sub, self._sd, fz["s_quat"], fz["s_gyro"],
+                          fz["s_acc"], fz["grf_idx"], fz["s_press"], self._imu_held, fz["noise_meas"], imu_sample,
+                          fz["tilt"], self._gyro_bias, self._meas, fz["ms"], self._grf, self._ring, w, r,
+                          self._obs_flat, self._obs_contact, self._obs.foot_contact, ce.contact, ce.normal_force_N,
+                          fz["cw"], qadr, dadr)
+        np.add(self._k1, (self._steps - self.n_sub * n_phys) * self.timestep_s, out=self._tcol)
+        np.matmul(self._raw, self._S, out=self._derived_out)
+        wn = self._warn_number
+        if not ok or sum(int(wn[i]) for i in self._warn_ids_t) != self._warn_count:
+            self._check_divergence()         # diagnoses and raises
+        self._obs.t_s = max(0.0, self._steps * self.timestep_s - L * self.dt_outer_s)
         if prof is not None:
             row = prof.ns[prof.tick]
             row[PROF_INNER] = t_fw
