@@ -933,3 +933,24 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, raw, n_sub, sdata, s_quat, s_gy
             est_contact[l] = (fn > B[B_OFF_N]) if est_contact[l] else (fn > B[B_ON_N])
         foot[l] = est_contact[l]
     return True
+
+
+@_njit
+def truth(tv, toff, last_load, sdata, s_com, xpos, xquat, body, site_xpos, foot_site, grf, contact_N, contact):
+    """SimBackend.truth's copies into the truth vector ``tv`` (``toff``: starts of q_load (then
+    dq_load and tau_wire, 28 values), com, trunk position, trunk quaternion, foot positions,
+    contact) and the true contact flags (``grf_z > contact_N``) into ``contact`` and ``tv``."""
+    for i in range(last_load.shape[0]):
+        tv[toff[0] + i] = last_load[i]
+    for i in range(3):
+        tv[toff[1] + i] = sdata[s_com + i]
+        tv[toff[2] + i] = xpos[body, i]
+    for i in range(4):
+        tv[toff[3] + i] = xquat[body, i]
+    for l in range(4):
+        for i in range(3):
+            tv[toff[4] + 3 * l + i] = site_xpos[foot_site[l], i]
+    for l in range(4):
+        c = grf[l, 2] > contact_N
+        contact[l] = c
+        tv[toff[5] + l] = 1.0 if c else 0.0

@@ -169,6 +169,11 @@ def test_whole_run_kernels_equal_numpy(exp, ctrl, tmp_path, monkeypatch):
 
     project = Project.load(ROOT)
     digests = []
+    from scitdog_cli.backends.sim.backend import SimBackend
+    from scitdog_cli.control.leg_controller import LegController
+
+    monkeypatch.setattr(LegController, "use_fused", False)      # the per-block kernels, not the fused tick
+    monkeypatch.setattr(SimBackend, "use_fused", False)
     for on in (True, False):
         for spec in _KERNEL_CLASSES:
             mod, cls = spec.split(":")
@@ -239,6 +244,7 @@ def test_encoder_kernel_equals_numpy():
     robot = _robot()
     a, b = (SimBackend(robot, SimSetup(base="fixed", floor=False), seed=2) for _ in range(2))
     a.use_kernel, b.use_kernel = False, True
+    a.use_fused = b.use_fused = False
     for be in (a, b):
         be.initialize()
     act = Action()
@@ -250,3 +256,184 @@ def test_encoder_kernel_equals_numpy():
         assert np.array_equal(oa.q_motor, ob.q_motor) and np.array_equal(oa.dq_motor, ob.dq_motor)
         assert np.array_equal(a.inner_buf, b.inner_buf)
     assert np.abs(oa.dq_motor).max() > 0.1
+
+
+# ------------------------------------------------------------------ the fused tick (issue 14)
+def _scale_close(a, b, rel):
+    """``|a - b| <= rel * max|a|`` (the field's scale), NaN where NaN, shapes equal."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    m = ~np.isnan(a)
+    if not m.any():
+        return True
+    scale = float(np.max(np.abs(a[m]))) if np.isfinite(a[m]).all() else np.inf
+    return bool(np.all(np.abs(a[m] - b[m]) <= rel * scale)) or np.array_equal(a[m], b[m])
+
+
+def _controller_pair(exp_name, controller, overrides=()):
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.run import controller_from_configs, controller_spec
+
+    project = Project.load(ROOT, overrides=list(overrides))
+    exp, _ = project.experiment(exp_name, list(overrides))
+    spec = controller_spec(project, exp, controller, list(overrides))
+    ref, fused = (controller_from_configs(project.robot, exp, spec) for _ in range(2))
+    ref.use_fused = False
+    assert fused._fz is not None, "the fused tick does not support this controller"
+    return project.robot, ref, fused
+
+
+def _random_obs(rng, q0, t, obs):
+    obs.q_motor[:] = q0 + rng.normal(0.0, 0.25, 12)
+    obs.dq_motor[:] = rng.normal(0.0, 4.0, 12) * (1 + t % 3)
+    obs.tau_measured_Nm[:] = rng.normal(0.0, 8.0, 12)
+    qq = rng.normal(size=4)
+    obs.imu_quat[:] = qq / np.linalg.norm(qq) if t % 4 else (1.0, 0.0, 0.0, 0.0)
+    obs.imu_gyro[:] = rng.normal(size=3)
+    obs.foot_contact[:] = rng.random(4) < 0.6
+
+
+@pytest.mark.parametrize("exp_name,controller,overrides", [
+    ("impact", "nonlinear", ()),                                   # sech + erf, wire compensation, push task
+    ("impact", "linear-hs-ld", (("robot.leg.knee_drive", "thigh"),)),   # constant gains, decoupled drive
+    ("sine_tracking", "nonlinear-500-500", ()),                    # a moving reference: IK every tick
+    ("spring_characteristic", "spring-exp", ()),                   # exponential spring, capped k_des
+    ("trot", "nonlinear", ()),                                     # CPG and the gait's task force
+])
+def test_fused_outer_tick_equals_numpy_blocks(exp_name, controller, overrides):
+    """LegController.step fused (one numba call, two around the task force) against the
+    block-by-block numpy path on random observations: every /outer signal and the torque
+    command agree to rounding (the fused kernel sums small products in index order where numpy
+    calls BLAS, and uses the C library's tanh/erf/cosh)."""
+    from scitdog_cli.control.leg_controller import OUTER_SLICES
+    from scitdog_cli.interfaces import Observation
+
+    robot, ref, fused = _controller_pair(exp_name, controller, overrides)
+    rng = np.random.default_rng(11)
+    q0 = np.tile(np.asarray(robot.leg.stand_q_rad, float), 4)
+    obs = [Observation(), Observation()]
+    for c, o in zip((ref, fused), obs):
+        c.reset(o)
+    starts = 0
+    for t in range(1500):
+        _random_obs(rng, q0, t, obs[0])
+        for name in ("q_motor", "dq_motor", "tau_measured_Nm", "imu_quat", "imu_gyro", "foot_contact"):
+            getattr(obs[1], name)[:] = getattr(obs[0], name)
+        ta = ref.step(obs[0], 1e-3 * t).tau_ref_Nm.copy()
+        tb = fused.step(obs[1], 1e-3 * t).tau_ref_Nm.copy()
+        assert _scale_close(ta, tb, 1e-11), (t, ta, tb)
+        for name, sl in OUTER_SLICES.items():
+            assert _scale_close(ref.sig_vector[sl], fused.sig_vector[sl], 1e-11), (t, name)
+        starts += int(ref.sig["stance_start"].sum())
+    assert starts > 100                                  # the estimator's stance-start reset ran
+    # the estimator state the fused tick advanced is the estimator's own
+    assert _scale_close(ref.est.omega_l_hat, fused.est.omega_l_hat, 1e-11)
+
+
+def test_fused_outer_tick_unreachable_target_and_wire_error():
+    """The numpy path's fallbacks, fused: an unreachable foot target holds the measured angles
+    with zero joint rates; a desired stiffness at the wire's raises eq. (10)'s error."""
+    from scitdog_cli.interfaces import Observation
+
+    robot, ref, fused = _controller_pair("impact", "nonlinear")
+    obs = Observation()
+    obs.q_motor[:] = np.tile(np.asarray(robot.leg.stand_q_rad, float), 4)
+    for c in (ref, fused):
+        c.reset(obs)
+        c.traj.evaluate = lambda t, p, v, a: (p.fill(0.0), p.__setitem__((slice(None), 2), -2.0), v.fill(0.0),
+                                              a.fill(0.0))
+        c.step(obs, 0.0)
+    assert np.array_equal(fused.sig["q_ref"], obs.q_motor) and not fused.sig["dq_ref"].any()
+    assert _scale_close(ref.sig_vector, fused.sig_vector, 1e-11)
+    fused._fz["P"][_fused_mod().P_KW:_fused_mod().P_KW + 4] = 1.0          # a wire softer than any k_des
+    with pytest.raises(ValueError, match="eq. \\(10\\)"):
+        fused.step(obs, 0.001)
+
+
+def _fused_mod():
+    from scitdog_cli import _fused
+
+    return _fused
+
+
+@pytest.mark.parametrize("setup", ["floor", "fixed"])
+def test_fused_backend_equals_numpy(setup):
+    """SimBackend.apply_action fused (one call per firmware tick and per period end) against the
+    numpy path, sensor noise and the torque contact estimator on: observations, firmware rows,
+    truth and the random streams agree (to rounding) over 300 periods."""
+    from scitdog_cli.backends.base import Action
+    from scitdog_cli.backends.sim import SimBackend, SimSetup
+
+    robot = _robot()
+    st = SimSetup() if setup == "floor" else SimSetup(base="fixed", floor=False)
+    a, b = (SimBackend(robot, st, seed=4) for _ in range(2))
+    a.use_fused = False
+    oa, ob = a.initialize(), b.initialize()
+    act = Action()
+    rng = np.random.default_rng(1)
+    for k in range(300):
+        act.tau_ref_Nm[:] = rng.normal(0.0, 6.0, 12) + 3.0 * np.sin(0.05 * k)
+        ra, rb = a.apply_action(act).tau_ref_Nm.copy(), b.apply_action(act).tau_ref_Nm
+        assert np.array_equal(ra, rb)
+        oa, ob = a.get_latest_observation(), b.get_latest_observation()
+        assert oa.t_s == ob.t_s and np.array_equal(oa.foot_contact, ob.foot_contact)
+        for n in ("q_motor", "dq_motor", "current_A", "tau_measured_Nm", "imu_quat", "imu_gyro", "imu_acc"):
+            assert _scale_close(getattr(oa, n), getattr(ob, n), 1e-9), (k, n)
+        assert _scale_close(a.inner_buf, b.inner_buf, 1e-9), k
+        assert _scale_close(a.truth_vector if a.truth() else 0, b.truth_vector if b.truth() else 0, 1e-9), k
+        assert np.array_equal(a.truth()["contact"], b.truth()["contact"])
+    assert a._rng.bit_generator.state == b._rng.bit_generator.state          # same draws, same order
+    assert a._rng_il.bit_generator.state == b._rng_il.bit_generator.state
+    assert np.abs(oa.dq_motor).max() > 0.1
+
+
+def test_truth_is_computed_once_per_step():
+    from scitdog_cli.backends.base import Action
+    from scitdog_cli.backends.sim import SimBackend, SimSetup
+
+    b = SimBackend(_robot(), SimSetup(), seed=0)
+    b.initialize()
+    t1 = b.truth()["trunk_pos_m"].copy()
+    b.data.xpos[:] = 0.0                       # not stepped: the cached sample stays
+    assert np.array_equal(b.truth()["trunk_pos_m"], t1)
+    act = Action()
+    act.tau_ref_Nm[:] = 5.0
+    for _ in range(20):
+        b.apply_action(act)
+    assert not np.array_equal(b.truth()["trunk_pos_m"], t1)
+    b.initialize()
+    assert np.array_equal(b.truth()["trunk_pos_m"], t1)
+
+
+#: (experiment, controller, overrides): the impact at 800 N and a trajectory experiment
+WHOLE_RUNS = [("impact", "nonlinear", [("inputs.peak_N", 800.0)]), ("sine_tracking", "nonlinear-500-500", [])]
+
+
+@pytest.mark.parametrize("exp,ctrl,ov", WHOLE_RUNS)
+def test_whole_run_fused_equals_numpy(exp, ctrl, ov, tmp_path, monkeypatch):
+    """A whole CI run with the fused tick and with the numpy reference path: every logged field
+    of /outer, /truth and /inner within 1e-9 of the field's scale (rounding, grown through the
+    closed loop and the contacts)."""
+    from scitdog_cli.backends.sim.backend import SimBackend
+    from scitdog_cli.config import Project
+    from scitdog_cli.control.leg_controller import LegController
+    from scitdog_cli.logs.reader import read_run
+    from scitdog_cli.runner.run import run_experiment
+
+    project = Project.load(ROOT)
+    runs = []
+    for on in (True, False):
+        monkeypatch.setattr(LegController, "use_fused", on)
+        monkeypatch.setattr(SimBackend, "use_fused", on)
+        r = run_experiment(project, exp, ctrl, overrides=ov, out_dir=tmp_path / str(on), ci=True, progress=False)
+        runs.append(read_run(r.log))
+    a, b = runs
+    n = 0
+    for topic in ("/outer", "/truth", "/inner"):
+        ca, cb = a.channels[topic], b.channels[topic]
+        assert set(ca.fields) == set(cb.fields) and len(ca) == len(cb) > 100
+        for name in ca.fields:
+            assert _scale_close(ca[name], cb[name], 1e-9), f"{topic}.{name}"
+            n += 1
+    assert n >= 50

@@ -243,15 +243,19 @@ class LegController:
 
     def _fused_ok(self, obs) -> bool:
         """The observation's arrays are what the compiled tick takes (checked once per object)."""
-        arrs = (obs.q_motor, obs.dq_motor, obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro)
-        key = (id(obs),) + tuple(id(a) for a in arrs) + (id(obs.foot_contact),)
-        if key == self._fz_obs:
+        k = self._fz_obs
+        if (k is not None and obs is k[0] and obs.q_motor is k[1] and obs.dq_motor is k[2]
+                and obs.tau_measured_Nm is k[3] and obs.imu_quat is k[4] and obs.imu_gyro is k[5]
+                and obs.foot_contact is k[6]):
             return True
-        ok = (all(a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous for a in arrs)
+        arrs = (obs.q_motor, obs.dq_motor, obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro)
+        ok = (all(type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
+                  for a in arrs)
               and obs.q_motor.shape == obs.dq_motor.shape == obs.tau_measured_Nm.shape == (N_JOINTS,)
               and obs.imu_quat.shape == (4,) and obs.imu_gyro.shape == (3,)
-              and obs.foot_contact.dtype == np.bool_ and obs.foot_contact.shape == (N_LEGS,))
-        self._fz_obs = key if ok else None
+              and type(obs.foot_contact) is np.ndarray and obs.foot_contact.dtype == np.bool_
+              and obs.foot_contact.shape == (N_LEGS,))
+        self._fz_obs = (obs,) + arrs + (obs.foot_contact,) if ok else None
         return ok
 
     def _step_fused(self, obs: Observation, t_s: float) -> Action:
@@ -284,7 +288,7 @@ class LegController:
         """Raise the owner's error for a fused tick that could not finish."""
         if rc == _fused.ERR_WIRE:            # paper eq. (10): K_des >= K_w
             k = self._fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
-            wire_compensation(k, self.law.K_w_cart, out=k)
+            wire_compensation(k, self._fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
         raise RuntimeError(f"fused outer tick failed with code {rc}")  # pragma: no cover
 
     #: run the end of :meth:`step` (torque sum, clamp, signal copies) in

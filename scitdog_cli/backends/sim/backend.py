@@ -337,6 +337,8 @@ class SimBackend(Backend):
         self._steps = 0
         self._warn_count = 0
         self._initialized = False
+        self._epoch = 0
+        self._truth_at = None
         self.profiler = profiler
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
 
@@ -393,7 +395,11 @@ class SimBackend(Backend):
                 "noise": noise, "noise_enc": noise[:self._enc_noise.size].reshape(self._enc_noise.shape),
                 "noise_meas": noise[n_enc:], "n_enc": n_enc, "tilt": np.zeros(4), "cw": np.zeros(51),
                 "qadr": np.ascontiguousarray(self.ix.motor_qadr, dtype=np.intp),
-                "dadr": np.ascontiguousarray(self.ix.motor_dadr, dtype=np.intp)}
+                "dadr": np.ascontiguousarray(self.ix.motor_dadr, dtype=np.intp),
+                "toff": np.array([self.truth_slices[f].start for f in ("q_load", "com_m", "trunk_pos_m",
+                                                                       "trunk_quat_wxyz", "foot_pos_world_m",
+                                                                       "contact")], dtype=np.int64),
+                "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp)}
 
     # ------------------------------------------------------------------ properties / extras
     @property
@@ -464,6 +470,7 @@ class SimBackend(Backend):
         """
         mj, m, d = self._mj, self.model, self.data
         mj.mj_resetData(m, d)
+        self._epoch += 1                   # truth() recomputes after a reset
         d.qpos[:] = self._qstand
         mj.mj_forward(m, d)
         self._rng_il.bit_generator.state = self._rng_states[0]
@@ -691,9 +698,19 @@ class SimBackend(Backend):
         """Ground truth after the last outer cycle (preallocated arrays, overwritten in place).
 
         The float arrays are views into :attr:`truth_vector` (layout :data:`TRUTH_FIELDS`, with
-        ``contact`` as 0/1); ``truth()["contact"]`` is a bool array.
+        ``contact`` as 0/1); ``truth()["contact"]`` is a bool array. A second call before the
+        next step (or reset) returns the same arrays without recomputing them.
         """
+        if self._truth_at == (self._steps, self._epoch):   # nothing stepped since the last call
+            return self._truth
+        self._truth_at = (self._steps, self._epoch)
         t, d = self._truth, self.data
+        if self.use_fused and self._fz is not None:
+            fz = self._fz
+            _fused.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], d.xpos, d.xquat,
+                         self.ix.trunk_body, self._site_xpos, fz["foot_site"], self._grf, self._contact_N,
+                         t["contact"])
+            return t
         np.copyto(self._truth_load, self._last_load)       # q_load, dq_load, tau_wire: one copy
         # grf_N is written by _measure
         np.copyto(t["com_m"], self._sd[self._s_com])
