@@ -663,7 +663,15 @@ def outer_tick(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, con
  B_PRESS, B_TAU_MAX, B_GRF) = range(39)
 B_SD = 40              # (4,) side d of the foot
 B_MSD = 44             # (4,) of the mass-weighted point
-B_SIZE = 48
+B_WIRE = 48            # (4, 3) coefficients of tau_wire over the qpos entries DIX[D_WIRE:]
+B_T0 = 60              # start of the time column's time rows (the backend's (n_sub,) tick ends)
+B_T_BASE = 39          # the period's start time (s), written per period by the caller
+B_SIZE = 60            # + n_sub
+
+# Index array DIX (int): the /inner derived columns (SimBackend's raw @ S)
+D_LOAD_Q, D_LOAD_V, D_WIRE = 0, 12, 24     # load qpos / dof addresses (12 each), wire terms (4 x 3)
+D_COL_QM = 36          # first derived column (q_motor); then dq_motor, q_load, dq_load, tau_wire
+D_SIZE = 37
 
 # Rows of the firmware state array FW (InnerLoop.state_rows, (FW_ROWS, n)): its public arrays
 (FW_IDES, FW_IMEAS, FW_IOUT, FW_TAUF, FW_TAUO, FW_VOLT, FW_INTEG, FW_Y, FW_NOISE) = range(9)
@@ -673,22 +681,30 @@ EN_THETA, EN_PREV, EN_VELF, EN_OMEGA, EN_TAUM = range(5)
 
 
 @_njit
-def _rows(k, FW, qpos, qvel, ibuf, col, raw):
-    """The end-of-tick row ``k`` of SimBackend.inner_buf (the firmware arrays) and of its raw
-    state block (``qpos | qvel``, from which the caller derives the motor/load columns)."""
+def _rows(k, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix):
+    """The end-of-tick row ``k`` of SimBackend.inner_buf: its time, the firmware arrays, and the
+    motor / load columns the numpy path derives as ``raw @ S`` (motor and load angles and speeds
+    by address; ``tau_wire = K_w (rotor - c swing - knee)`` summed in qpos order)."""
+    ibuf[k, 0] = B[B_T0 + k] + B[B_T_BASE]
     for r in range(5):                              # i_des, i_meas, i_out, tau_filtered, tau_out
         o = col[r]
         for j in range(12):
             ibuf[k, o + j] = FW[r, j]
-    nq = qpos.shape[0]
-    for i in range(nq):
-        raw[k, i] = qpos[i]
-    for i in range(qvel.shape[0]):
-        raw[k, nq + i] = qvel[i]
+    o = dix[D_COL_QM]
+    for j in range(12):
+        ibuf[k, o + j] = qpos[qadr[j]]
+        ibuf[k, o + 12 + j] = qvel[dadr[j]]
+        ibuf[k, o + 24 + j] = qpos[dix[D_LOAD_Q + j]]
+        ibuf[k, o + 36 + j] = qvel[dix[D_LOAD_V + j]]
+    for l in range(4):
+        w = 0.0
+        for i in range(3):
+            w = w + B[B_WIRE + 3 * l + i] * qpos[dix[D_WIRE + 3 * l + i]]
+        ibuf[k, o + 48 + l] = w
 
 
 @_njit
-def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_noise, enc_noise, ibuf, col, raw,
+def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_noise, enc_noise, ibuf, col, dix,
             tau_ref, applied):
     """Firmware tick ``k`` of an outer period (SimBackend.apply_action's loop body up to the
     first physics step): the rows of tick ``k - 1``; the encoder sample and velocity estimate
@@ -716,7 +732,7 @@ def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_no
             applied[j + 1] = m1 + m2 if coupled else m1
             applied[j + 2] = m2
     else:
-        _rows(k - 1, FW, qpos, qvel, ibuf, col, raw)
+        _rows(k - 1, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix)
     rl = B[B_RL] != 0.0
     if B[B_ROBOT_SENSORS] != 0.0:
         sd_q = B[B_SD_Q]
@@ -772,7 +788,7 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
 
 
 @_njit
-def period_end(B, FW, EN, qpos, qvel, ibuf, col, raw, n_sub, sdata, s_quat, s_gyro, s_acc, grf_idx, s_press,
+def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gyro, s_acc, grf_idx, s_press,
                imu, noise, imu_sample, tilt, gyro_bias, meas, ms, grf, ring, w, r, obs, obs_contact, foot,
                est_contact, est_fn, cw, qadr, dadr):
     """The end of an outer period (SimBackend.apply_action after the physics loop): the last
@@ -785,7 +801,7 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, raw, n_sub, sdata, s_quat, s_gy
     ``contact``/``normal_force_N`` arrays are updated, or the delayed true switch).
     ``noise``: the period's standard normal draws for velocity (12) and IMU (3 per noisy
     channel), in the numpy path's order. ``cw`` (51,): scratch."""
-    _rows(n_sub - 1, FW, qpos, qvel, ibuf, col, raw)
+    _rows(n_sub - 1, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix)
     vmax = 0.0
     for i in range(qvel.shape[0]):
         v = abs(qvel[i])
@@ -954,3 +970,15 @@ def truth(tv, toff, last_load, sdata, s_com, xpos, xquat, body, site_xpos, foot_
         c = grf[l, 2] > contact_N
         contact[l] = c
         tv[toff[5] + l] = 1.0 if c else 0.0
+
+
+@_njit
+def radial_of_knee(q_knee, c_r2, c_r0, out):
+    """:func:`scitdog_cli.model.kinematics.radial_of_knee` (``sqrt(max(cos(q2) 2 l1 l2 +
+    l1^2 + l2^2, 0))``; ``c_r2 = 2 l1 l2``, ``c_r0 = l1^2 + l2^2``) into ``out``."""
+    for l in range(out.shape[0]):
+        r = math.cos(q_knee[l]) * c_r2
+        r = r + c_r0
+        if r < 0.0:
+            r = 0.0
+        out[l] = math.sqrt(r)

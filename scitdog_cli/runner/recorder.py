@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import JOINT_NAMES, LEGS, N_LEGS, __version__
+from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter
 
@@ -128,8 +128,15 @@ def _open_channels(writer, backend, truth0, ctrl, log_inner):
         ok = ok and inner.floats is not None and inner.floats.shape[1] == ibuf.shape[1] and inner.batch_rows >= ibuf.shape[0]
     if ok:
         nt = tvec.shape[0]
-        ch["fast"] = FastRows(o, ovec, t, tvec, slice(1, 1 + nt), slice(1 + nt, 1 + nt + N_LEGS), radial_of_knee,
-                              backend.truth()["q_load"][2::3], LegGeometry.from_robot(backend.robot), inner, ibuf)
+        geom = LegGeometry.from_robot(backend.robot)
+        rk = radial_of_knee
+        if _fused.AVAILABLE:            # the same operations compiled (one call instead of five)
+            c_r2, c_r0 = 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m
+
+            def rk(q, g, out, _k=_fused.radial_of_knee):
+                _k(q, c_r2, c_r0, out)
+        ch["fast"] = FastRows(o, ovec, t, tvec, slice(1, 1 + nt), slice(1 + nt, 1 + nt + N_LEGS), rk,
+                              backend.truth()["q_load"][2::3], geom, inner, ibuf)
     return ch
 
 

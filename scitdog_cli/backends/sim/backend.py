@@ -385,10 +385,22 @@ class SimBackend(Backend):
         B[F.B_GRF] = float(self._grf_idx is not None)
         sl = self.inner_slices
         col = np.array([sl[f].start for f in _INNER_ARRAYS], dtype=np.int64)
+        B = np.concatenate([B, self._k1])
+        ix = self.ix
+        dix = np.zeros(F.D_SIZE, dtype=np.intp)
+        dix[F.D_LOAD_Q:F.D_LOAD_Q + 12], dix[F.D_LOAD_V:F.D_LOAD_V + 12] = ix.load_qadr, ix.load_dadr
+        knee = np.arange(2, N_JOINTS, 3)
+        for leg, j in enumerate(knee):        # tau_wire = K_w rotor - c K_w swing - K_w knee (the S matrix)
+            terms = sorted([(int(ix.motor_qadr[j]), self.K_w), (int(ix.motor_qadr[j - 1]), -self.drive.c * self.K_w),
+                            (int(ix.knee_qadr[leg]), -self.K_w)])
+            for i, (a, c) in enumerate(terms):
+                dix[F.D_WIRE + 3 * leg + i], B[F.B_WIRE + 3 * leg + i] = a, c
+        dix[F.D_COL_QM] = sl["q_motor"].start
+        assert [sl[f].start - sl["q_motor"].start for f in _DERIVED] == [0, 12, 24, 36, 48]
         noise = np.zeros(self._enc_noise.size + 12 + 9)
         n_enc = self._enc_noise.size if (not self.ideal_sensors and self._sd_q > 0.0) else 0
         ms = np.array([self._ms[f].start for f, _ in _MEAS], dtype=np.int64)
-        return {"B": B, "el_i": el_i, "el_im": el_im, "col": col, "ms": ms,
+        return {"B": B, "el_i": el_i, "el_im": el_im, "col": col, "ms": ms, "dix": dix,
                 "grf_idx": self._grf_idx if self._grf_idx is not None else np.zeros((N_LEGS, 3), dtype=np.intp),
                 "s_quat": self._s_quat.start, "s_gyro": self._s_gyro.start, "s_acc": self._s_acc.start,
                 "s_press": -1 if self._s_press is None else self._s_press.start,
@@ -628,7 +640,8 @@ class SimBackend(Backend):
         qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
         B, FW, EN, sat = fz["B"], self.inner_loop.state_rows, self._en, self.inner_loop.saturated
         el_i, el_im, qadr, dadr, col = fz["el_i"], fz["el_im"], fz["qadr"], fz["dadr"], fz["col"]
-        cur, enc, ibuf, raw = self._cur_noise, fz["noise_enc"], self.inner_buf, self._raw
+        cur, enc, ibuf, dix = self._cur_noise, fz["noise_enc"], self.inner_buf, fz["dix"]
+        B[F.B_T_BASE] = self._steps * self.timestep_s
         fw_tick, substep, applied = F.fw_tick, F.substep, self._applied.tau_ref_Nm
         opt = m.opt
         flags = opt.disableflags
@@ -639,7 +652,7 @@ class SimBackend(Backend):
             for k in range(self.n_sub):
                 if prof is not None:
                     ta = time.perf_counter_ns()
-                fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur, enc, ibuf, col, raw,
+                fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur, enc, ibuf, col, dix,
                         tau_ref, applied)
                 if prof is not None:
                     t_fw += time.perf_counter_ns() - ta
@@ -668,13 +681,11 @@ class SimBackend(Backend):
         else:
             w = r = 0
         ce = self.contact_estimator
-        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, col, raw, self.n_sub, self._sd, fz["s_quat"], fz["s_gyro"],
+        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, self.n_sub, self._sd, fz["s_quat"], fz["s_gyro"],
                           fz["s_acc"], fz["grf_idx"], fz["s_press"], self._imu_held, fz["noise_meas"], imu_sample,
                           fz["tilt"], self._gyro_bias, self._meas, fz["ms"], self._grf, self._ring, w, r,
                           self._obs_flat, self._obs_contact, self._obs.foot_contact, ce.contact, ce.normal_force_N,
                           fz["cw"], qadr, dadr)
-        np.add(self._k1, (self._steps - self.n_sub * n_phys) * self.timestep_s, out=self._tcol)
-        np.matmul(self._raw, self._S, out=self._derived_out)
         wn = self._warn_number
         if not ok or sum(int(wn[i]) for i in self._warn_ids_t) != self._warn_count:
             self._check_divergence()         # diagnoses and raises
