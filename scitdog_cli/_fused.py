@@ -661,12 +661,14 @@ def outer_tick(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, con
  B_INV_DT, B_VEL_A, B_E, B_F, B_INV_R, B_KE, B_RL, B_ROBOT_SENSORS, B_COUPLED, B_SD_DQ, B_SD_TILT, B_SD_GYRO,
  B_SD_ACC, B_DIV_LIMIT, B_CONTACT_N, B_G, B_IDEAL_CONTACT, B_ON_N, B_OFF_N, B_L1, B_L2, B_MA, B_MB,
  B_PRESS, B_TAU_MAX, B_GRF) = range(39)
-B_SD = 40              # (4,) side d of the foot
-B_MSD = 44             # (4,) of the mass-weighted point
-B_WIRE = 48            # (4, 3) coefficients of tau_wire over the qpos entries DIX[D_WIRE:]
-B_T0 = 60              # start of the time column's time rows (the backend's (n_sub,) tick ends)
+B_SD = 48              # (4,) side d of the foot
+B_MSD = 52             # (4,) of the mass-weighted point
+B_WIRE = 56            # (4, 3) coefficients of tau_wire over the qpos entries DIX[D_WIRE:]
+B_T0 = 68              # start of the time column's time rows (the backend's (n_sub,) tick ends)
 B_T_BASE = 39          # the period's start time (s), written per period by the caller
-B_SIZE = 60            # + n_sub
+B_TILT = 40            # (4,) the IMU's tilt-bias quaternion (drawn per seed)
+B_GYRO_BIAS = 44       # (3,) the gyro bias (SimBackend._gyro_bias is a view)
+B_SIZE = 68            # + n_sub
 
 # Index array DIX (int): the /inner derived columns (SimBackend's raw @ S)
 D_LOAD_Q, D_LOAD_V, D_WIRE = 0, 12, 24     # load qpos / dof addresses (12 each), wire terms (4 x 3)
@@ -676,43 +678,52 @@ D_SIZE = 37
 # Rows of the firmware state array FW (InnerLoop.state_rows, (FW_ROWS, n)): its public arrays
 (FW_IDES, FW_IMEAS, FW_IOUT, FW_TAUF, FW_TAUO, FW_VOLT, FW_INTEG, FW_Y, FW_NOISE) = range(9)
 FW_ROWS = 9
-# Rows of the backend's encoder / drive array EN (5, 12)
-EN_THETA, EN_PREV, EN_VELF, EN_OMEGA, EN_TAUM = range(5)
+# Rows of the backend's encoder / drive / winding array EN (EN_ROWS, 12)
+EN_THETA, EN_PREV, EN_VELF, EN_OMEGA, EN_TAUM, EN_ELI, EN_ELIM = range(7)
+EN_ROWS = 7
+# The backend's int array IX: motor qpos / dof addresses, firmware columns of inner_buf, the
+# derived-column indices DIX, the measurement offsets, sensor addresses, contact-force indices
+X_QADR, X_DADR, X_COL, X_DIX = 0, 12, 24, 29
+X_MS = X_DIX + 37                   # (8,) offsets of the measurement vector's fields
+X_S_QUAT, X_S_GYRO, X_S_ACC, X_S_PRESS = X_MS + 8, X_MS + 9, X_MS + 10, X_MS + 11
+X_GRF = X_MS + 12                   # (12,) sensordata index of each leg's contact force
+X_SIZE = X_GRF + 12
 
 
 @_njit
-def _rows(k, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix):
+def _rows(k, B, FW, qpos, qvel, ibuf, IX):
     """The end-of-tick row ``k`` of SimBackend.inner_buf: its time, the firmware arrays, and the
     motor / load columns the numpy path derives as ``raw @ S`` (motor and load angles and speeds
     by address; ``tau_wire = K_w (rotor - c swing - knee)`` summed in qpos order)."""
     ibuf[k, 0] = B[B_T0 + k] + B[B_T_BASE]
     for r in range(5):                              # i_des, i_meas, i_out, tau_filtered, tau_out
-        o = col[r]
+        o = IX[X_COL + r]
         for j in range(12):
             ibuf[k, o + j] = FW[r, j]
-    o = dix[D_COL_QM]
+    d = X_DIX
+    o = IX[d + D_COL_QM]
     for j in range(12):
-        ibuf[k, o + j] = qpos[qadr[j]]
-        ibuf[k, o + 12 + j] = qvel[dadr[j]]
-        ibuf[k, o + 24 + j] = qpos[dix[D_LOAD_Q + j]]
-        ibuf[k, o + 36 + j] = qvel[dix[D_LOAD_V + j]]
+        ibuf[k, o + j] = qpos[IX[X_QADR + j]]
+        ibuf[k, o + 12 + j] = qvel[IX[X_DADR + j]]
+        ibuf[k, o + 24 + j] = qpos[IX[d + D_LOAD_Q + j]]
+        ibuf[k, o + 36 + j] = qvel[IX[d + D_LOAD_V + j]]
     for l in range(4):
         w = 0.0
         for i in range(3):
-            w = w + B[B_WIRE + 3 * l + i] * qpos[dix[D_WIRE + 3 * l + i]]
+            w = w + B[B_WIRE + 3 * l + i] * qpos[IX[d + D_WIRE + 3 * l + i]]
         ibuf[k, o + 48 + l] = w
 
 
 @_njit
-def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_noise, enc_noise, ibuf, col, dix,
-            tau_ref, applied):
+def fw_tick(k, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied):
     """Firmware tick ``k`` of an outer period (SimBackend.apply_action's loop body up to the
     first physics step): the rows of tick ``k - 1``; the encoder sample and velocity estimate
     (SimBackend._encoder_tick); the firmware current loop (:meth:`scitdog_cli.control.inner_loop.
     InnerLoop.tick`, through :func:`scitdog_cli._kernels.firmware_tick`); the first physics
     step's winding current (:meth:`~scitdog_cli.control.inner_loop.InnerLoop.advance`,
     :class:`scitdog_cli.model.motor_electrics.MotorElectrics`) at the motor speeds in ``qvel``,
-    into ``ctrl``. ``cur_noise``/``enc_noise`` (n_sub, 12): standard normal draws, scaled here.
+    into ``ctrl``. ``NZ``: the period's standard normal draws (current noise (n_sub, 12), then
+    encoder noise (n_sub, 12), then :func:`period_end`'s), scaled here.
     At ``k = 0`` first the period's motor torques: ``T^-T tau_ref`` clamped to the motor limit
     into ``EN[EN_TAUM]`` and ``T^T`` of them into ``applied`` (the knee drive,
     :class:`scitdog_cli.model.transmission.KneeDrive`)."""
@@ -732,8 +743,10 @@ def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_no
             applied[j + 1] = m1 + m2 if coupled else m1
             applied[j + 2] = m2
     else:
-        _rows(k - 1, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix)
+        _rows(k - 1, B, FW, qpos, qvel, ibuf, IX)
     rl = B[B_RL] != 0.0
+    ne = ibuf.shape[0] * 12 + 12 * k          # this tick's encoder draws
+    nc = 12 * k                               # and current draws
     if B[B_ROBOT_SENSORS] != 0.0:
         sd_q = B[B_SD_Q]
         res = B[B_ENC_RES]
@@ -741,9 +754,9 @@ def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_no
         inv_dt = B[B_INV_DT]
         a = B[B_VEL_A]
         for j in range(12):
-            x = qpos[qadr[j]]
+            x = qpos[IX[X_QADR + j]]
             if sd_q > 0.0:
-                x = x + enc_noise[k, j] * sd_q
+                x = x + NZ[ne + j] * sd_q
             if res > 0.0:
                 x = x * inv
                 x = np.rint(x)
@@ -759,24 +772,24 @@ def fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur_no
     use_noise = sig_i > 0.0
     if use_noise:
         for j in range(12):
-            FW[FW_NOISE, j] = cur_noise[k, j] * sig_i
+            FW[FW_NOISE, j] = NZ[nc + j] * sig_i
     _kernels.firmware_tick(EN[EN_TAUM], FW[FW_NOISE], use_noise, rl, B[B_INV_KI], B[B_IMAX], B[B_DT], B[B_KP],
-                           B[B_KI], B[B_A], B[B_KI_NM], B[B_YMAX], B[B_R], el_i if rl else FW[FW_IOUT],
+                           B[B_KI], B[B_A], B[B_KI_NM], B[B_YMAX], B[B_R], EN[EN_ELI] if rl else FW[FW_IOUT],
                            FW[FW_IDES], FW[FW_IMEAS], FW[FW_INTEG], FW[FW_Y], sat, FW[FW_TAUF], FW[FW_VOLT],
                            FW[FW_IOUT], FW[FW_TAUO])
-    substep(B, FW, EN, el_i, el_im, qvel, ctrl, dadr)
+    substep(B, FW, EN, qvel, ctrl, IX)
 
 
 @_njit
-def substep(B, FW, EN, el_i, el_im, qvel, ctrl, dadr):
+def substep(B, FW, EN, qvel, ctrl, IX):
     """One physics step's firmware side: the motor speeds ``qvel[dadr]``, the winding current
     over the step (``rl``; :meth:`scitdog_cli.control.inner_loop.InnerLoop.advance`) and its
     torque into ``ctrl``."""
     if B[B_RL] != 0.0:
         for j in range(12):
-            EN[EN_OMEGA, j] = qvel[dadr[j]]
-        _kernels.winding_advance(FW[FW_VOLT], EN[EN_OMEGA], B[B_KE], B[B_INV_R], B[B_E], B[B_F], B[B_KI_NM], el_i,
-                                 el_im, FW[FW_TAUO], FW[FW_IOUT])
+            EN[EN_OMEGA, j] = qvel[IX[X_DADR + j]]
+        _kernels.winding_advance(FW[FW_VOLT], EN[EN_OMEGA], B[B_KE], B[B_INV_R], B[B_E], B[B_F], B[B_KI_NM],
+                                 EN[EN_ELI], EN[EN_ELIM], FW[FW_TAUO], FW[FW_IOUT])
     for j in range(12):
         ctrl[j] = FW[FW_TAUO, j]
 
@@ -788,9 +801,8 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
 
 
 @_njit
-def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gyro, s_acc, grf_idx, s_press,
-               imu, noise, imu_sample, tilt, gyro_bias, meas, ms, grf, ring, w, r, obs, obs_contact, foot,
-               est_contact, est_fn, cw, qadr, dadr):
+def period_end(B, FW, EN, qpos, qvel, ibuf, IX, sdata, imu, NZ, imu_sample, meas, grf, ring, w, r, obs, foot,
+               est_contact, est_fn, cw):
     """The end of an outer period (SimBackend.apply_action after the physics loop): the last
     tick's rows; the cheap divergence test (``|qvel|`` limit, finite torques and positions;
     returns False, having measured nothing, if it fails: the caller diagnoses and raises); then
@@ -799,16 +811,20 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
     and SimBackend._publish (latency ring: write row ``w``, read row ``r``; the contact from the
     torque estimator, :class:`scitdog_cli.control.contact.TorqueContactEstimator`, whose
     ``contact``/``normal_force_N`` arrays are updated, or the delayed true switch).
-    ``noise``: the period's standard normal draws for velocity (12) and IMU (3 per noisy
-    channel), in the numpy path's order. ``cw`` (51,): scratch."""
-    _rows(n_sub - 1, B, FW, qpos, qvel, ibuf, col, qadr, dadr, dix)
+    ``NZ[2 n_sub 12:]``: the period's standard normal draws for velocity (12) and IMU (3 per
+    noisy channel), in the numpy path's order. ``cw`` (51,): scratch."""
+    n_sub = ibuf.shape[0]
+    _rows(n_sub - 1, B, FW, qpos, qvel, ibuf, IX)
+    ms = IX[X_MS:X_MS + 8]
+    s_quat, s_gyro, s_acc, s_press = IX[X_S_QUAT], IX[X_S_GYRO], IX[X_S_ACC], IX[X_S_PRESS]
+    nk = 2 * n_sub * 12                        # NZ: current and encoder draws, then these
     vmax = 0.0
     for i in range(qvel.shape[0]):
         v = abs(qvel[i])
         if v > vmax or v != v:          # np.maximum.reduce: NaN propagates
             vmax = v
     s = 0.0
-    o = col[4]
+    o = IX[X_COL + 4]
     for k in range(n_sub):
         for j in range(12):
             s = s + ibuf[k, o + j]
@@ -818,22 +834,21 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
     if not (vmax <= B[B_DIV_LIMIT] and math.isfinite(s) and math.isfinite(sq)):
         return False
     coupled = B[B_COUPLED] != 0.0
-    nk = 0
     # encoders (motor space -> joint space) and velocities
     for j in range(12):
         if B[B_ROBOT_SENSORS] != 0.0:
             meas[ms[0] + j] = EN[EN_PREV, j]
             meas[ms[1] + j] = EN[EN_VELF, j]
         else:
-            meas[ms[0] + j] = qpos[qadr[j]]
-            meas[ms[1] + j] = qvel[dadr[j]]
+            meas[ms[0] + j] = qpos[IX[X_QADR + j]]
+            meas[ms[1] + j] = qvel[IX[X_DADR + j]]
     if coupled:
         for l in range(4):
             meas[ms[0] + 3 * l + 2] = meas[ms[0] + 3 * l + 2] - meas[ms[0] + 3 * l + 1]
             meas[ms[1] + 3 * l + 2] = meas[ms[1] + 3 * l + 2] - meas[ms[1] + 3 * l + 1]
     if B[B_ROBOT_SENSORS] != 0.0 and B[B_SD_DQ] > 0.0:
         for j in range(12):
-            meas[ms[1] + j] = meas[ms[1] + j] + noise[nk + j] * B[B_SD_DQ]
+            meas[ms[1] + j] = meas[ms[1] + j] + NZ[nk + j] * B[B_SD_DQ]
         nk += 12
     KI = B[B_KI_NM]
     for j in range(12):
@@ -846,11 +861,12 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
     if imu_sample:
         qw, qx, qy, qz = sdata[s_quat], sdata[s_quat + 1], sdata[s_quat + 2], sdata[s_quat + 3]
         sd_tilt = B[B_SD_TILT]
-        if sd_tilt > 0.0 or tilt[0] != 1.0:
-            qw, qx, qy, qz = _qmul(qw, qx, qy, qz, tilt[0], tilt[1], tilt[2], tilt[3])
+        t = B_TILT
+        if sd_tilt > 0.0 or B[t] != 1.0:
+            qw, qx, qy, qz = _qmul(qw, qx, qy, qz, B[t], B[t + 1], B[t + 2], B[t + 3])
             if sd_tilt > 0.0:
-                rx = noise[nk] * sd_tilt
-                ry = noise[nk + 1] * sd_tilt
+                rx = NZ[nk] * sd_tilt
+                ry = NZ[nk + 1] * sd_tilt
                 nk += 3
                 th = math.sqrt(rx * rx + ry * ry)
                 if th == 0.0:
@@ -864,16 +880,16 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
         imu[2] = qy
         imu[3] = qz
         for i in range(3):
-            imu[4 + i] = sdata[s_gyro + i] + gyro_bias[i]
+            imu[4 + i] = sdata[s_gyro + i] + B[B_GYRO_BIAS + i]
         if B[B_SD_GYRO] > 0.0:
             for i in range(3):
-                imu[4 + i] = imu[4 + i] + noise[nk + i] * B[B_SD_GYRO]
+                imu[4 + i] = imu[4 + i] + NZ[nk + i] * B[B_SD_GYRO]
             nk += 3
         for i in range(3):
             imu[7 + i] = sdata[s_acc + i]
         if B[B_SD_ACC] > 0.0:
             for i in range(3):
-                imu[7 + i] = imu[7 + i] + noise[nk + i] * B[B_SD_ACC]
+                imu[7 + i] = imu[7 + i] + NZ[nk + i] * B[B_SD_ACC]
             nk += 3
     for i in range(4):
         meas[ms[4] + i] = imu[i]
@@ -883,7 +899,7 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
     # contact forces (truth) and the true switch
     for l in range(4):
         for i in range(3):
-            grf[l, i] = sdata[grf_idx[l, i]] if B[B_GRF] != 0.0 else 0.0
+            grf[l, i] = sdata[IX[X_GRF + 3 * l + i]] if B[B_GRF] != 0.0 else 0.0
     if s_press >= 0:
         pl = int(B[B_PRESS])
         for i in range(3):
@@ -898,7 +914,7 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, n_sub, sdata, s_quat, s_gy
         obs[i] = ring[r, i]
     if B[B_IDEAL_CONTACT] != 0.0:
         for l in range(4):
-            foot[l] = obs_contact[l] > 0.5
+            foot[l] = obs[ms[7] + l] > 0.5
         return True
     # the torque contact estimator on the delayed measurement
     qw, qx, qy, qz = obs[ms[4]], obs[ms[4] + 1], obs[ms[4] + 2], obs[ms[4] + 3]

@@ -239,8 +239,8 @@ class SimBackend(Backend):
         self._Sv[np.arange(N_JOINTS), ix.motor_dadr] = 1.0
         if ix.knee_coupling != self.drive.c:
             raise ScitdogError("MuJoCo model and robot.leg.knee_drive disagree (internal error)")
-        # encoder and drive state as rows of one array (rows: scitdog_cli._fused.EN_*)
-        self._en = np.zeros((5, N_JOINTS))
+        # encoder, drive and winding state as rows of one array (rows: scitdog_cli._fused.EN_*)
+        self._en = np.zeros((_fused.EN_ROWS, N_JOINTS))
         self._omega = self._en[_fused.EN_OMEGA]        # motor speeds of the physics step
         self._theta = self._en[_fused.EN_THETA]        # encoder sample (quantised), motor space
         self._theta_prev = self._en[_fused.EN_PREV]
@@ -362,9 +362,10 @@ class SimBackend(Backend):
         if il.rl:
             el = il.elec
             B[F.B_E], B[F.B_F], B[F.B_INV_R], B[F.B_KE] = el.E, el.F, el.inv_R, el.K
-            el_i, el_im = el.i_A, el.i_mean_A
-        else:
-            el_i, el_im = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+            # the winding's current arrays become rows of the backend's state (same values, in place)
+            for row, name in ((F.EN_ELI, "i_A"), (F.EN_ELIM, "i_mean_A")):
+                self._en[row] = getattr(el, name)
+                setattr(el, name, self._en[row])
         B[F.B_RL] = float(il.rl)
         B[F.B_ROBOT_SENSORS] = float(not self.ideal_sensors)
         B[F.B_COUPLED] = float(self.drive.coupled)
@@ -384,93 +385,37 @@ class SimBackend(Backend):
         B[F.B_TAU_MAX] = self.tau_max_Nm
         B[F.B_GRF] = float(self._grf_idx is not None)
         sl = self.inner_slices
-        col = np.array([sl[f].start for f in _INNER_ARRAYS], dtype=np.int64)
         B = np.concatenate([B, self._k1])
+        B[F.B_TILT:F.B_TILT + 4] = self._tilt_bias
+        B[F.B_GYRO_BIAS:F.B_GYRO_BIAS + 3] = self._gyro_bias
+        self._gyro_bias = B[F.B_GYRO_BIAS:F.B_GYRO_BIAS + 3]       # drawn in place by initialize()
         ix = self.ix
-        dix = np.zeros(F.D_SIZE, dtype=np.intp)
-        dix[F.D_LOAD_Q:F.D_LOAD_Q + 12], dix[F.D_LOAD_V:F.D_LOAD_V + 12] = ix.load_qadr, ix.load_dadr
+        IX = np.zeros(F.X_SIZE, dtype=np.intp)
+        IX[F.X_QADR:F.X_QADR + 12], IX[F.X_DADR:F.X_DADR + 12] = ix.motor_qadr, ix.motor_dadr
+        IX[F.X_COL:F.X_COL + 5] = [sl[f].start for f in _INNER_ARRAYS]
+        d = F.X_DIX
+        IX[d + F.D_LOAD_Q:d + F.D_LOAD_Q + 12], IX[d + F.D_LOAD_V:d + F.D_LOAD_V + 12] = ix.load_qadr, ix.load_dadr
         knee = np.arange(2, N_JOINTS, 3)
         for leg, j in enumerate(knee):        # tau_wire = K_w rotor - c K_w swing - K_w knee (the S matrix)
             terms = sorted([(int(ix.motor_qadr[j]), self.K_w), (int(ix.motor_qadr[j - 1]), -self.drive.c * self.K_w),
                             (int(ix.knee_qadr[leg]), -self.K_w)])
             for i, (a, c) in enumerate(terms):
-                dix[F.D_WIRE + 3 * leg + i], B[F.B_WIRE + 3 * leg + i] = a, c
-        dix[F.D_COL_QM] = sl["q_motor"].start
+                IX[d + F.D_WIRE + 3 * leg + i], B[F.B_WIRE + 3 * leg + i] = a, c
+        IX[d + F.D_COL_QM] = sl["q_motor"].start
         assert [sl[f].start - sl["q_motor"].start for f in _DERIVED] == [0, 12, 24, 36, 48]
-        noise = np.zeros(self._enc_noise.size + 12 + 9)
-        n_enc = self._enc_noise.size if (not self.ideal_sensors and self._sd_q > 0.0) else 0
-        ms = np.array([self._ms[f].start for f, _ in _MEAS], dtype=np.int64)
-        return {"B": B, "el_i": el_i, "el_im": el_im, "col": col, "ms": ms, "dix": dix,
-                "grf_idx": self._grf_idx if self._grf_idx is not None else np.zeros((N_LEGS, 3), dtype=np.intp),
-                "s_quat": self._s_quat.start, "s_gyro": self._s_gyro.start, "s_acc": self._s_acc.start,
-                "s_press": -1 if self._s_press is None else self._s_press.start,
-                "noise": noise, "noise_enc": noise[:self._enc_noise.size].reshape(self._enc_noise.shape),
-                "noise_meas": noise[n_enc:], "n_enc": n_enc, "tilt": np.zeros(4), "cw": np.zeros(51),
-                "qadr": np.ascontiguousarray(self.ix.motor_qadr, dtype=np.intp),
-                "dadr": np.ascontiguousarray(self.ix.motor_dadr, dtype=np.intp),
+        IX[F.X_MS:F.X_MS + 8] = [self._ms[f].start for f, _ in _MEAS]
+        IX[F.X_S_QUAT], IX[F.X_S_GYRO], IX[F.X_S_ACC] = self._s_quat.start, self._s_gyro.start, self._s_acc.start
+        IX[F.X_S_PRESS] = -1 if self._s_press is None else self._s_press.start
+        if self._grf_idx is not None:
+            IX[F.X_GRF:F.X_GRF + 12] = self._grf_idx.ravel()
+        n = self._cur_noise.size
+        NZ = np.zeros(2 * n + 12 + 9)         # current noise | encoder noise | velocity and IMU noise
+        return {"B": B, "IX": IX, "NZ": NZ, "cur": NZ[:n].reshape(self._cur_noise.shape), "sensor_draws": NZ[n:],
+                "n_enc": n if (not self.ideal_sensors and self._sd_q > 0.0) else 0, "cw": np.zeros(51),
                 "toff": np.array([self.truth_slices[f].start for f in ("q_load", "com_m", "trunk_pos_m",
                                                                        "trunk_quat_wxyz", "foot_pos_world_m",
                                                                        "contact")], dtype=np.int64),
                 "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp)}
-
-    # ------------------------------------------------------------------ properties / extras
-    @property
-    def mjcf_xml(self) -> str:
-        """The generated MJCF (attach it to logs: it fully describes the simulated robot)."""
-        return self._xml
-
-    def contact_params(self) -> dict:
-        """Contact and solver settings (for log metadata: report them with every result)."""
-        s = self.robot.sim
-        m = self.model
-        return {
-            "timestep_s": self.timestep_s, "integrator": str(s.integrator), "solver": str(s.solver),
-            "contact_solref": [float(v) for v in s.contact_solref],
-            "contact_solimp": [float(v) for v in s.contact_solimp],
-            "friction": float(s.friction),
-            "condim": int(m.geom_condim[self._mj.mj_name2id(m, self._mj.mjtObj.mjOBJ_GEOM, "FL_foot")]),
-            "cone": "elliptic" if m.opt.cone == self._mj.mjtCone.mjCONE_ELLIPTIC else "pyramidal",
-            "impratio": float(m.opt.impratio),
-            "foot_radius_m": float(self.robot.leg.foot_radius_m),
-            "foot_parallel_solref": [float(v) for v in s.foot_parallel_solref],
-            "K_w_Nm_per_rad": self.K_w, "wire_damping_Nms_per_rad": wire_damping(self.robot),
-            "J_m_kgm2": reflected_motor_inertia(self.robot),
-            "base": self.setup.base, "base_height_m": self.setup.height(self.robot),
-            "lock_load_joints": self.setup.lock_load_joints, "press_leg": self.setup.press_leg,
-            "floor": self.setup.floor, "gravity_mps2": float(-m.opt.gravity[2]),
-        }
-
-    def set_external_force(self, force_world_N, through_com: bool = True) -> None:
-        """Constant external force on the trunk (world frame, N) until changed; zero to remove.
-
-        ``through_com``: add the moment ``(com - xipos) x f`` (recomputed every outer cycle) so
-        the force acts through the whole robot's COM and does not pitch it.
-        """
-        self._fext[:] = force_world_N
-        self._fext_com = bool(through_com)
-        self._fext_on = bool(np.any(self._fext != 0.0))
-        if not self._fext_on:
-            self._xfrc[self.ix.trunk_body, :] = 0.0
-        else:
-            self._update_fext()
-
-    def _update_fext(self) -> None:
-        b = self.ix.trunk_body
-        f, r, x = self._fext, self._r, self._xfrc[b]
-        x[:3] = f
-        if self._fext_com:
-            np.subtract(self.data.subtree_com[b], self.data.xipos[b], out=r)
-            x[3] = r[1] * f[2] - r[2] * f[1]
-            x[4] = r[2] * f[0] - r[0] * f[2]
-            x[5] = r[0] * f[1] - r[1] * f[0]
-        else:
-            x[3:] = 0.0
-
-    def set_mocap_z(self, z_m: float) -> None:
-        """Height of the press plate's top surface (world z, m). Needs ``SimSetup(press_leg=...)``."""
-        if self._plate_mocap < 0:
-            raise ScitdogError("set_mocap_z needs a press plate: SimSetup(press_leg=0..3)")
-        self.data.mocap_pos[self._plate_mocap, 2] = float(z_m)
 
     # ------------------------------------------------------------------ Backend interface
     def initialize(self) -> Observation:
@@ -623,7 +568,7 @@ class SimBackend(Backend):
             self._update_fext()
         robot_sensors = not self.ideal_sensors
         if self._sigma_i > 0.0:
-            self._rng_il.standard_normal(out=self._cur_noise)
+            self._rng_il.standard_normal(out=fz["cur"])
         # every draw of the sensor generator this period, in the numpy path's order: encoder
         # noise (n_sub x 12), then at the period's end velocity noise (12) and the IMU's (3 per
         # noisy channel, only at an IMU sample)
@@ -633,16 +578,18 @@ class SimBackend(Backend):
         nd = n_enc + (12 if (robot_sensors and self._sd_dq > 0.0) else 0)
         if imu_sample:
             nd += 3 * ((self._sd_tilt > 0.0) + (self._sd_gyro > 0.0) + (self._sd_acc > 0.0))
-        noise = fz["noise"]
+        draws = fz["sensor_draws"]
         if nd:
-            self._rng.standard_normal(out=noise[:nd])
+            if n_enc:
+                self._rng.standard_normal(out=draws[:nd])
+            else:                      # no encoder draws: the period-end draws follow the block
+                self._rng.standard_normal(out=draws[self._cur_noise.size:self._cur_noise.size + nd])
         step1, step2 = self._mj.mj_step1, self._mj.mj_step2
         qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
-        B, FW, EN, sat = fz["B"], self.inner_loop.state_rows, self._en, self.inner_loop.saturated
-        el_i, el_im, qadr, dadr, col = fz["el_i"], fz["el_im"], fz["qadr"], fz["dadr"], fz["col"]
-        cur, enc, ibuf, dix = self._cur_noise, fz["noise_enc"], self.inner_buf, fz["dix"]
+        B, FW, EN, sat, IX, NZ = fz["B"], self.inner_loop.state_rows, self._en, self.inner_loop.saturated, fz["IX"], fz["NZ"]
+        ibuf = self.inner_buf
         B[F.B_T_BASE] = self._steps * self.timestep_s
-        fw_tick, substep, applied = F.fw_tick, F.substep, self._applied.tau_ref_Nm
+        fw_tick, applied = F.fw_tick, self._applied.tau_ref_Nm
         opt = m.opt
         flags = opt.disableflags
         opt.disableflags = flags | self._dsbl_sensor
@@ -652,13 +599,12 @@ class SimBackend(Backend):
             for k in range(self.n_sub):
                 if prof is not None:
                     ta = time.perf_counter_ns()
-                fw_tick(k, B, FW, EN, sat, el_i, el_im, qpos, qvel, ctrl, qadr, dadr, cur, enc, ibuf, col, dix,
-                        tau_ref, applied)
+                fw_tick(k, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
                 if prof is not None:
                     t_fw += time.perf_counter_ns() - ta
                 for p in range(n_phys):
                     if p:
-                        substep(B, FW, EN, el_i, el_im, qvel, ctrl, dadr)
+                        F.substep(B, FW, EN, qvel, ctrl, IX)
                     if k == last and p == n_phys - 1:
                         opt.disableflags = flags
                     step2(m, d)
@@ -672,8 +618,7 @@ class SimBackend(Backend):
             self._imu_next_t += self._imu_period
             if self._imu_next_t <= t_end:
                 self._imu_next_t = t_end + self._imu_period
-            tb = fz["tilt"]
-            tb[0], tb[1], tb[2], tb[3] = self._tilt_bias
+            B[F.B_TILT:F.B_TILT + 4] = self._tilt_bias
         L = self._latency
         if L:
             self._ring_w = (self._ring_w + 1) % (L + 1)
@@ -681,11 +626,9 @@ class SimBackend(Backend):
         else:
             w = r = 0
         ce = self.contact_estimator
-        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, col, dix, self.n_sub, self._sd, fz["s_quat"], fz["s_gyro"],
-                          fz["s_acc"], fz["grf_idx"], fz["s_press"], self._imu_held, fz["noise_meas"], imu_sample,
-                          fz["tilt"], self._gyro_bias, self._meas, fz["ms"], self._grf, self._ring, w, r,
-                          self._obs_flat, self._obs_contact, self._obs.foot_contact, ce.contact, ce.normal_force_N,
-                          fz["cw"], qadr, dadr)
+        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, IX, self._sd, self._imu_held, NZ, imu_sample, self._meas,
+                          self._grf, self._ring, w, r, self._obs_flat, self._obs.foot_contact, ce.contact,
+                          ce.normal_force_N, fz["cw"])
         wn = self._warn_number
         if not ok or sum(int(wn[i]) for i in self._warn_ids_t) != self._warn_count:
             self._check_divergence()         # diagnoses and raises
