@@ -437,3 +437,39 @@ def test_whole_run_fused_equals_numpy(exp, ctrl, ov, tmp_path, monkeypatch):
             assert _scale_close(ca[name], cb[name], 1e-9), f"{topic}.{name}"
             n += 1
     assert n >= 50
+
+
+def test_mj_step_equals_step2_then_step1_but_costs_a_step1_per_period():
+    """Why the backend keeps ``mj_step2`` + ``mj_step1`` per physics step instead of one
+    ``mj_step``: from the same state and controls both give bit-identical ``qpos``/``qvel``
+    (``mj_step`` = ``mj_step1`` + ``mj_step2``, and ``mj_step1`` of an unchanged state is
+    deterministic), but after ``mj_step`` the position-stage quantities (site positions, the IMU
+    attitude sensor, body poses) still describe the state *before* the step, so a period would
+    need one more ``mj_step1`` at its end to measure: one position stage (collisions included)
+    more per period, against one Python call less per step (docs/BENCHMARKS.md)."""
+    import mujoco
+
+    from scitdog_cli.backends.sim import SimBackend, SimSetup
+
+    b = SimBackend(_robot(), SimSetup(), seed=0)
+    b.initialize()
+    m = b.model
+    d1, d2 = mujoco.MjData(m), mujoco.MjData(m)
+    for d in (d1, d2):
+        d.qpos[:] = b.data.qpos
+        d.qpos[2] += 0.02                                  # let it fall onto the floor: contacts
+        mujoco.mj_forward(m, d)
+    rng = np.random.default_rng(0)
+    for k in range(400):
+        u = rng.normal(0.0, 8.0, m.nu)
+        d1.ctrl[:] = u
+        mujoco.mj_step2(m, d1)
+        mujoco.mj_step1(m, d1)
+        d2.ctrl[:] = u
+        mujoco.mj_step(m, d2)
+        assert np.array_equal(d1.qpos, d2.qpos) and np.array_equal(d1.qvel, d2.qvel), k
+    assert d1.ncon > 0
+    # ... but d2's positions-stage outputs lag one step until another mj_step1
+    assert not np.array_equal(d1.site_xpos, d2.site_xpos)
+    mujoco.mj_step1(m, d2)
+    assert np.array_equal(d1.site_xpos, d2.site_xpos) and np.array_equal(d1.sensordata, d2.sensordata)

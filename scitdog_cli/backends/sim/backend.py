@@ -417,6 +417,65 @@ class SimBackend(Backend):
                                                                        "contact")], dtype=np.int64),
                 "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp)}
 
+    # ------------------------------------------------------------------ properties / extras
+    @property
+    def mjcf_xml(self) -> str:
+        """The generated MJCF (attach it to logs: it fully describes the simulated robot)."""
+        return self._xml
+
+    def contact_params(self) -> dict:
+        """Contact and solver settings (for log metadata: report them with every result)."""
+        s = self.robot.sim
+        m = self.model
+        return {
+            "timestep_s": self.timestep_s, "integrator": str(s.integrator), "solver": str(s.solver),
+            "contact_solref": [float(v) for v in s.contact_solref],
+            "contact_solimp": [float(v) for v in s.contact_solimp],
+            "friction": float(s.friction),
+            "condim": int(m.geom_condim[self._mj.mj_name2id(m, self._mj.mjtObj.mjOBJ_GEOM, "FL_foot")]),
+            "cone": "elliptic" if m.opt.cone == self._mj.mjtCone.mjCONE_ELLIPTIC else "pyramidal",
+            "impratio": float(m.opt.impratio),
+            "foot_radius_m": float(self.robot.leg.foot_radius_m),
+            "foot_parallel_solref": [float(v) for v in s.foot_parallel_solref],
+            "K_w_Nm_per_rad": self.K_w, "wire_damping_Nms_per_rad": wire_damping(self.robot),
+            "J_m_kgm2": reflected_motor_inertia(self.robot),
+            "base": self.setup.base, "base_height_m": self.setup.height(self.robot),
+            "lock_load_joints": self.setup.lock_load_joints, "press_leg": self.setup.press_leg,
+            "floor": self.setup.floor, "gravity_mps2": float(-m.opt.gravity[2]),
+        }
+
+    def set_external_force(self, force_world_N, through_com: bool = True) -> None:
+        """Constant external force on the trunk (world frame, N) until changed; zero to remove.
+
+        ``through_com``: add the moment ``(com - xipos) x f`` (recomputed every outer cycle) so
+        the force acts through the whole robot's COM and does not pitch it.
+        """
+        self._fext[:] = force_world_N
+        self._fext_com = bool(through_com)
+        self._fext_on = bool(np.any(self._fext != 0.0))
+        if not self._fext_on:
+            self._xfrc[self.ix.trunk_body, :] = 0.0
+        else:
+            self._update_fext()
+
+    def _update_fext(self) -> None:
+        b = self.ix.trunk_body
+        f, r, x = self._fext, self._r, self._xfrc[b]
+        x[:3] = f
+        if self._fext_com:
+            np.subtract(self.data.subtree_com[b], self.data.xipos[b], out=r)
+            x[3] = r[1] * f[2] - r[2] * f[1]
+            x[4] = r[2] * f[0] - r[0] * f[2]
+            x[5] = r[0] * f[1] - r[1] * f[0]
+        else:
+            x[3:] = 0.0
+
+    def set_mocap_z(self, z_m: float) -> None:
+        """Height of the press plate's top surface (world z, m). Needs ``SimSetup(press_leg=...)``."""
+        if self._plate_mocap < 0:
+            raise ScitdogError("set_mocap_z needs a press plate: SimSetup(press_leg=0..3)")
+        self.data.mocap_pos[self._plate_mocap, 2] = float(z_m)
+
     # ------------------------------------------------------------------ Backend interface
     def initialize(self) -> Observation:
         """Reset to the stand pose (wire pre-twisted for the weight; see ``stand_qpos``).
