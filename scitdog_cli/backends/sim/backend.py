@@ -415,7 +415,8 @@ class SimBackend(Backend):
                 "toff": np.array([self.truth_slices[f].start for f in ("q_load", "com_m", "trunk_pos_m",
                                                                        "trunk_quat_wxyz", "foot_pos_world_m",
                                                                        "contact")], dtype=np.int64),
-                "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp)}
+                "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp),
+                "xpos": self.data.xpos, "xquat": self.data.xquat}
 
     # ------------------------------------------------------------------ properties / extras
     @property
@@ -720,7 +721,7 @@ class SimBackend(Backend):
         t, d = self._truth, self.data
         if self.use_fused and self._fz is not None:
             fz = self._fz
-            _fused.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], d.xpos, d.xquat,
+            _fused.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], fz["xpos"], fz["xquat"],
                          self.ix.trunk_body, self._site_xpos, fz["foot_site"], self._grf, self._contact_N,
                          t["contact"])
             return t
