@@ -473,3 +473,46 @@ def test_mj_step_equals_step2_then_step1_but_costs_a_step1_per_period():
     assert not np.array_equal(d1.site_xpos, d2.site_xpos)
     mujoco.mj_step1(m, d2)
     assert np.array_equal(d1.site_xpos, d2.site_xpos) and np.array_equal(d1.sensordata, d2.sensordata)
+
+
+def test_fused_gain_schedules_equal_the_classes():
+    """The fused tick's gain evaluation (one scalar per call) against each schedule class of
+    control/gains.py, on random, huge, infinite and NaN errors: equal to the last ulp of the C
+    library's cosh/erf/expm1 (numpy/scipy have their own implementations)."""
+    from scitdog_cli import _fused
+    from scitdog_cli.control.gains import ConstantGain, ErfDamping, ExponentialSpring, SechStiffness
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(0.0, 0.05, 400), rng.normal(0.0, 50.0, 100),
+                        [0.0, -0.0, 1e300, -1e300, np.inf, -np.inf, np.nan]])
+    cases = [(ConstantGain(700.0), (_fused.SCHED_CONSTANT, 700.0, 0.0, 0.0, 0.0)),
+             (SechStiffness(500.0, 500.0, 30.0), (_fused.SCHED_SECH, 500.0, 500.0, 30.0, 0.0)),
+             (ErfDamping(50.0, 100.0, 5.0), (_fused.SCHED_ERF, 50.0, 100.0, 5.0, 0.0)),
+             (ExponentialSpring(125.0, 0.01), (_fused.SCHED_EXP, 125.0, 1.0 / 0.01, 700.0, 0.0)),
+             (ExponentialSpring(125.0, 0.01, 0.04), (_fused.SCHED_EXP, 125.0, 1.0 / 0.01, 0.04 / 0.01, 0.0))]
+    for sched, p in cases:
+        ref = sched.evaluate(x)
+        got = np.array([_fused._schedule(*p, float(v)) for v in x])
+        assert np.allclose(got, ref, rtol=4e-16, atol=0.0, equal_nan=True), sched
+
+
+def test_fused_small_solve_and_radial_equal_numpy():
+    from scitdog_cli import _fused
+    from scitdog_cli.model.kinematics import LegGeometry, radial_of_knee
+
+    rng = np.random.default_rng(8)
+    W = np.zeros(_fused.W_SIZE)
+    for _ in range(2000):
+        J = rng.normal(size=(3, 3))
+        b = rng.normal(size=3)
+        W[_fused.W_JR:_fused.W_JR + 9] = J.ravel()
+        ok, *x = _fused._solve3(W, _fused.W_JR, *b)
+        assert ok and np.allclose(x, np.linalg.solve(J, b), rtol=1e-9, atol=1e-12)
+    W[_fused.W_JR:_fused.W_JR + 9] = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]]).ravel()
+    assert not _fused._solve3(W, _fused.W_JR, 1.0, 2.0, 3.0)[0]        # singular: numpy raises
+    geom = LegGeometry.from_robot(_robot())
+    q = np.concatenate([rng.normal(-1.0, 1.5, 4000), [np.pi, -np.pi, 0.0, np.nan]])
+    out_a, out_b = np.zeros(q.size), np.zeros(q.size)
+    radial_of_knee(q, geom, out_a)
+    _fused.radial_of_knee(q, 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m, out_b)
+    assert np.array_equal(out_a, out_b, equal_nan=True)
