@@ -516,3 +516,50 @@ def test_fused_small_solve_and_radial_equal_numpy():
     radial_of_knee(q, geom, out_a)
     _fused.radial_of_knee(q, 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m, out_b)
     assert np.array_equal(out_a, out_b, equal_nan=True)
+
+
+def test_fused_robots_step_in_parallel_threads():
+    """Two robots (controller + simulated backend, different seeds) stepped in two threads at
+    once give exactly what each gives alone: the fused kernels share no state between instances
+    (the batched engine runs robots on several threads)."""
+    import threading
+
+    from scitdog_cli.backends.sim import SimBackend
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.assembly import build_setup
+    from scitdog_cli.runner.run import controller_from_configs, controller_spec
+
+    project = Project.load(ROOT)
+    exp, _ = project.experiment("impact", [])
+    spec = controller_spec(project, exp, "nonlinear")
+
+    def robot(seed):
+        return (controller_from_configs(project.robot, exp, spec),
+                SimBackend(project.robot, build_setup(exp, project.robot), seed=seed))
+
+    def run(pair, out, n=300):
+        ctrl, be = pair
+        obs = be.initialize()
+        ctrl.reset(obs)
+        rows = []
+        for k in range(n):
+            be.apply_action(ctrl.step(obs, k * be.dt_outer_s))
+            obs = be.get_latest_observation()
+            be.truth()
+            rows.append(np.concatenate([ctrl.sig_vector, be.inner_buf.ravel(), be.truth_vector]))
+        out.append(np.array(rows))
+
+    alone = []
+    for seed in (1, 2):
+        run(robot(seed), alone)
+    pairs = [robot(1), robot(2)]
+    assert pairs[0][0]._fz is not None and pairs[0][1]._fz is not None
+    outs = [[], []]
+    ths = [threading.Thread(target=run, args=(p, o)) for p, o in zip(pairs, outs)]
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    for a, o in zip(alone, outs):
+        assert np.array_equal(a, o[0])
+    assert not np.array_equal(alone[0], alone[1])       # different seeds, different runs
