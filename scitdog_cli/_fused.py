@@ -687,7 +687,8 @@ X_QADR, X_DADR, X_COL, X_DIX = 0, 12, 24, 29
 X_MS = X_DIX + 37                   # (8,) offsets of the measurement vector's fields
 X_S_QUAT, X_S_GYRO, X_S_ACC, X_S_PRESS = X_MS + 8, X_MS + 9, X_MS + 10, X_MS + 11
 X_GRF = X_MS + 12                   # (12,) sensordata index of each leg's contact force
-X_SIZE = X_GRF + 12
+X_WARN = X_GRF + 12                 # (4,) MuJoCo warning ids of the divergence test
+X_SIZE = X_WARN + 4
 
 
 @_njit
@@ -802,10 +803,11 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
 
 @_njit
 def period_end(B, FW, EN, qpos, qvel, ibuf, IX, sdata, imu, NZ, imu_sample, meas, grf, ring, w, r, obs, foot,
-               est_contact, est_fn, cw):
+               est_contact, est_fn, cw, warn):
     """The end of an outer period (SimBackend.apply_action after the physics loop): the last
     tick's rows; the cheap divergence test (``|qvel|`` limit, finite torques and positions;
-    returns False, having measured nothing, if it fails: the caller diagnoses and raises); then
+    returns -1, having measured nothing, if it fails: the caller diagnoses and raises; else the
+    sum of MuJoCo's warning counters ``warn[IX[X_WARN:]]``, which the caller compares); then
     SimBackend._measure (encoders through the knee drive's ``T^-1``, measured current and
     ``T^T K_I i``, the IMU at its rate with tilt bias, gyro bias and noise, the contact forces)
     and SimBackend._publish (latency ring: write row ``w``, read row ``r``; the contact from the
@@ -832,7 +834,10 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, IX, sdata, imu, NZ, imu_sample, meas
     for i in range(qpos.shape[0]):
         sq = sq + qpos[i]
     if not (vmax <= B[B_DIV_LIMIT] and math.isfinite(s) and math.isfinite(sq)):
-        return False
+        return -1
+    nwarn = 0
+    for i in range(4):
+        nwarn += warn[IX[X_WARN + i]]
     coupled = B[B_COUPLED] != 0.0
     # encoders (motor space -> joint space) and velocities
     for j in range(12):
@@ -915,7 +920,7 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, IX, sdata, imu, NZ, imu_sample, meas
     if B[B_IDEAL_CONTACT] != 0.0:
         for l in range(4):
             foot[l] = obs[ms[7] + l] > 0.5
-        return True
+        return nwarn
     # the torque contact estimator on the delayed measurement
     qw, qx, qy, qz = obs[ms[4]], obs[ms[4] + 1], obs[ms[4] + 2], obs[ms[4] + 3]
     g = B[B_G]
@@ -964,7 +969,7 @@ def period_end(B, FW, EN, qpos, qvel, ibuf, IX, sdata, imu, NZ, imu_sample, meas
         if math.isfinite(fn):
             est_contact[l] = (fn > B[B_OFF_N]) if est_contact[l] else (fn > B[B_ON_N])
         foot[l] = est_contact[l]
-    return True
+    return nwarn
 
 
 @_njit

@@ -408,6 +408,8 @@ class SimBackend(Backend):
         IX[F.X_S_PRESS] = -1 if self._s_press is None else self._s_press.start
         if self._grf_idx is not None:
             IX[F.X_GRF:F.X_GRF + 12] = self._grf_idx.ravel()
+        assert len(self._warn_ids_t) == 4
+        IX[F.X_WARN:F.X_WARN + 4] = self._warn_ids_t
         n = self._cur_noise.size
         NZ = np.zeros(2 * n + 12 + 9)         # current noise | encoder noise | velocity and IMU noise
         return {"B": B, "IX": IX, "NZ": NZ, "cur": NZ[:n].reshape(self._cur_noise.shape), "sensor_draws": NZ[n:],
@@ -688,9 +690,8 @@ class SimBackend(Backend):
         ce = self.contact_estimator
         ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, IX, self._sd, self._imu_held, NZ, imu_sample, self._meas,
                           self._grf, self._ring, w, r, self._obs_flat, self._obs.foot_contact, ce.contact,
-                          ce.normal_force_N, fz["cw"])
-        wn = self._warn_number
-        if not ok or sum(int(wn[i]) for i in self._warn_ids_t) != self._warn_count:
+                          ce.normal_force_N, fz["cw"], self._warn_number)
+        if ok != self._warn_count:            # -1: diverged; else MuJoCo warned since the last check
             self._check_divergence()         # diagnoses and raises
         self._obs.t_s = max(0.0, self._steps * self.timestep_s - L * self.dt_outer_s)
         if prof is not None:
