@@ -19,6 +19,12 @@ buffers, so instances can step in parallel threads.
 
 Layouts (index constants below) are shared with the callers, which fill the parameter vectors
 once at construction from the owners' public parameters.
+
+Compile cache: ``cache=True`` keys each kernel on *this* file only. The kernels call
+:func:`scitdog_cli._kernels.estimator_zoh`, ``firmware_tick``, ``winding_advance`` and
+``contact_normal``; after editing one of those, touch this file (or delete the ``__pycache__``
+``*.nbi``/``*.nbc`` files), else the cached fused code keeps the old version (the tests against
+the numpy path would then fail).
 """
 from __future__ import annotations
 
@@ -663,14 +669,14 @@ def outer_tick(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, con
  B_PRESS, B_TAU_MAX, B_GRF) = range(39)
 B_SD = 48              # (4,) side d of the foot
 B_MSD = 52             # (4,) of the mass-weighted point
-B_WIRE = 56            # (4, 3) coefficients of tau_wire over the qpos entries DIX[D_WIRE:]
+B_WIRE = 56            # (4, 3) coefficients of tau_wire over the qpos entries IX[X_DIX + D_WIRE:]
 B_T0 = 68              # start of the time column's time rows (the backend's (n_sub,) tick ends)
 B_T_BASE = 39          # the period's start time (s), written per period by the caller
 B_TILT = 40            # (4,) the IMU's tilt-bias quaternion (drawn per seed)
 B_GYRO_BIAS = 44       # (3,) the gyro bias (SimBackend._gyro_bias is a view)
 B_SIZE = 68            # + n_sub
 
-# Index array DIX (int): the /inner derived columns (SimBackend's raw @ S)
+# The derived-column block of IX (from X_DIX): the /inner columns the numpy path computes as raw @ S
 D_LOAD_Q, D_LOAD_V, D_WIRE = 0, 12, 24     # load qpos / dof addresses (12 each), wire terms (4 x 3)
 D_COL_QM = 36          # first derived column (q_motor); then dq_motor, q_load, dq_load, tau_wire
 D_SIZE = 37
@@ -684,7 +690,7 @@ EN_ROWS = 7
 # The backend's int array IX: motor qpos / dof addresses, firmware columns of inner_buf, the
 # derived-column indices DIX, the measurement offsets, sensor addresses, contact-force indices
 X_QADR, X_DADR, X_COL, X_DIX = 0, 12, 24, 29
-X_MS = X_DIX + 37                   # (8,) offsets of the measurement vector's fields
+X_MS = X_DIX + D_SIZE               # (8,) offsets of the measurement vector's fields
 X_S_QUAT, X_S_GYRO, X_S_ACC, X_S_PRESS = X_MS + 8, X_MS + 9, X_MS + 10, X_MS + 11
 X_GRF = X_MS + 12                   # (12,) sensordata index of each leg's contact force
 X_WARN = X_GRF + 12                 # (4,) MuJoCo warning ids of the divergence test
