@@ -54,7 +54,7 @@ from math import cos, exp, isfinite, pi, sin, sqrt
 
 import numpy as np
 
-from ... import JOINT_NAMES, N_JOINTS, N_LEGS, _kernels
+from ... import JOINT_NAMES, N_JOINTS, N_LEGS, _fused, _kernels
 from ...errors import ScitdogError, SimulationDiverged
 from ..base import Action, Backend, Observation, register_backend
 from .mjcf import SimSetup, build_mjcf, model_index, reflected_motor_inertia, stand_qpos, wire_damping
@@ -239,12 +239,14 @@ class SimBackend(Backend):
         self._Sv[np.arange(N_JOINTS), ix.motor_dadr] = 1.0
         if ix.knee_coupling != self.drive.c:
             raise ScitdogError("MuJoCo model and robot.leg.knee_drive disagree (internal error)")
-        self._omega = np.zeros(N_JOINTS)       # motor speeds of the physics step
-        self._theta = np.zeros(N_JOINTS)       # encoder sample (quantised), motor space
-        self._theta_prev = np.zeros(N_JOINTS)
-        self._vel_f = np.zeros(N_JOINTS)       # firmware velocity (filtered difference)
+        # encoder, drive and winding state as rows of one array (rows: scitdog_cli._fused.EN_*)
+        self._en = np.zeros((_fused.EN_ROWS, N_JOINTS))
+        self._omega = self._en[_fused.EN_OMEGA]        # motor speeds of the physics step
+        self._theta = self._en[_fused.EN_THETA]        # encoder sample (quantised), motor space
+        self._theta_prev = self._en[_fused.EN_PREV]
+        self._vel_f = self._en[_fused.EN_VELF]         # firmware velocity (filtered difference)
         self._vtmp = np.zeros(N_JOINTS)
-        self._tau_m = np.zeros(N_JOINTS)       # motor torque references
+        self._tau_m = self._en[_fused.EN_TAUM]         # motor torque references
         self._cur_noise = np.zeros((self.n_sub, N_JOINTS))
         self._enc_noise = np.zeros((self.n_sub, N_JOINTS))
 
@@ -335,7 +337,88 @@ class SimBackend(Backend):
         self._steps = 0
         self._warn_count = 0
         self._initialized = False
+        self._epoch = 0
+        self._truth_at = None
         self.profiler = profiler
+        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+
+    #: run each outer period through the fused kernels of :mod:`scitdog_cli._fused` (one call
+    #: per firmware tick and physics step between the MuJoCo calls, one for the period's end:
+    #: rows, divergence test, sensors, latency, contact) when available; the numpy code below
+    #: is the reference and the fallback (same results to rounding, tests/test_kernels.py)
+    use_fused = _fused.AVAILABLE
+
+    def _fused_setup(self) -> dict:
+        F = _fused
+        il, se = self.inner_loop, self.robot.sensors
+        p = il.params
+        B = np.zeros(F.B_SIZE)
+        B[F.B_INV_KI], B[F.B_IMAX], B[F.B_DT] = 1.0 / p.K_I_NmPerA, p.i_max_A, il.dt_s
+        B[F.B_KP], B[F.B_KI], B[F.B_A], B[F.B_KI_NM] = p.kp, p.ki, p.filter_alpha, p.K_I_NmPerA
+        B[F.B_YMAX] = il.V_max_V / il.R_ohm if il.rl else p.i_max_A
+        B[F.B_R], B[F.B_SIGMA_I], B[F.B_SD_Q] = il.R_ohm, self._sigma_i, self._sd_q
+        B[F.B_ENC_RES], B[F.B_ENC_INV], B[F.B_INV_DT], B[F.B_VEL_A] = (self._enc_res, self._enc_inv,
+                                                                        self._inv_dt_fw, self._vel_a)
+        if il.rl:
+            el = il.elec
+            B[F.B_E], B[F.B_F], B[F.B_INV_R], B[F.B_KE] = el.E, el.F, el.inv_R, el.K
+            # the winding's current arrays become rows of the backend's state (same values, in place)
+            for row, name in ((F.EN_ELI, "i_A"), (F.EN_ELIM, "i_mean_A")):
+                self._en[row] = getattr(el, name)
+                setattr(el, name, self._en[row])
+        B[F.B_RL] = float(il.rl)
+        B[F.B_ROBOT_SENSORS] = float(not self.ideal_sensors)
+        B[F.B_COUPLED] = float(self.drive.coupled)
+        B[F.B_SD_DQ], B[F.B_SD_TILT], B[F.B_SD_GYRO], B[F.B_SD_ACC] = (self._sd_dq, self._sd_tilt, self._sd_gyro,
+                                                                        self._sd_acc)
+        B[F.B_DIV_LIMIT], B[F.B_CONTACT_N], B[F.B_G] = self._div_limit, self._contact_N, self._g
+        B[F.B_IDEAL_CONTACT] = float(self.ideal_contact)
+        ce = self.contact_estimator
+        B[F.B_ON_N], B[F.B_OFF_N] = ce.on_N, ce.off_N
+        g, mm = ce.geom, ce.mass
+        mk = mm.masses_kg
+        B[F.B_L1], B[F.B_L2] = g.l1_m, g.l2_m
+        B[F.B_MA], B[F.B_MB] = float(np.dot(mk, mm.a_m)), float(np.dot(mk, mm.b_m))    # LegMassModel's point
+        B[F.B_SD:F.B_SD + 4] = g.side_d_m
+        B[F.B_MSD:F.B_MSD + 4] = float(mk.sum()) * g.side_d_m
+        B[F.B_PRESS] = -1.0 if self.setup.press_leg is None else float(self.setup.press_leg)
+        B[F.B_TAU_MAX] = self.tau_max_Nm
+        B[F.B_GRF] = float(self._grf_idx is not None)
+        sl = self.inner_slices
+        B = np.concatenate([B, self._k1])
+        B[F.B_TILT:F.B_TILT + 4] = self._tilt_bias
+        B[F.B_GYRO_BIAS:F.B_GYRO_BIAS + 3] = self._gyro_bias
+        self._gyro_bias = B[F.B_GYRO_BIAS:F.B_GYRO_BIAS + 3]       # drawn in place by initialize()
+        ix = self.ix
+        IX = np.zeros(F.X_SIZE, dtype=np.intp)
+        IX[F.X_QADR:F.X_QADR + 12], IX[F.X_DADR:F.X_DADR + 12] = ix.motor_qadr, ix.motor_dadr
+        IX[F.X_COL:F.X_COL + 5] = [sl[f].start for f in _INNER_ARRAYS]
+        d = F.X_DIX
+        IX[d + F.D_LOAD_Q:d + F.D_LOAD_Q + 12], IX[d + F.D_LOAD_V:d + F.D_LOAD_V + 12] = ix.load_qadr, ix.load_dadr
+        knee = np.arange(2, N_JOINTS, 3)
+        for leg, j in enumerate(knee):        # tau_wire = K_w rotor - c K_w swing - K_w knee (the S matrix)
+            terms = sorted([(int(ix.motor_qadr[j]), self.K_w), (int(ix.motor_qadr[j - 1]), -self.drive.c * self.K_w),
+                            (int(ix.knee_qadr[leg]), -self.K_w)])
+            for i, (a, c) in enumerate(terms):
+                IX[d + F.D_WIRE + 3 * leg + i], B[F.B_WIRE + 3 * leg + i] = a, c
+        IX[d + F.D_COL_QM] = sl["q_motor"].start
+        assert [sl[f].start - sl["q_motor"].start for f in _DERIVED] == [0, 12, 24, 36, 48]
+        IX[F.X_MS:F.X_MS + 8] = [self._ms[f].start for f, _ in _MEAS]
+        IX[F.X_S_QUAT], IX[F.X_S_GYRO], IX[F.X_S_ACC] = self._s_quat.start, self._s_gyro.start, self._s_acc.start
+        IX[F.X_S_PRESS] = -1 if self._s_press is None else self._s_press.start
+        if self._grf_idx is not None:
+            IX[F.X_GRF:F.X_GRF + 12] = self._grf_idx.ravel()
+        assert len(self._warn_ids_t) == 4
+        IX[F.X_WARN:F.X_WARN + 4] = self._warn_ids_t
+        n = self._cur_noise.size
+        NZ = np.zeros(2 * n + 12 + 9)         # current noise | encoder noise | velocity and IMU noise
+        return {"B": B, "IX": IX, "NZ": NZ, "cur": NZ[:n].reshape(self._cur_noise.shape), "sensor_draws": NZ[n:],
+                "n_enc": n if (not self.ideal_sensors and self._sd_q > 0.0) else 0, "cw": np.zeros(51),
+                "toff": np.array([self.truth_slices[f].start for f in ("q_load", "com_m", "trunk_pos_m",
+                                                                       "trunk_quat_wxyz", "foot_pos_world_m",
+                                                                       "contact")], dtype=np.int64),
+                "s_com": self._s_com.start, "foot_site": np.ascontiguousarray(self.ix.foot_site, dtype=np.intp),
+                "xpos": self.data.xpos, "xquat": self.data.xquat}
 
     # ------------------------------------------------------------------ properties / extras
     @property
@@ -406,6 +489,7 @@ class SimBackend(Backend):
         """
         mj, m, d = self._mj, self.model, self.data
         mj.mj_resetData(m, d)
+        self._epoch += 1                   # truth() recomputes after a reset
         d.qpos[:] = self._qstand
         mj.mj_forward(m, d)
         self._rng_il.bit_generator.state = self._rng_states[0]
@@ -453,6 +537,8 @@ class SimBackend(Backend):
         """
         if not self._initialized:
             self.initialize()
+        if self.use_fused and self._fz is not None:
+            return self._apply_fused(action)
         prof = self.profiler
         if prof is not None:
             t0 = time.perf_counter_ns()
@@ -526,6 +612,95 @@ class SimBackend(Backend):
             row[PROF_BACKEND] = time.perf_counter_ns() - t2
         return self._applied
 
+    def _apply_fused(self, action: Action) -> Action:
+        """:meth:`apply_action` through :mod:`scitdog_cli._fused` (same operations, same random
+        streams in the same order)."""
+        prof = self.profiler
+        if prof is not None:
+            t0 = time.perf_counter_ns()
+            t_fw = 0
+        fz = self._fz
+        F = _fused
+        m, d = self.model, self.data
+        tau_ref = action.tau_ref_Nm
+        if not (type(tau_ref) is np.ndarray and tau_ref.dtype == np.float64 and tau_ref.shape == (N_JOINTS,)
+                and tau_ref.flags.c_contiguous):
+            tau_ref = np.ascontiguousarray(tau_ref, dtype=float).reshape(N_JOINTS)
+        if self._fext_on:
+            self._update_fext()
+        robot_sensors = not self.ideal_sensors
+        if self._sigma_i > 0.0:
+            self._rng_il.standard_normal(out=fz["cur"])
+        # every draw of the sensor generator this period, in the numpy path's order: encoder
+        # noise (n_sub x 12), then at the period's end velocity noise (12) and the IMU's (3 per
+        # noisy channel, only at an IMU sample)
+        t_end = (self._steps + self.n_sub * self.n_phys) * self.timestep_s
+        imu_sample = t_end + 1e-12 >= self._imu_next_t
+        n_enc = fz["n_enc"]
+        nd = n_enc + (12 if (robot_sensors and self._sd_dq > 0.0) else 0)
+        if imu_sample:
+            nd += 3 * ((self._sd_tilt > 0.0) + (self._sd_gyro > 0.0) + (self._sd_acc > 0.0))
+        draws = fz["sensor_draws"]
+        if nd:
+            if n_enc:
+                self._rng.standard_normal(out=draws[:nd])
+            else:                      # no encoder draws: the period-end draws follow the block
+                self._rng.standard_normal(out=draws[self._cur_noise.size:self._cur_noise.size + nd])
+        step1, step2 = self._mj.mj_step1, self._mj.mj_step2
+        qpos, qvel, ctrl = self._qpos, self._qvel, self._ctrl
+        B, FW, EN, sat, IX, NZ = fz["B"], self.inner_loop.state_rows, self._en, self.inner_loop.saturated, fz["IX"], fz["NZ"]
+        ibuf = self.inner_buf
+        B[F.B_T_BASE] = self._steps * self.timestep_s
+        fw_tick, applied = F.fw_tick, self._applied.tau_ref_Nm
+        opt = m.opt
+        flags = opt.disableflags
+        opt.disableflags = flags | self._dsbl_sensor
+        n_phys = self.n_phys
+        try:
+            last = self.n_sub - 1
+            for k in range(self.n_sub):
+                if prof is not None:
+                    ta = time.perf_counter_ns()
+                fw_tick(k, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
+                if prof is not None:
+                    t_fw += time.perf_counter_ns() - ta
+                for p in range(n_phys):
+                    if p:
+                        F.substep(B, FW, EN, qvel, ctrl, IX)
+                    if k == last and p == n_phys - 1:
+                        opt.disableflags = flags
+                    step2(m, d)
+                    step1(m, d)
+        finally:
+            opt.disableflags = flags
+        if prof is not None:
+            t2 = time.perf_counter_ns()
+        self._steps += self.n_sub * n_phys
+        if imu_sample:
+            self._imu_next_t += self._imu_period
+            if self._imu_next_t <= t_end:
+                self._imu_next_t = t_end + self._imu_period
+            B[F.B_TILT:F.B_TILT + 4] = self._tilt_bias
+        L = self._latency
+        if L:
+            self._ring_w = (self._ring_w + 1) % (L + 1)
+            w, r = self._ring_w, (self._ring_w - L) % (L + 1)
+        else:
+            w = r = 0
+        ce = self.contact_estimator
+        ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, IX, self._sd, self._imu_held, NZ, imu_sample, self._meas,
+                          self._grf, self._ring, w, r, self._obs_flat, self._obs.foot_contact, ce.contact,
+                          ce.normal_force_N, fz["cw"], self._warn_number)
+        if ok != self._warn_count:            # -1: diverged; else MuJoCo warned since the last check
+            self._check_divergence()         # diagnoses and raises
+        self._obs.t_s = max(0.0, self._steps * self.timestep_s - L * self.dt_outer_s)
+        if prof is not None:
+            row = prof.ns[prof.tick]
+            row[PROF_INNER] = t_fw
+            row[PROF_PHYSICS] = t2 - t0 - t_fw
+            row[PROF_BACKEND] = time.perf_counter_ns() - t2
+        return self._applied
+
     def get_latest_observation(self) -> Observation:
         return self._obs
 
@@ -538,9 +713,19 @@ class SimBackend(Backend):
         """Ground truth after the last outer cycle (preallocated arrays, overwritten in place).
 
         The float arrays are views into :attr:`truth_vector` (layout :data:`TRUTH_FIELDS`, with
-        ``contact`` as 0/1); ``truth()["contact"]`` is a bool array.
+        ``contact`` as 0/1); ``truth()["contact"]`` is a bool array. A second call before the
+        next step (or reset) returns the same arrays without recomputing them.
         """
+        if self._truth_at == (self._steps, self._epoch):   # nothing stepped since the last call
+            return self._truth
+        self._truth_at = (self._steps, self._epoch)
         t, d = self._truth, self.data
+        if self.use_fused and self._fz is not None:
+            fz = self._fz
+            _fused.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], fz["xpos"], fz["xquat"],
+                         self.ix.trunk_body, self._site_xpos, fz["foot_site"], self._grf, self._contact_N,
+                         t["contact"])
+            return t
         np.copyto(self._truth_load, self._last_load)       # q_load, dq_load, tau_wire: one copy
         # grf_N is written by _measure
         np.copyto(t["com_m"], self._sd[self._s_com])
