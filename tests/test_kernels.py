@@ -300,6 +300,7 @@ def _random_obs(rng, q0, t, obs):
     ("sine_tracking", "nonlinear-500-500", ()),                    # a moving reference: IK every tick
     ("spring_characteristic", "spring-exp", ()),                   # exponential spring, capped k_des
     ("trot", "nonlinear", ()),                                     # CPG and the gait's task force
+    ("trot_speed", "nonlinear", (("inputs.balance.enabled", True),)),  # the balance reads x, xd, gyro
 ])
 def test_fused_outer_tick_equals_numpy_blocks(exp_name, controller, overrides):
     """LegController.step fused (one numba call, two around the task force) against the
@@ -315,7 +316,10 @@ def test_fused_outer_tick_equals_numpy_blocks(exp_name, controller, overrides):
     obs = [Observation(), Observation()]
     for c, o in zip((ref, fused), obs):
         c.reset(o)
+        if hasattr(c.traj, "start"):
+            c.traj.start(0.3)            # the gait (and the balance, which acts from its start)
     starts = 0
+    task_max = 0.0
     for t in range(1500):
         _random_obs(rng, q0, t, obs[0])
         for name in ("q_motor", "dq_motor", "tau_measured_Nm", "imu_quat", "imu_gyro", "foot_contact"):
@@ -326,7 +330,10 @@ def test_fused_outer_tick_equals_numpy_blocks(exp_name, controller, overrides):
         for name, sl in OUTER_SLICES.items():
             assert _scale_close(ref.sig_vector[sl], fused.sig_vector[sl], 1e-11), (t, name)
         starts += int(ref.sig["stance_start"].sum())
+        task_max = max(task_max, float(np.abs(ref.sig["tau_task"]).max()))
     assert starts > 100                                  # the estimator's stance-start reset ran
+    if exp_name.startswith("trot"):
+        assert task_max > 1.0                            # the gait's (and the balance's) task force acted
     # the estimator state the fused tick advanced is the estimator's own
     assert _scale_close(ref.est.omega_l_hat, fused.est.omega_l_hat, 1e-11)
 

@@ -101,8 +101,10 @@ class LegController:
 
     ``trajectory`` is any object with ``evaluate(t_s, pos_out, vel_out, acc_out)`` filling
     (4, 3) foot references relative to each hip in the body frame (see :mod:`.cpg`).
-    ``task_force`` is an optional callable ``f(t_s, contact) -> (4, 3)`` foot force the legs
-    should exert on the ground (body frame), added as ``J^T f`` to the feed-forward.
+    ``task_force`` is an optional callable ``f(t_s, contact, R, x, xd, gyro) -> (4, 3)`` foot
+    force the legs should exert on the ground (body frame), added as ``J^T f`` to the
+    feed-forward; it gets the IMU attitude ``R`` (body to world), this tick's encoder foot
+    positions ``x`` and velocities ``xd`` ((4, 3), hip frame) and the gyro.
     """
 
     def __init__(self, robot, spec: ControllerSpec, trajectory, *, task_force=None,
@@ -277,7 +279,8 @@ class LegController:
                               self._start, self._xdd_des, self._R, float(t_s))
         if rc != _fused.OK:
             self._fused_error(rc)
-        f = self.task_force(t_s, contact, self._R)
+        # the foot positions and velocities of this tick are in the /outer signals already
+        f = self.task_force(t_s, contact, self._R, self._x_sig, self._xd_sig, obs.imu_gyro)
         if not (type(f) is np.ndarray and f.dtype == np.float64 and f.shape == (N_LEGS, 3) and f.flags.c_contiguous):
             f = np.ascontiguousarray(np.reshape(f, (N_LEGS, 3)), dtype=float)
         _fused.outer_post(sv, fz["off"], fz["P"], fz["W"], f, True, obs.q_motor, obs.dq_motor, contact, self._start,
