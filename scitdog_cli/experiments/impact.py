@@ -287,7 +287,7 @@ class ImpactPush:
     def started(self) -> bool:
         return math.isfinite(self.t0)
 
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
         self.f.fill(0.0)
         F = half_sine(t_s, self.t0, self.T, self.peak, self.profile) if self.started else 0.0
         self.F_now = F
@@ -600,7 +600,7 @@ class Drop(_Landing):
     key_metrics = ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
                    "wire_torque_max_Nm", "touchdown_stagger_s", "settling_time_s", "upright")
 
-    def setup(self, exp, robot):
+    def setup(self, exp, robot, seed=None):
         from ..backends.sim.mjcf import standing_height_m
 
         return {"base_height_m": standing_height_m(robot) + float(exp.inputs.drop_height_m)}
