@@ -248,7 +248,8 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     """``scitdog bench --sweep N``: the aggregate physics steps per wall second of an ``n``-point
     sweep (:func:`sweep_requests`) through the batched engine (one batch per worker process,
     ``jobs`` processes x ``threads`` threads, metrics from memory, no logs), against bare
-    ``mj_step`` on one core on the same model (best of ``repeat``): ``sweep_vs_raw_core``.
+    ``mj_step`` on one core on the same model (best of ``repeat`` before and ``repeat`` after
+    the sweep): ``sweep_vs_raw_core``.
     The sweep's wall time is everything from the first task sent to the last result back
     (worker start, imports, model compile, runs, metrics). Memory: each batch's resident-set
     growth from after its first robot was built (imports and compiled kernels are paid once per
@@ -270,6 +271,24 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
         ov.append(("duration_s", float(seconds)))
     reqs = sweep_requests(project, n, base=base, overrides=ov, experiment=experiment)
     tasks = [(i, task_for(project, r, log=False)) for i, r in enumerate(reqs)]
+    exp, _ = project.experiment(experiment, ov)
+    setup = build_setup(exp, project.robot)
+    b = SimBackend(project.robot, setup=setup, seed=exp.seed)
+    qpos = stand_qpos(b.model, project.robot, setup)
+
+    def raw_core():
+        """Best of ``repeat`` bare mj_step rates: per wall second and per CPU second."""
+        best = (0.0, 0.0)
+        for _ in range(max(1, int(repeat))):
+            c0 = time.process_time()
+            r = raw_mj_step_rate(b.model, 20000, qpos=qpos)
+            best = (max(best[0], r), max(best[1], 20000 / max(time.process_time() - c0, 1e-9)))
+        return best
+
+    # bare mj_step before and after the sweep, the best of both: a moment of load on the shared
+    # machine must not make the reference slow (and the ratio flattering)
+    say("raw mj_step on one core, before the sweep")
+    raw_before = raw_core()
     batch = -(-n // min(jobs, n))
     ex = LocalExecutor(jobs, batch=max(2, batch), threads=threads, lockstep=lockstep)
     tmp = Path(tempfile.mkdtemp(prefix="scitdog-bench-sweep-"))
@@ -282,16 +301,9 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
         shutil.rmtree(tmp, ignore_errors=True)
     ok = [r for r in results.values() if r.get("ok")]
     steps = sum(int(round(r["sim_s"] / r["timestep_s"])) for r in ok)
-    exp, _ = project.experiment(experiment, ov)
-    setup = build_setup(exp, project.robot)
-    b = SimBackend(project.robot, setup=setup, seed=exp.seed)
-    qpos = stand_qpos(b.model, project.robot, setup)
-    say("raw mj_step on one core")
-    raw, raw_cpu = 0.0, 0.0
-    for _ in range(max(1, int(repeat))):
-        c0 = time.process_time()
-        raw = max(raw, raw_mj_step_rate(b.model, 20000, qpos=qpos))
-        raw_cpu = max(raw_cpu, 20000 / max(time.process_time() - c0, 1e-9))
+    say("raw mj_step on one core, after the sweep")
+    raw_after = raw_core()
+    raw, raw_cpu = max(raw_before[0], raw_after[0]), max(raw_before[1], raw_after[1])
     agg = steps / wall if wall > 0 else 0.0
     cpu = sum(s["cpu_s"] for s in ex.stats)
     per_robot = [(s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
