@@ -53,8 +53,8 @@ from pathlib import Path
 from typing import Any
 
 from .recorder import MemoryRecorder
-from .run import (RunResult, Terminated, build_run, close_run, metrics_from_log, metrics_of_view, record_failure,
-                  run_result, start_run)
+from .run import (RunResult, Terminated, build_run, close_run, engine_tick, metrics_from_log, metrics_of_view,
+                  record_failure, run_result, start_run)
 
 
 @dataclass
@@ -128,31 +128,16 @@ class _Robot:
         self.n_ticks = s.n_ticks
         self.dt = s.backend.dt_outer_s
         self.record = s.rec.ch is not None
-        self.pc = time.perf_counter_ns
-        self.w_prev = self.pc()
+        self.w_prev = time.perf_counter_ns()
         return self.n_ticks > 0 or self.finish(0)
 
     def tick(self, k: int) -> bool:
-        """Tick ``k`` of this robot, as :func:`~scitdog_cli.runner.run.tick_loop` runs it
-        (``hooks.before -> controller.step -> backend.apply_action -> hooks.after ->
-        recorder``; ``/truth`` read before the step); True when the run is over."""
+        """Tick ``k`` of this robot (:func:`~scitdog_cli.runner.run.engine_tick`, as a single
+        run ticks); True when the run is over."""
         s = self.s
-        backend, world, ctrl, hooks, rec, pc = s.backend, s.world, s.ctrl, s.hooks, s.rec, self.pc
-        t = k * self.dt
-        w0 = pc()
-        hooks.before(t, s.obs)
-        action = ctrl.step(s.obs, t)
-        w1 = pc()
-        truth = world.truth() if (self.record and world is not None) else None
-        applied = backend.apply_action(action)
-        w2 = pc()
-        ctrl.record_applied(applied)
-        s.obs = obs = backend.get_latest_observation()
-        hooks.after(t, obs)
-        rec.tick(k, t, ctrl, world, truth)
-        rec.timing(k, w1 - w0, w2 - w1, pc() - w2, w0 - self.w_prev)
-        self.w_prev = w0
-        return hooks.done or k + 1 >= self.n_ticks
+        s.obs, self.w_prev = engine_tick(k, k * self.dt, s.obs, s.backend, s.world, s.ctrl, s.hooks, s.rec,
+                                         self.record, self.w_prev)
+        return s.hooks.done or k + 1 >= self.n_ticks
 
     def finish(self, n_done: int) -> bool:
         """The run is over after ``n_done`` ticks: finish its log, compute its metrics, free it."""

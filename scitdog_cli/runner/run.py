@@ -308,42 +308,49 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
 
 
 def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar) -> int:
-    """The run engine: per tick ``hooks.before -> controller.step -> backend.apply_action ->
-    hooks.after -> recorder``; returns the ticks run (the hooks may end the run early).
-
-    ``/truth`` row k is the state at t_k, the instant the observation of tick k describes: it is
-    read before the step (the backend's truth arrays hold it until the next ``truth()``).
-    """
+    """The run engine: :func:`engine_tick` for ``n_ticks`` ticks; returns the ticks run (the
+    hooks may end the run early)."""
     dt = backend.dt_outer_s
     prof = getattr(backend, "profiler", None)          # scitdog bench instrumentation
     record = rec.ch is not None
-    pc = time.perf_counter_ns
-    w_prev = pc()
+    w_prev = time.perf_counter_ns()
     for k in range(n_ticks):
-        t = k * dt
-        w0 = pc()
-        if prof is not None:
-            prof.tick = k
-        hooks.before(t, obs)
-        action = ctrl.step(obs, t)
-        w1 = pc()
-        truth = world.truth() if (record and world is not None) else None
-        applied = backend.apply_action(action)
-        w2 = pc()
-        ctrl.record_applied(applied)
-        obs = backend.get_latest_observation()
-        hooks.after(t, obs)
-        w3 = pc() if prof is not None else 0
-        rec.tick(k, t, ctrl, world, truth)
-        if prof is not None:
-            prof.record_tick(k, w0, w1, w2, w3, pc())
-        rec.timing(k, w1 - w0, w2 - w1, pc() - w2, w0 - w_prev)
-        w_prev = w0
+        obs, w_prev = engine_tick(k, k * dt, obs, backend, world, ctrl, hooks, rec, record, w_prev, prof)
         if k % 100 == 0:
             bar.update(k)
         if hooks.done:
             return k + 1
     return n_ticks
+
+
+def engine_tick(k: int, t: float, obs, backend, world, ctrl, hooks, rec, record: bool, w_prev_ns: int,
+                prof=None):
+    """One tick of every run (single runs and :mod:`.batch`'s robots): ``hooks.before ->
+    controller.step -> backend.apply_action -> hooks.after -> recorder``. Returns the new
+    observation and this tick's start (``perf_counter_ns``, for the next tick's period).
+
+    ``/truth`` row k is the state at t_k, the instant the observation of tick k describes: it is
+    read before the step (the backend's truth arrays hold it until the next ``truth()``).
+    """
+    pc = time.perf_counter_ns
+    w0 = pc()
+    if prof is not None:
+        prof.tick = k
+    hooks.before(t, obs)
+    action = ctrl.step(obs, t)
+    w1 = pc()
+    truth = world.truth() if (record and world is not None) else None
+    applied = backend.apply_action(action)
+    w2 = pc()
+    ctrl.record_applied(applied)
+    obs = backend.get_latest_observation()
+    hooks.after(t, obs)
+    w3 = pc() if prof is not None else 0
+    rec.tick(k, t, ctrl, world, truth)
+    if prof is not None:
+        prof.record_tick(k, w0, w1, w2, w3, pc())
+    rec.timing(k, w1 - w0, w2 - w1, pc() - w2, w0 - w_prev_ns)
+    return obs, w0
 
 
 # ------------------------------------------------------------------------------- metrics
