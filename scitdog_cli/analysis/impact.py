@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 
 NAN = float("nan")
@@ -190,6 +192,8 @@ class SettleDetector:
         self.v_max, self.w_max, self.t_min = float(com_speed_mps), float(joint_speed_radps), float(min_time_s)
         self._com = np.zeros((self.n + 1, dim))
         self._wmax = np.zeros(self.n + 1)
+        self._d = np.zeros(dim)
+        self._abs = None
         self._k = 0
         self.speed_mps = NAN            # the last computed window speed (for messages)
         self.joint_speed_radps = NAN
@@ -198,12 +202,16 @@ class SettleDetector:
         """Feed one tick; True once the settle condition holds at this tick."""
         i = self._k % (self.n + 1)
         self._com[i] = com
-        self._wmax[i] = float(np.max(np.abs(joint_speed)))
+        a = self._abs
+        if a is None or a.shape != np.shape(joint_speed):
+            a = self._abs = np.zeros(np.shape(joint_speed))
+        np.abs(joint_speed, out=a)
+        self._wmax[i] = float(a.max())
         self._k += 1
         if self._k <= self.n:
             return False
         j = self._k % (self.n + 1)          # the oldest sample, window ticks ago
-        d = self._com[i] - self._com[j]
-        self.speed_mps = float(np.sqrt(d @ d)) / self.window_s
-        self.joint_speed_radps = float(np.max(self._wmax))
+        d = np.subtract(self._com[i], self._com[j], out=self._d)
+        self.speed_mps = math.sqrt(float(d @ d)) / self.window_s
+        self.joint_speed_radps = float(self._wmax.max())
         return t_s >= self.t_min and self.speed_mps < self.v_max and self.joint_speed_radps < self.w_max

@@ -298,11 +298,10 @@ class ImpactPush:
             np.multiply(self.shares, -(F + self.w_body), out=w[:, 2])
         else:       # standing before the push: the body-weight share is a quarter per leg
             w[:, 2] = -self.w_body / N_LEGS
-        if R is None:
-            self.f[contact] = w[contact]
-        else:
+        if R is not None:
             np.dot(w, R, out=self._body)          # each row: R.T @ w_i
-            self.f[contact] = self._body[contact]
+            w = self._body
+        np.copyto(self.f, w, where=contact[:, None])      # legs in contact only
         return self.f
 
 
