@@ -21,7 +21,7 @@ import os
 import struct
 import warnings
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -136,7 +136,7 @@ class RunLog:
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
     attachment_media_types: dict[str, str]
-    transforms: dict[tuple[str, str], TransformSeries]
+    transforms: Mapping[tuple[str, str], TransformSeries]   # decoded on first access
     raw: dict[str, list[tuple[int, bytes]]]
     t0_epoch_ns: int
     message_counts: dict[str, int] = field(default_factory=dict)
@@ -580,6 +580,36 @@ def _transforms(times: list[int], datas: list[bytes], decode=json.loads) -> dict
     }
 
 
+class LazyTransforms(Mapping):
+    """``RunLog.transforms``: the ``/tf`` series, decoded on first access (metrics never read
+    them, and decoding every FrameTransforms message costs more than the rest of the file)."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[list[int], list[bytes], Any]] = []
+        self._series: dict[tuple[str, str], TransformSeries] | None = None
+
+    def add(self, times: list[int], datas: list[bytes], decode) -> None:
+        self._pending.append((times, datas, decode))
+        self._series = None
+
+    def _all(self) -> dict[tuple[str, str], TransformSeries]:
+        if self._series is None:
+            out: dict[tuple[str, str], TransformSeries] = {}
+            for times, datas, decode in self._pending:
+                out.update(_transforms(times, datas, decode))
+            self._series = out
+        return self._series
+
+    def __getitem__(self, key):
+        return self._all()[key]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
 def _unique(name: str, taken: dict[str, Any]) -> str:
     if name not in taken:
         return name
@@ -604,7 +634,7 @@ def _build(path: Path, col: _Collected, salvaged: bool, dropped: int, bad_chunks
 
     channels: dict[str, ChannelData] = {}
     events: list[dict[str, Any]] = []
-    transforms: dict[tuple[str, str], TransformSeries] = {}
+    transforms = LazyTransforms()
     raw: dict[str, list[tuple[int, bytes]]] = {}
     for cid, ch in sorted(col.channels.items()):
         times, datas = col.times.get(cid, []), col.datas.get(cid, [])
@@ -622,7 +652,7 @@ def _build(path: Path, col: _Collected, salvaged: bool, dropped: int, bad_chunks
             events.extend(_events(times, datas, _decoder(ch, schema)))
             continue
         elif ch.message_encoding in ("json", "protobuf") and name == fm.FRAME_TRANSFORMS_SCHEMA_NAME:
-            transforms.update(_transforms(times, datas, _decoder(ch, schema)))
+            transforms.add(times, datas, _decoder(ch, schema))
             continue
         raw[ch.topic] = list(zip(times, datas))
     for topic, text in metadata.get(CHANNELS_METADATA_NAME, {}).items():
