@@ -362,18 +362,7 @@ class LocalExecutor:
             for i, t in tasks:
                 yield i, run_task(t, str(out_dir))
             return
-        import multiprocessing as mp
-
-        pool = mp.get_context("spawn").Pool(min(self.jobs, len(tasks)), initializer=_worker_init)
-        try:
-            for i, res in pool.imap_unordered(_pool_call, [(i, t, str(out_dir)) for i, t in tasks]):
-                yield i, res
-        except BaseException:
-            pool.terminate()
-            pool.join()
-            raise
-        pool.close()
-        pool.join()
+        yield from _pool_results(min(self.jobs, len(tasks)), _pool_call, [(i, t, str(out_dir)) for i, t in tasks])
 
     def _run_batches(self, tasks, out_dir: Path):
         groups = batches(tasks, self.jobs, self.batch)
@@ -383,20 +372,26 @@ class LocalExecutor:
                 self.stats.append(st)
                 yield from res
             return
-        import multiprocessing as mp
+        for res, st in _pool_results(min(self.jobs, len(groups)), _pool_batch,
+                                     [(g, str(out_dir), self.threads, self.lockstep) for g in groups]):
+            self.stats.append(st)
+            yield from res
 
-        pool = mp.get_context("spawn").Pool(min(self.jobs, len(groups)), initializer=_worker_init)
-        try:
-            for res, st in pool.imap_unordered(_pool_batch, [(g, str(out_dir), self.threads, self.lockstep)
-                                                             for g in groups]):
-                self.stats.append(st)
-                yield from res
-        except BaseException:
-            pool.terminate()
-            pool.join()
-            raise
-        pool.close()
+
+def _pool_results(n_procs: int, fn, args: list):
+    """``fn(a)`` for every ``a`` of ``args`` in ``n_procs`` spawned worker processes, results as
+    they finish; the pool is terminated on any error or interrupt."""
+    import multiprocessing as mp
+
+    pool = mp.get_context("spawn").Pool(n_procs, initializer=_worker_init)
+    try:
+        yield from pool.imap_unordered(fn, args)
+    except BaseException:
+        pool.terminate()
         pool.join()
+        raise
+    pool.close()
+    pool.join()
 
 
 def make_executor(name: str = "local", *, jobs: int = 2, scheduler: str | None = None, batch: int = 1,
