@@ -72,6 +72,21 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def knee_radial_function(geom):
+    """``f(q_knee, geom, out)``: ``/truth r_true`` from the knee angles
+    (:func:`scitdog_cli.model.kinematics.radial_of_knee`; compiled, the same operations, when
+    numba is there: one call instead of five numpy ones)."""
+    from ..model.kinematics import radial_of_knee
+
+    if not _fused.AVAILABLE:
+        return radial_of_knee
+    c_r2, c_r0 = 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m
+
+    def rk(q, g, out, _k=_fused.radial_of_knee):
+        _k(q, c_r2, c_r0, out)
+    return rk
+
+
 def _open_channels(writer, backend, truth0, ctrl, log_inner):
     from ..control.leg_controller import OUTER_FIELDS
 
@@ -111,7 +126,7 @@ def _open_channels(writer, backend, truth0, ctrl, log_inner):
     # (the controller's OUTER_FIELDS vector, the backend's TRUTH_FIELDS vector and its
     # per-physics-step inner block): whole rows are then one slice copy each
     from ..control.leg_controller import OUTER_SIZE
-    from ..model.kinematics import LegGeometry, radial_of_knee
+    from ..model.kinematics import LegGeometry
 
     ovec = getattr(ctrl, "sig_vector", None)
     tvec = getattr(backend, "truth_vector", None)
@@ -129,12 +144,7 @@ def _open_channels(writer, backend, truth0, ctrl, log_inner):
     if ok:
         nt = tvec.shape[0]
         geom = LegGeometry.from_robot(backend.robot)
-        rk = radial_of_knee
-        if _fused.AVAILABLE:            # the same operations compiled (one call instead of five)
-            c_r2, c_r0 = 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m
-
-            def rk(q, g, out, _k=_fused.radial_of_knee):
-                _k(q, c_r2, c_r0, out)
+        rk = knee_radial_function(geom)
         ch["fast"] = FastRows(o, ovec, t, tvec, slice(1, 1 + nt), slice(1 + nt, 1 + nt + N_LEGS), rk,
                               backend.truth()["q_load"][2::3], geom, inner, ibuf)
     return ch
@@ -473,7 +483,7 @@ class MemoryRecorder:
     def open(self, *, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, world, ctrl, variant,
              code_version=None) -> None:
         from ..control.leg_controller import OUTER_FIELDS
-        from ..model.kinematics import LegGeometry, LegKinematics, radial_of_knee
+        from ..model.kinematics import LegGeometry, LegKinematics
 
         self.resolved = resolved
         if not self.enabled:
@@ -501,7 +511,8 @@ class MemoryRecorder:
                       and list(truth0) == declared and tvec.shape[0] + 1 + N_LEGS == ch["/truth"][2][1])
         self._ovec, self._tvec = ovec, tvec
         self._nt = tvec.shape[0] if tvec is not None else 0
-        self._radial_of_knee, self._geom = radial_of_knee, LegGeometry.from_robot(project.robot)
+        self._geom = LegGeometry.from_robot(project.robot)
+        self._radial_of_knee = knee_radial_function(self._geom)
         self._q_knee = truth0["q_load"][2::3] if self._fast else None
         self._kin = LegKinematics(self._geom)
         self._tmap = [(log_field_name(name)[0], name) for name in truth0]
