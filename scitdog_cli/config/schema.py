@@ -8,6 +8,7 @@ the structural checks.
 """
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import Any
@@ -297,15 +298,24 @@ def read_yaml(path: str | Path) -> Any:
         raise ConfigError(str(p), "<file>", "expected an existing YAML file (not found)") from None
     except IsADirectoryError:
         raise ConfigError(str(p), "<file>", "expected a YAML file, got a directory") from None
-    try:
-        data = yaml.load(text, Loader=YamlLoader)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else "<parse>"
-        raise ConfigError(str(p), where, f"expected valid YAML ({getattr(e, 'problem', e)})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(str(p), "<top>", "expected a mapping at the top level")
-    return data
+    data = _PARSED.get(text)
+    if data is None:
+        try:
+            data = yaml.load(text, Loader=YamlLoader)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f"line {mark.line + 1}" if mark else "<parse>"
+            raise ConfigError(str(p), where, f"expected valid YAML ({getattr(e, 'problem', e)})") from None
+        if not isinstance(data, dict):
+            raise ConfigError(str(p), "<top>", "expected a mapping at the top level")
+        if len(_PARSED) >= 64:
+            _PARSED.clear()
+        _PARSED[text] = data
+    return copy.deepcopy(data)       # the caller may change its copy
+
+
+#: parsed YAML by file text: a batch of many runs reads the same few files once per process
+_PARSED: dict[str, Any] = {}
 
 
 def load_robot(path: str | Path):

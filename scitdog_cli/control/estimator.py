@@ -29,6 +29,8 @@ no lag behind the newest sample (for smooth motion it leads by dt/2).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg
 
@@ -36,6 +38,24 @@ from scitdog_cli import _kernels
 from scitdog_cli.model.motor_leg import MotorLegParams
 
 __all__ = ["LoadVelocityEstimator"]
+
+
+@functools.lru_cache(maxsize=256)
+def _discretised(K: float, c: float, J: float, B: float, dt_s: float) -> np.ndarray:
+    """``expm(M dt)`` of the estimator's augmented model for one joint (read-only; cached, so a
+    batch of many robots with the same wire pays the matrix exponential once)."""
+    M = np.zeros((4, 4))
+    M[0, 1] = 1.0
+    M[0, 2] = c / J
+    M[1, 0] = -K / J
+    M[1, 1] = -(B + c) / J
+    M[1, 2] = K / J - (B + c) * c / J ** 2
+    # augmented input states [u0, du]: u(t) = u0 + du t/dt over the cycle (FOH);
+    # with du = 0 this is the ZOH of the held input
+    M[2, 3] = 1.0 / dt_s
+    E = scipy.linalg.expm(M * dt_s)
+    E.setflags(write=False)
+    return E
 
 
 class LoadVelocityEstimator:
@@ -63,20 +83,10 @@ class LoadVelocityEstimator:
         b1[:] = 1.0
         d1, d2 = np.zeros(n), np.zeros(n)
         self._shift = np.zeros(n)   # c_w / J_l
-        M = np.zeros((4, 4))
         for i in np.flatnonzero(~self.rigid):
             K, c = float(params.K_w[i]), float(params.c_w[i])
             J, B = float(params.J_l[i]), float(params.B_l[i])
-            M[:] = 0.0
-            M[0, 1] = 1.0
-            M[0, 2] = c / J
-            M[1, 0] = -K / J
-            M[1, 1] = -(B + c) / J
-            M[1, 2] = K / J - (B + c) * c / J ** 2
-            # augmented input states [u0, du]: u(t) = u0 + du t/dt over the cycle (FOH);
-            # with du = 0 this is the ZOH of the held input
-            M[2, 3] = 1.0 / self.dt_s
-            E = scipy.linalg.expm(M * self.dt_s)
+            E = _discretised(K, c, J, B, self.dt_s)
             a11[i], a12[i] = E[0, :2]
             a21[i], a22[i] = E[1, :2]
             if hold == "zoh":
