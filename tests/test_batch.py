@@ -204,3 +204,18 @@ def test_sequential_order_gives_the_same_runs(project):
     for x, y in zip(a, b):
         assert x.ok and y.ok and len(x.result.metrics) > 20 and same_metrics(x.result.metrics, y.result.metrics)
     assert not same_metrics(a[0].result.metrics, a[1].result.metrics)      # two controllers, two results
+
+
+def test_raw_parallel_rate_runs_every_process_and_sums_them():
+    """The machine's physics-alone ceiling (bench --sweep's ``raw_all_cores_vs_raw_core``): every
+    process compiles the model, waits at the barrier and reports; the result is their sum."""
+    import math
+
+    from scitdog_cli.backends.sim.backend import SimBackend
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.bench import raw_parallel_rate
+
+    project = Project.load(ROOT)
+    b = SimBackend(project.robot)
+    r = raw_parallel_rate(b.mjcf_xml, 2, 2000)
+    assert math.isfinite(r) and r > 0

@@ -202,6 +202,38 @@ def bench(project, experiments=None, *, controller: str | None = None, seconds: 
 
 
 # --------------------------------------------------------------------------- sweep throughput
+def _raw_worker(xml: str, qpos, n_steps: int, barrier, out) -> None:
+    """One process of :func:`raw_parallel_rate`: compile, wait for the others, step."""
+    import mujoco
+
+    from ..backends.sim.backend import raw_mj_step_rate
+
+    m = mujoco.MjModel.from_xml_string(xml)
+    barrier.wait()
+    out.put(raw_mj_step_rate(m, n_steps, qpos=qpos))
+
+
+def raw_parallel_rate(xml: str, n_procs: int, n_steps: int = 40000, qpos=None) -> float:
+    """Aggregate physics steps per wall second of bare ``mj_step`` on ``n_procs`` processes at
+    once (each its own model and data, started together): what the machine's cores give the
+    physics alone, the ceiling of any sweep of independent robots (``sweep_vs_raw_core`` cannot
+    exceed it divided by one core's rate)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(n_procs), ctx.Queue()
+    procs = [ctx.Process(target=_raw_worker, args=(xml, qpos, n_steps, barrier, out), daemon=True)
+             for _ in range(n_procs)]
+    for p in procs:
+        p.start()
+    try:
+        rates = [out.get(timeout=300) for _ in procs]
+    finally:
+        for p in procs:
+            p.join(timeout=10)
+    return float(sum(rates))
+
+
 def raw_rollout_rate(model, n_robots: int, nstep: int, calls: int, nthread: int, qpos=None) -> float:
     """Physics steps per wall second of ``mujoco.rollout`` (persistent pool of ``nthread``
     threads) stepping ``n_robots`` copies of ``model`` ``nstep`` steps per call, ``calls``
@@ -329,6 +361,12 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
                    "batch_rss_peak_MB": [round(s["rss_peak_MB"], 1) for s in ex.stats],
                    "robots_in_2GB": int(2048 // max(per_robot)) if per_robot and max(per_robot) > 0 else None},
     }
+    if jobs > 1:
+        say(f"bare mj_step on {jobs} processes at once")
+        par = raw_parallel_rate(b.mjcf_xml, jobs, qpos=qpos)
+        out["raw_mj_step_all_cores_steps_per_s"] = round(par, 1)
+        # the physics-alone ceiling of sweep_vs_raw_core on this machine now
+        out["raw_all_cores_vs_raw_core"] = round(par / raw, 4) if raw > 0 else None
     if rollout:
         say("mujoco.rollout, physics alone")
         nth = jobs
