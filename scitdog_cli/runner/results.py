@@ -53,6 +53,11 @@ ABLATIONS = (
 )
 
 
+#: seeds of the trot speed ramp study (at most; fewer when ``scitdog results --seeds`` asks for
+#: fewer): 5 controllers x balance off/on x 3 seeds of up to 34 s ramps keep ``scitdog results``
+#: within ~10 min on a 2-core machine
+RAMP_SEEDS_MAX = 3
+
 #: every realism element of the simulated robot switched off at once
 IDEAL_ROBOT = (("robot.leg.knee_drive", "thigh"), ("robot.motor.electrics", "ideal"), ("robot.sensors.mode", "ideal"),
                ("robot.sensors.contact", "ideal"))
@@ -152,18 +157,21 @@ class Results:
         out["ablations"] = abl
         self.note("trot")
         out["trot"] = self.compare("trot", [], seeds=None)
-        self.note(f"beyond the paper: step down x {n_small} seeds, trot speed ramp")
-        out.update(self.run_locomotion(n_small))
+        n_ramp = min(RAMP_SEEDS_MAX, n)
+        self.note(f"beyond the paper: step down x {n_small} seeds, trot speed ramp x {n_ramp} seeds")
+        out.update(self.run_locomotion(n_small, n_ramp))
         return out
 
-    def run_locomotion(self, n_small: int) -> dict[str, Any]:
-        """The locomotion studies (issue 15): the step down over seeds, the trot speed ramp with the
-        balance off and on (the file's ``compare_balance``), and the foot-placement ablation."""
+    def run_locomotion(self, n_small: int, n_ramp: int = RAMP_SEEDS_MAX) -> dict[str, Any]:
+        """The locomotion studies (issue 15): the step down over ``n_small`` seeds, the trot speed
+        ramp with the balance off and on (the file's ``compare_balance``) over ``n_ramp`` seeds, and
+        the foot-placement ablation (one seed per setting: the experiment's own, the first of the
+        ramp's seeds)."""
         out: dict[str, Any] = {}
         out["step_down"] = self.compare("step_down", ["linear", "nonlinear"], seeds=n_small, figures="step_down",
                                         failures_count=False)
-        out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None, figures="trot_speed",
-                                         failures_count=False)
+        out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=max(1, int(n_ramp)),
+                                         figures="trot_speed", failures_count=False)
         out["trot_speed_fp"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None,
                                             overrides=[("inputs.foot_placement.enabled", True)], failures_count=False)
         return out
@@ -258,13 +266,76 @@ def _figs(L: list[str], res_part: dict, base: Path | None, which=("_study", "_pe
             L.append(f"![{p.stem}]({rel})\n")
 
 
-def _ramp_rows(part: dict | None) -> dict[tuple[str, int], dict]:
-    """(controller, balance on) -> metrics of a speed-ramp comparison's rows."""
-    out = {}
+def _ramp_rows(part: dict | None) -> dict[tuple[str, int], dict[int, dict]]:
+    """(controller, balance on) -> {seed: metrics} of a speed-ramp comparison's rows (failed runs,
+    which have no metrics, left out)."""
+    out: dict[tuple[str, int], dict[int, dict]] = {}
     for row in (part or {}).get("rows", []):
         if row.get("metrics"):
-            out[(row["controller"], int(row["params"].get("bal", 0)))] = row["metrics"]
+            key = (row["controller"], int(row["params"].get("bal", 0)))
+            out.setdefault(key, {})[int(row.get("seed", 0))] = row["metrics"]
     return out
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _top_stable(m: dict) -> float:
+    """A ramp run's top stable commanded speed (``speed_cmd_stable_mps``), NaN without a stable stage."""
+    v = m.get("speed_cmd_stable_mps")
+    return float(v) if m.get("stages_stable", 1) and _finite(v) else math.nan
+
+
+def _ramp_group(by_seed: dict[int, dict]) -> dict[str, Any]:
+    """One (controller, balance) group of the ramp study over its seeds: ``n`` runs, ``n_none``
+    of them without a stable stage; the top stable commanded speed's median, min and max over the
+    others (the stages are 0.25 m/s apart: a median and range, not a mean); the speed reached at
+    that stage and the knee load p95 of the stable stages as mean with 95 % t interval; the median
+    of the highest stage completed; falls; the mean over the seeds of each run's median per-stage tilt."""
+    from ..analysis.stats import mean_ci
+
+    ms = [by_seed[s] for s in sorted(by_seed)]
+    tops = [v for v in (_top_stable(m) for m in ms) if math.isfinite(v)]
+    done = [m["speed_cmd_top_mps"] for m in ms if _finite(m.get("speed_cmd_top_mps"))]
+    tilts = []
+    for m in ms:
+        t = [m[k] for k in m if k.startswith("stage") and k.endswith("_tilt_max_rad") and _finite(m[k])]
+        if t:
+            tilts.append(statistics.median(t))
+    return {"n": len(ms), "n_none": len(ms) - len(tops),
+            "top_median": statistics.median(tops) if tops else math.nan,
+            "top_min": min(tops, default=math.nan), "top_max": max(tops, default=math.nan),
+            "reached": mean_ci([m.get("speed_stable_mps", math.nan) for m in ms]).to_dict(),
+            "knee_p95": mean_ci([m.get("knee_load_peak_p95_stable_Nm", math.nan) for m in ms]).to_dict(),
+            "done_median": statistics.median(done) if done else math.nan,
+            "falls": sum(1 for m in ms if m.get("fell") == 1.0),
+            "tilt": statistics.fmean(tilts) if tilts else math.nan}
+
+
+def _ramp_paired(on: dict[int, dict], off: dict[int, dict]) -> dict[str, Any]:
+    """Balance on minus off of the top stable commanded speed, seed by seed (the seeds both ran),
+    a run without a stable stage counting as 0 m/s: mean with 95 % t interval
+    (:func:`analysis.stats.paired_difference`) and whether the balance raises (``+1``) or lowers
+    (``-1``) it with 95 % confidence (the interval's sign), else ``0``."""
+    from ..analysis.stats import paired_difference
+
+    def tops(g):
+        return {s: (v if math.isfinite(v) else 0.0) for s, v in ((s, _top_stable(m)) for s, m in g.items())}
+
+    iv = paired_difference(tops(on), tops(off))
+    sign = 0
+    if iv.n >= 2 and math.isfinite(iv.lo) and math.isfinite(iv.hi):
+        sign = 1 if iv.lo > 0.0 else (-1 if iv.hi < 0.0 else 0)
+    return {**iv.to_dict(), "sign": sign}
+
+
+def _range_txt(g: dict) -> str:
+    if g["n_none"] == g["n"]:
+        return "none"
+    if g["n"] - g["n_none"] == 1:
+        return _f(g["top_median"])
+    return f"{_f(g['top_median'])} ({_f(g['top_min'])}–{_f(g['top_max'])})"
 
 
 def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None:
@@ -295,62 +366,85 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
     rr = _ramp_rows(ts)
     if rr:
         ctrls = list(dict.fromkeys(c for c, _ in rr))
+        seeds = sorted({s for g in rr.values() for s in g})
+        n = len(seeds)
         L.append("**Top stable trot speed, with and without the balance term** (`scitdog compare linear nonlinear "
-                 "-e trot_speed`: every controller with `inputs.balance.enabled` false and true). The commanded speed "
+                 f"-e trot_speed{f' --seeds {n}' if n > 1 else ''}`: every controller with `inputs.balance.enabled` "
+                 f"false and true, {n} sensor-noise seed{'s' if n != 1 else ''} each). The commanded speed "
                  "rises by 0.25 m/s every 2 s up to 4 m/s (beyond the legs' reach at the 0.3 s period) or a fall. A "
                  "stage is *stable* when it and every stage before it ended upright with |roll| and |pitch| below "
                  "0.3 rad, and it reached at least 80 % of its command (`speed_cmd_stable_mps`, docstring of "
                  "`gait_metrics`). The balance term (beyond the paper, `scitdog_cli/control/balance.py`) holds the "
                  "trunk height and attitude through the stance feet (a virtual model, J^T f); its gains come from "
-                 "the trunk's mass and inertia, not from this ramp.\n")
-        L.append("| controller | balance | top stable commanded [m/s] | reached there [m/s] | "
-                 "knee load peak p95 (stable stages) [Nm] | highest stage completed [m/s] | fell at [s] | "
-                 "median tilt per stage [rad] |")
-        L.append("|---|---|---|---|---|---|---|---|")
-        med: dict[tuple[str, int], float] = {}
+                 "the trunk's mass and inertia, not from this ramp. The top of a ramp is chaotic (a change of the "
+                 "last bits of the balance's arithmetic moved it by one 0.25 m/s stage), hence the seeds.\n")
+        L.append("| controller | balance | seeds | top stable commanded, median (min–max) [m/s] | seeds without a "
+                 "stable stage | reached there [m/s] | knee load peak p95 (stable stages) [Nm] | highest stage "
+                 "completed, median [m/s] | falls | median tilt per stage [rad] |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|")
+        grp: dict[tuple[str, int], dict] = {}
         for c in ctrls:
             for b in (0, 1):
-                m = rr.get((c, b))
-                if m is None:
+                if (c, b) not in rr:
                     continue
-                tilts = [m[k] for k in m if k.startswith("stage") and k.endswith("_tilt_max_rad")]
-                med[(c, b)] = statistics.median(tilts) if tilts else math.nan
-                top = _f(m.get('speed_cmd_stable_mps')) if m.get("stages_stable", 1) else "none"
-                L.append(f"| {c} | {'on' if b else 'off'} | {top} | "
-                         f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('knee_load_peak_p95_stable_Nm'))} | "
-                         f"{_f(m.get('speed_cmd_top_mps'))} | {_f(m.get('t_fall_s'))} | "
-                         f"{_f(med[(c, b)])} |")
+                g = grp[(c, b)] = _ramp_group(rr[(c, b)])
+                L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
+                         f"{_iv(g['reached'])} | {_iv(g['knee_p95'])} | {_f(g['done_median'])} | "
+                         f"{g['falls']}/{g['n']} | {_f(g['tilt'])} |")
+        L.append(f"\n(reached speed and knee load: mean [95 % interval] over the seeds with a stable stage; median "
+                 "tilt: each run's median over its stages, averaged over the seeds)\n")
         both = [c for c in ctrls if (c, 0) in rr and (c, 1) in rr]
         if both:
-            def top(c, b):
-                v = rr[(c, b)].get("speed_cmd_stable_mps")
-                return v if isinstance(v, (int, float)) and math.isfinite(v) else 0.0
-            calmer = sum(1 for c in both if med[(c, 1)] < med[(c, 0)])
-            up = [c for c in both if top(c, 1) > top(c, 0)]
-            down = [c for c in both if top(c, 1) < top(c, 0)]
-            L.append(f"\nWith the balance on, the median per-stage tilt is lower for {calmer} of {len(both)} controllers; "
-                     f"the top stable speed rises for {len(up)} ({', '.join(up) or 'none'}), falls for {len(down)} "
-                     f"({', '.join(down) or 'none'}) and is unchanged for the others. One run per controller and "
-                     "setting: the top of a ramp is chaotic (a change of the last bits of the balance's arithmetic "
-                     "moved it by one 0.25 m/s stage), so a difference of one stage is within the run-to-run "
-                     "variation; `--seeds N` repeats every ramp with N sensor-noise seeds.")
+            pr = {c: _ramp_paired(rr[(c, 1)], rr[(c, 0)]) for c in both}
+            L.append("| controller | top stable commanded, balance on minus off [m/s] | seeds | with 95 % confidence |")
+            L.append("|---|---|---|---|")
+            word = {1: "raises", -1: "lowers"}
+            for c in both:
+                d = pr[c]
+                why = word.get(d["sign"]) or ("fewer than 2 seeds" if d["n"] < 2 else
+                                              "no: equal on every seed" if d["sd"] == 0.0 and d["mean"] == 0.0
+                                              else "no: interval contains 0")
+                L.append(f"| {c} | {_iv(d) if d['n'] else 'n/a'} | {d['n']} | {why} |")
+            L.append("\n(paired over the same seeds, mean [95 % interval]; a run without a stable stage counts "
+                     "as 0 m/s)\n")
+            calmer = sum(1 for c in both if grp[(c, 1)]["tilt"] < grp[(c, 0)]["tilt"])
+            up = [c for c in both if pr[c]["sign"] > 0]
+            down = [c for c in both if pr[c]["sign"] < 0]
+            hi = [c for c in both if grp[(c, 1)]["top_median"] > grp[(c, 0)]["top_median"]]
+            lo = [c for c in both if grp[(c, 1)]["top_median"] < grp[(c, 0)]["top_median"]]
+            rest = len(both) - len(up) - len(down)
+            verdict = (f"the balance raises the top stable speed with 95 % confidence for {', '.join(up)}"
+                       if up else "the balance raises the top stable speed with 95 % confidence for no controller")
+            L.append(f"Over {n} seed{'s' if n != 1 else ''}, {verdict}; it lowers it with 95 % confidence for "
+                     f"{', '.join(down) or 'none'}; for the remaining {rest} of {len(both)} the paired difference "
+                     f"is not resolved ({'fewer than 2 seeds' if n < 2 else 'its 95 % interval contains 0'}). The "
+                     f"median top stable speed is higher with the balance for {len(hi)} ({', '.join(hi) or 'none'}) "
+                     f"and lower for {len(lo)} ({', '.join(lo) or 'none'}) of {len(both)} controllers; the median "
+                     f"per-stage tilt is lower with the balance for {calmer} of {len(both)}. The stages are 0.25 m/s "
+                     "apart, so a difference that is the same on every seed has a zero-width interval; the interval "
+                     "covers these seeds' sensor noise only, not other model parameters.")
         L.append("")
         _figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
     if rf:
         L.append("**Ablation: Raibert foot placement** (the same ramp with `--set inputs.foot_placement.enabled=true`, "
                  "balance off and on): touchdown at T_stance/2 v + k_v (v - v_cmd) from the stroke centre, v from the "
-                 "stance legs' kinematics.\n")
-        L.append("| controller | balance | top stable commanded [m/s] | reached there [m/s] | highest stage completed "
-                 "[m/s] | without foot placement: top stable [m/s] |")
-        L.append("|---|---|---|---|---|---|")
-        for (c, b), m in rf.items():
-            base_m = rr.get((c, b)) or {}
-            def top_of(x):
-                return _f(x.get('speed_cmd_stable_mps')) if x.get("stages_stable", 1) else "none"
-            L.append(f"| {c} | {'on' if b else 'off'} | {top_of(m)} | "
-                     f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
-                     f"{top_of(base_m) if base_m else 'n/a'} |")
+                 "stance legs' kinematics. One run per controller and setting (one seed, compared with the ramp's "
+                 "run of the same seed without foot placement): read a difference against the min–max range over "
+                 "the seeds in the table above.\n")
+        L.append("| controller | balance | seed | top stable commanded [m/s] | reached there [m/s] | highest stage "
+                 "completed [m/s] | without foot placement, same seed: top stable [m/s] |")
+        L.append("|---|---|---|---|---|---|---|")
+
+        def top_of(x):
+            v = _top_stable(x)
+            return _f(v) if math.isfinite(v) else "none"
+        for (c, b), by_seed in rf.items():
+            for s, m in sorted(by_seed.items()):
+                base_m = rr.get((c, b), {}).get(s)
+                L.append(f"| {c} | {'on' if b else 'off'} | {s} | {top_of(m)} | "
+                         f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
+                         f"{top_of(base_m) if base_m else 'n/a'} |")
         L.append("")
 
 
