@@ -54,3 +54,89 @@ def test_render_states_verdicts_no_flight_and_convergence():
     assert "change 0.2 -> 0.1 ms" in md and "2.0 %" in md and "within the 5 % criterion" in md
     assert "not available: ConfigError: no such key" in md
     assert "What does not reproduce" in md
+
+
+def _ramp_row(c, bal, seed, top, reached, knee_p95, tilt, fell=1.0, fp=0):
+    """One trot_speed ramp run as a comparison row; ``top`` None: no stable stage (gait_metrics
+    then gives NaN speeds and stages_stable 0)."""
+    nan = math.nan
+    m = {"speed_cmd_stable_mps": nan if top is None else top, "stages_stable": 0.0 if top is None else 4.0,
+         "speed_stable_mps": nan if reached is None else reached,
+         "knee_load_peak_p95_stable_Nm": nan if knee_p95 is None else knee_p95,
+         "speed_cmd_top_mps": (0.25 if top is None else top) + 0.25, "fell": fell,
+         # per-stage tilts whose median is ``tilt``
+         "stage0_tilt_max_rad": 0.5 * tilt, "stage1_tilt_max_rad": tilt, "stage2_tilt_max_rad": 1.5 * tilt}
+    params = {**({"bal": 1} if bal else {}), **({"fp": 1} if fp else {})}
+    return {"controller": c, "label": c, "params": params, "seed": seed, "metrics": m}
+
+
+def test_locomotion_ramp_study_over_seeds_by_hand():
+    """The ramp over 3 seeds: medians, ranges, intervals and paired differences against numbers
+    computed by hand (t quantiles: t(0.975, 2) = 4.302653, t(0.975, 1) = 12.706205)."""
+    from scitdog_cli.runner.results import render_locomotion
+
+    R = _ramp_row
+    rows = [
+        # nonlinear: off tops 1, 1.25, 1.5; on 1.5, 1.75, 1.75 (seed 2 on does not fall)
+        R("nonlinear", 0, 0, 1.0, 0.9, 40.0, 0.2), R("nonlinear", 0, 1, 1.25, 1.0, 42.0, 0.2),
+        R("nonlinear", 0, 2, 1.5, 1.1, 44.0, 0.2),
+        R("nonlinear", 1, 0, 1.5, 1.3, 50.0, 0.1), R("nonlinear", 1, 1, 1.75, 1.4, 50.0, 0.1),
+        R("nonlinear", 1, 2, 1.75, 1.5, 53.0, 0.1, fell=0.0),
+        # linear-hs-hd: off 0.75, none, 1; on 1, 0.5, 0.75
+        R("linear-hs-hd", 0, 0, 0.75, 0.7, 30.0, 0.2), R("linear-hs-hd", 0, 1, None, None, None, 0.2),
+        R("linear-hs-hd", 0, 2, 1.0, 0.9, 34.0, 0.2),
+        R("linear-hs-hd", 1, 0, 1.0, 0.9, 30.0, 0.25), R("linear-hs-hd", 1, 1, 0.5, 0.45, 30.0, 0.25),
+        R("linear-hs-hd", 1, 2, 0.75, 0.7, 30.0, 0.25),
+        # linear-ls-ld: one stage lower with the balance on every seed
+        *[R("linear-ls-ld", 0, s, 1.0, 0.9, 30.0, 0.2) for s in range(3)],
+        *[R("linear-ls-ld", 1, s, 0.75, 0.7, 30.0, 0.1) for s in range(3)],
+    ]
+    fp_rows = [R("nonlinear", 1, 0, 2.0, 1.8, 55.0, 0.1, fp=1)]
+    L: list[str] = []
+    render_locomotion(L, {"trot_speed": {"rows": rows, "figures": []},
+                          "trot_speed_fp": {"rows": fp_rows, "figures": []}})
+    md = "\n".join(L)
+    assert "-e trot_speed --seeds 3`" in md and "3 sensor-noise seeds each" in md
+    # nonlinear off: median(1, 1.25, 1.5) = 1.25, range 1-1.5; reached 0.9/1.0/1.1: mean 1, sd 0.1,
+    # half-width 4.302653 x 0.1 / sqrt 3 = 0.2484 -> [0.752, 1.25]; knee 40/42/44: sd 2, half-width
+    # 4.968 -> [37, 47]; highest stage = top + 0.25: median 1.5; all fell; tilt median 0.2
+    assert "| nonlinear | off | 3 | 1.25 (1–1.5) | 0 | 1 [0.752, 1.25] | 42 [37, 47] | 1.5 | 3/3 | 0.2 |" in md
+    # nonlinear on: median(1.5, 1.75, 1.75) = 1.75; reached 1.3/1.4/1.5 -> 1.4 [1.152, 1.648];
+    # knee 50/50/53: mean 51, sd sqrt 3, half-width 4.302653 -> [46.7, 55.3]; highest median 2
+    assert "| nonlinear | on | 3 | 1.75 (1.5–1.75) | 0 | 1.4 [1.15, 1.65] | 51 [46.7, 55.3] | 2 | 2/3 | 0.1 |" in md
+    # linear-hs-hd off: seed 1 without a stable stage; median(0.75, 1) = 0.875; reached 0.7/0.9 (n=2):
+    # mean 0.8, sd 0.1414, half-width 12.706205 x 0.1414 / sqrt 2 = 1.2706 -> [-0.471, 2.07];
+    # knee 30/34: mean 32, half-width 12.706205 x 2.828 / sqrt 2 = 25.41 -> [6.59, 57.4]
+    assert "| linear-hs-hd | off | 3 | 0.875 (0.75–1) | 1 | 0.8 [-0.471, 2.07] | 32 [6.59, 57.4] | 1 | 3/3 |" in md
+    assert "| linear-hs-hd | on | 3 | 0.75 (0.5–1) | 0 |" in md
+    assert "| linear-ls-ld | off | 3 | 1 (1–1) | 0 |" in md and "| linear-ls-ld | on | 3 | 0.75 (0.75–0.75) | 0 |" in md
+    # paired on minus off, same seed. nonlinear: 0.5, 0.5, 0.25 -> mean 0.41667, sd 0.144338,
+    # half-width 4.302653 x 0.144338 / sqrt 3 = 0.358554 -> [0.0581, 0.775]: raises
+    assert "| nonlinear | 0.417 [0.0581, 0.775] | 3 | raises |" in md
+    # linear-hs-hd (none counts 0 m/s): 1 - 0.75, 0.5 - 0, 0.75 - 1 = 0.25, 0.5, -0.25 -> mean 0.16667,
+    # sd 0.381881, half-width 0.948646 -> [-0.782, 1.12]: contains 0
+    assert "| linear-hs-hd | 0.167 [-0.782, 1.12] | 3 | no: interval contains 0 |" in md
+    # linear-ls-ld: -0.25 on every seed: sd 0, a zero-width interval below 0
+    assert "| linear-ls-ld | -0.25 [-0.25, -0.25] | 3 | lowers |" in md
+    assert ("Over 3 seeds, the balance raises the top stable speed with 95 % confidence for nonlinear; it lowers it "
+            "with 95 % confidence for linear-ls-ld; for the remaining 1 of 3 the paired difference is not resolved "
+            "(its 95 % interval contains 0)") in md
+    # medians: 1.75 > 1.25 (nonlinear), 0.75 < 0.875 (linear-hs-hd), 0.75 < 1 (linear-ls-ld);
+    # tilt 0.1 < 0.2 for nonlinear and linear-ls-ld, 0.25 > 0.2 for linear-hs-hd
+    assert "higher with the balance for 1 (nonlinear) and lower for 2 (linear-hs-hd, linear-ls-ld) of 3" in md
+    assert "per-stage tilt is lower with the balance for 2 of 3" in md
+    # the foot-placement ablation: one seed, against the same seed's run without it (nonlinear on, seed 0: 1.5)
+    assert "| nonlinear | on | 0 | 2 | 1.8 | 2.25 | 1.5 |" in md
+    # without nonlinear (the one controller the balance raises), the sentence says: no controller
+    # linear-ls-hd: 0.5 without the balance, no stable stage with it on any seed (counts 0 m/s): -0.5 each
+    lost = [R("linear-ls-hd", b, s, None if b else 0.5, None if b else 0.45, None if b else 30.0, 0.2)
+            for b in (0, 1) for s in range(3)]
+    L2: list[str] = []
+    render_locomotion(L2, {"trot_speed": {"rows": [r for r in rows if r["controller"] != "nonlinear"] + lost,
+                                          "figures": []}})
+    md2 = "\n".join(L2)
+    assert "| linear-ls-hd | on | 3 | none | 3 | - | - | 0.5 | 3/3 |" in md2
+    assert "| linear-ls-hd | -0.5 [-0.5, -0.5] | 3 | lowers |" in md2
+    assert ("with 95 % confidence for no controller; it lowers it with 95 % confidence for linear-ls-ld, "
+            "linear-ls-hd; for the remaining 1 of 3") in md2
+    assert "higher with the balance for 0 (none) and lower for 3 (linear-hs-hd, linear-ls-ld, linear-ls-hd) of 3" in md2

@@ -391,8 +391,9 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
                 L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
                          f"{_iv(g['reached'])} | {_iv(g['knee_p95'])} | {_f(g['done_median'])} | "
                          f"{g['falls']}/{g['n']} | {_f(g['tilt'])} |")
-        L.append(f"\n(reached speed and knee load: mean [95 % interval] over the seeds with a stable stage; median "
-                 "tilt: each run's median over its stages, averaged over the seeds)\n")
+        L.append("\n(reached speed and knee load: mean [95 % interval] over the seeds with a stable stage; median "
+                 "tilt: each run's median over its stages, averaged over the seeds"
+                 f"{f'; the figures show the first seed, {seeds[0]}' if n > 1 else ''})\n")
         both = [c for c in ctrls if (c, 0) in rr and (c, 1) in rr]
         if both:
             pr = {c: _ramp_paired(rr[(c, 1)], rr[(c, 0)]) for c in both}
@@ -410,8 +411,11 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             calmer = sum(1 for c in both if grp[(c, 1)]["tilt"] < grp[(c, 0)]["tilt"])
             up = [c for c in both if pr[c]["sign"] > 0]
             down = [c for c in both if pr[c]["sign"] < 0]
-            hi = [c for c in both if grp[(c, 1)]["top_median"] > grp[(c, 0)]["top_median"]]
-            lo = [c for c in both if grp[(c, 1)]["top_median"] < grp[(c, 0)]["top_median"]]
+            def med(c, b):       # no stable stage on any seed: below every speed
+                v = grp[(c, b)]["top_median"]
+                return v if math.isfinite(v) else 0.0
+            hi = [c for c in both if med(c, 1) > med(c, 0)]
+            lo = [c for c in both if med(c, 1) < med(c, 0)]
             rest = len(both) - len(up) - len(down)
             verdict = (f"the balance raises the top stable speed with 95 % confidence for {', '.join(up)}"
                        if up else "the balance raises the top stable speed with 95 % confidence for no controller")
