@@ -72,7 +72,7 @@ def test_locomotion_section_renders_the_top_speed_table():
     assert "| nonlinear | off | 1 | 2.25 | 0 | 1.99 | 59.8 | 2.5 | 0/1 | 0.06 |" in md
     assert "| nonlinear | on | 1 | 2.5 | 0 | 2.11 | 61.2 | 2.75 | 0/1 | 0.06 |" in md
     assert "-e trot_speed" in md and "foot_placement.enabled=true" in md
-    assert "| nonlinear | off | 0 | 1.75 | 1.73 | 2 | 2.25 |" in md
+    assert "| nonlinear | off | 1 | 1.75 | 0 | 1.73 | 2 | 2.25 | -0.5 | fewer than 2 seeds |" in md
 
 
 def test_balance_is_a_condition_of_a_study():

@@ -91,7 +91,11 @@ def test_locomotion_ramp_study_over_seeds_by_hand():
         *[R("linear-ls-ld", 0, s, 1.0, 0.9, 30.0, 0.2) for s in range(3)],
         *[R("linear-ls-ld", 1, s, 0.75, 0.7, 30.0, 0.1) for s in range(3)],
     ]
-    fp_rows = [R("nonlinear", 1, 0, 2.0, 1.8, 55.0, 0.1, fp=1)]
+    # foot placement: nonlinear with the balance 2, 1.75, 2 (without: 1.5, 1.75, 1.75); linear-ls-ld
+    # without the balance one stage higher on every seed (1.25 against 1)
+    fp_rows = [R("nonlinear", 1, 0, 2.0, 1.8, 55.0, 0.1, fp=1), R("nonlinear", 1, 1, 1.75, 1.6, 55.0, 0.1, fp=1),
+               R("nonlinear", 1, 2, 2.0, 1.8, 55.0, 0.1, fp=1),
+               *[R("linear-ls-ld", 0, s, 1.25, 1.1, 30.0, 0.2, fp=1) for s in range(3)]]
     L: list[str] = []
     render_locomotion(L, {"trot_speed": {"rows": rows, "figures": []},
                           "trot_speed_fp": {"rows": fp_rows, "figures": []}})
@@ -125,8 +129,16 @@ def test_locomotion_ramp_study_over_seeds_by_hand():
     # tilt 0.1 < 0.2 for nonlinear and linear-ls-ld, 0.25 > 0.2 for linear-hs-hd
     assert "higher with the balance for 1 (nonlinear) and lower for 2 (linear-hs-hd, linear-ls-ld) of 3" in md
     assert "per-stage tilt is lower with the balance for 2 of 3" in md
-    # the foot-placement ablation: one seed, against the same seed's run without it (nonlinear on, seed 0: 1.5)
-    assert "| nonlinear | on | 0 | 2 | 1.8 | 2.25 | 1.5 |" in md
+    # foot placement, paired with the same seeds without it. nonlinear (balance on): 2 - 1.5, 1.75 - 1.75,
+    # 2 - 1.75 = 0.5, 0, 0.25 -> mean 0.25, sd 0.25, half-width 4.302653 x 0.25 / sqrt 3 = 0.621 ->
+    # [-0.371, 0.871]; reached 1.8/1.6/1.8: mean 1.7333, sd 0.11547, half-width 0.2868 -> [1.45, 2.02];
+    # highest stage median(2.25, 2, 2.25) = 2.25
+    assert ("| nonlinear | on | 3 | 2 (1.75–2) | 0 | 1.73 [1.45, 2.02] | 2.25 | 1.75 (1.5–1.75) | "
+            "0.25 [-0.371, 0.871] | no: interval contains 0 |") in md
+    # linear-ls-ld (balance off): +0.25 on every seed, a zero-width interval above 0
+    assert "| linear-ls-ld | off | 3 | 1.25 (1.25–1.25) | 0 | 1.1 [1.1, 1.1] | 1.5 | 1 (1–1) | 0.25 [0.25, 0.25] | raises |" in md
+    assert ("Over 3 seeds, foot placement raises the top stable speed with 95 % confidence for linear-ls-ld (balance "
+            "off) and lowers it with 95 % confidence for none; for the remaining 1 of 2 settings") in md
     # without nonlinear (the one controller the balance raises), the sentence says: no controller
     # linear-ls-hd: 0.5 without the balance, no stable stage with it on any seed (counts 0 m/s): -0.5 each
     lost = [R("linear-ls-hd", b, s, None if b else 0.5, None if b else 0.45, None if b else 30.0, 0.2)

@@ -53,9 +53,10 @@ ABLATIONS = (
 )
 
 
-#: seeds of the trot speed ramp study (at most; fewer when ``scitdog results --seeds`` asks for
-#: fewer): 5 controllers x balance off/on x 3 seeds of up to 34 s ramps keep ``scitdog results``
-#: within ~10 min on a 2-core machine
+#: seeds of the trot speed ramp study and its foot-placement ablation (at most; fewer when
+#: ``scitdog results --seeds`` asks for fewer): 5 controllers x balance off/on x foot placement
+#: off/on x 3 seeds = 60 ramps of up to 34 s (a ramp that falls at ~19 s runs in ~6 s on one core)
+#: keep ``scitdog results`` within ~10 min on a 2-core machine
 RAMP_SEEDS_MAX = 3
 
 #: every realism element of the simulated robot switched off at once
@@ -165,14 +166,13 @@ class Results:
     def run_locomotion(self, n_small: int, n_ramp: int = RAMP_SEEDS_MAX) -> dict[str, Any]:
         """The locomotion studies (issue 15): the step down over ``n_small`` seeds, the trot speed
         ramp with the balance off and on (the file's ``compare_balance``) over ``n_ramp`` seeds, and
-        the foot-placement ablation (one seed per setting: the experiment's own, the first of the
-        ramp's seeds)."""
+        the foot-placement ablation over the same seeds (paired with the ramp's runs)."""
         out: dict[str, Any] = {}
         out["step_down"] = self.compare("step_down", ["linear", "nonlinear"], seeds=n_small, figures="step_down",
                                         failures_count=False)
         out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=max(1, int(n_ramp)),
                                          figures="trot_speed", failures_count=False)
-        out["trot_speed_fp"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=None,
+        out["trot_speed_fp"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=max(1, int(n_ramp)),
                                             overrides=[("inputs.foot_placement.enabled", True)], failures_count=False)
         return out
 
@@ -330,6 +330,15 @@ def _ramp_paired(on: dict[int, dict], off: dict[int, dict]) -> dict[str, Any]:
     return {**iv.to_dict(), "sign": sign}
 
 
+def _sign_txt(d: dict) -> str:
+    """The verdict cell of a :func:`_ramp_paired` difference."""
+    if d["sign"]:
+        return "raises" if d["sign"] > 0 else "lowers"
+    if d["n"] < 2:
+        return "fewer than 2 seeds"
+    return "no: equal on every seed" if d["sd"] == 0.0 and d["mean"] == 0.0 else "no: interval contains 0"
+
+
 def _range_txt(g: dict) -> str:
     if g["n_none"] == g["n"]:
         return "none"
@@ -399,13 +408,9 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             pr = {c: _ramp_paired(rr[(c, 1)], rr[(c, 0)]) for c in both}
             L.append("| controller | top stable commanded, balance on minus off [m/s] | seeds | with 95 % confidence |")
             L.append("|---|---|---|---|")
-            word = {1: "raises", -1: "lowers"}
             for c in both:
                 d = pr[c]
-                why = word.get(d["sign"]) or ("fewer than 2 seeds" if d["n"] < 2 else
-                                              "no: equal on every seed" if d["sd"] == 0.0 and d["mean"] == 0.0
-                                              else "no: interval contains 0")
-                L.append(f"| {c} | {_iv(d) if d['n'] else 'n/a'} | {d['n']} | {why} |")
+                L.append(f"| {c} | {_iv(d) if d['n'] else 'n/a'} | {d['n']} | {_sign_txt(d)} |")
             L.append("\n(paired over the same seeds, mean [95 % interval]; a run without a stable stage counts "
                      "as 0 m/s)\n")
             calmer = sum(1 for c in both if grp[(c, 1)]["tilt"] < grp[(c, 0)]["tilt"])
@@ -431,24 +436,37 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
         _figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
     if rf:
+        nf = len({s for g in rf.values() for s in g})
         L.append("**Ablation: Raibert foot placement** (the same ramp with `--set inputs.foot_placement.enabled=true`, "
-                 "balance off and on): touchdown at T_stance/2 v + k_v (v - v_cmd) from the stroke centre, v from the "
-                 "stance legs' kinematics. One run per controller and setting (one seed, compared with the ramp's "
-                 "run of the same seed without foot placement): read a difference against the min–max range over "
-                 "the seeds in the table above.\n")
-        L.append("| controller | balance | seed | top stable commanded [m/s] | reached there [m/s] | highest stage "
-                 "completed [m/s] | without foot placement, same seed: top stable [m/s] |")
-        L.append("|---|---|---|---|---|---|---|")
-
-        def top_of(x):
-            v = _top_stable(x)
-            return _f(v) if math.isfinite(v) else "none"
+                 f"balance off and on, {nf} seed{'s' if nf != 1 else ''} each): touchdown at T_stance/2 v + k_v "
+                 "(v - v_cmd) from the stroke centre, v from the stance legs' kinematics. Each run is paired with the "
+                 "ramp's run of the same seed without foot placement.\n")
+        L.append("| controller | balance | seeds | top stable commanded, median (min–max) [m/s] | seeds without a "
+                 "stable stage | reached there [m/s] | highest stage completed, median [m/s] | without foot "
+                 "placement: top stable, median (min–max) [m/s] | foot placement on minus off [m/s] | with 95 % "
+                 "confidence |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|")
+        fup, fdown, fkeys = [], [], []
         for (c, b), by_seed in rf.items():
-            for s, m in sorted(by_seed.items()):
-                base_m = rr.get((c, b), {}).get(s)
-                L.append(f"| {c} | {'on' if b else 'off'} | {s} | {top_of(m)} | "
-                         f"{_f(m.get('speed_stable_mps'))} | {_f(m.get('speed_cmd_top_mps'))} | "
-                         f"{top_of(base_m) if base_m else 'n/a'} |")
+            g = _ramp_group(by_seed)
+            off = rr.get((c, b), {})
+            base_txt = _range_txt(_ramp_group({s: off[s] for s in by_seed if s in off})) if off else "n/a"
+            d = _ramp_paired(by_seed, off) if off else None
+            diff_txt = _iv(d) if d and d["n"] else "n/a"
+            key = f"{c} (balance {'on' if b else 'off'})"
+            fkeys.append(key)
+            if d and d["sign"] > 0:
+                fup.append(key)
+            elif d and d["sign"] < 0:
+                fdown.append(key)
+            L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
+                     f"{_iv(g['reached'])} | {_f(g['done_median'])} | {base_txt} | {diff_txt} | "
+                     f"{_sign_txt(d) if d else 'n/a'} |")
+        L.append(f"\nOver {nf} seed{'s' if nf != 1 else ''}, foot placement raises the top stable speed with 95 % "
+                 f"confidence for {', '.join(fup) or 'no setting'} and lowers it with 95 % confidence for "
+                 f"{', '.join(fdown) or 'none'}; "
+                 f"for the remaining {len(fkeys) - len(fup) - len(fdown)} of {len(fkeys)} settings the paired "
+                 f"difference is not resolved ({'fewer than 2 seeds' if nf < 2 else 'its 95 % interval contains 0'}).")
         L.append("")
 
 
