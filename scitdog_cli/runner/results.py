@@ -462,7 +462,9 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
                      f"{_iv(g['reached'])} | {_f(g['done_median'])} | {base_txt} | {diff_txt} | "
                      f"{_sign_txt(d) if d else 'n/a'} |")
-        L.append(f"\nOver {nf} seed{'s' if nf != 1 else ''}, foot placement raises the top stable speed with 95 % "
+        L.append("\n(reached speed: mean [95 % interval] over the seeds with a stable stage; differences paired "
+                 "over the same seeds, mean [95 % interval], a run without a stable stage counting as 0 m/s)\n")
+        L.append(f"Over {nf} seed{'s' if nf != 1 else ''}, foot placement raises the top stable speed with 95 % "
                  f"confidence for {', '.join(fup) or 'no setting'} and lowers it with 95 % confidence for "
                  f"{', '.join(fdown) or 'none'}; "
                  f"for the remaining {len(fkeys) - len(fup) - len(fdown)} of {len(fkeys)} settings the paired "
