@@ -395,6 +395,36 @@ def test_fused_backend_equals_numpy(setup):
     assert np.abs(oa.dq_motor).max() > 0.1
 
 
+@pytest.mark.parametrize("setup", ["floor", "fixed"])
+def test_merged_mujoco_calls_are_bit_identical(setup):
+    """The fused period with its MuJoCo calls merged (mj_step2, mj_step per firmware tick,
+    mj_step1) against the same fused period with mj_step2 + mj_step1 per step: every
+    observation, firmware row, truth sample and sensor reading identical bit for bit over 300
+    periods with contact, noise and the IMU."""
+    from scitdog_cli.backends.base import Action
+    from scitdog_cli.backends.sim import SimBackend, SimSetup
+
+    robot = _robot()
+    st = SimSetup() if setup == "floor" else SimSetup(base="fixed", floor=False)
+    a, b = (SimBackend(robot, st, seed=4) for _ in range(2))
+    a.merged_steps = False
+    a.initialize(), b.initialize()
+    act = Action()
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        act.tau_ref_Nm[:] = rng.normal(0.0, 6.0, 12) + 3.0 * np.sin(0.05 * k)
+        assert np.array_equal(a.apply_action(act).tau_ref_Nm, b.apply_action(act).tau_ref_Nm)
+        assert np.array_equal(a.inner_buf, b.inner_buf), k
+        assert np.array_equal(a.truth_vector if a.truth() else 0, b.truth_vector if b.truth() else 0), k
+        oa, ob = a.get_latest_observation(), b.get_latest_observation()
+        for n in ("q_motor", "dq_motor", "current_A", "tau_measured_Nm", "imu_quat", "imu_gyro", "imu_acc",
+                  "foot_contact"):
+            assert np.array_equal(getattr(oa, n), getattr(ob, n)), (k, n)
+        assert np.array_equal(a.data.sensordata, b.data.sensordata), k
+        assert np.array_equal(a.data.qacc_warmstart, b.data.qacc_warmstart), k
+    assert np.abs(oa.dq_motor).max() > 0.1
+
+
 def test_truth_is_computed_once_per_step():
     from scitdog_cli.backends.base import Action
     from scitdog_cli.backends.sim import SimBackend, SimSetup

@@ -348,6 +348,11 @@ class SimBackend(Backend):
     #: is the reference and the fallback (same results to rounding, tests/test_kernels.py)
     use_fused = _fused.AVAILABLE
 
+    #: the fused period's MuJoCo calls merged (``mj_step2``, then ``mj_step`` per firmware tick,
+    #: then ``mj_step1``: the same work as ``mj_step2`` + ``mj_step1`` per step, in fewer calls;
+    #: bit-identical, tests/test_kernels.py)
+    merged_steps = True
+
     def _fused_setup(self) -> dict:
         F = _fused
         il, se = self.inner_loop, self.robot.sensors
@@ -658,7 +663,23 @@ class SimBackend(Backend):
         n_phys = self.n_phys
         try:
             last = self.n_sub - 1
-            for k in range(self.n_sub):
+            merged = self.merged_steps and prof is None and n_phys == 1 and last >= 1
+            if merged:
+                # the same MuJoCo work in fewer calls: step2, then (step1 + step2) = mj_step per
+                # firmware tick, and the period's last step1; fw_tick reads only qpos/qvel, which
+                # step2 integrates, so it may run before the step1 of its step
+                # (test_mj_step_equals_step2_then_step1...: bit-identical qpos/qvel)
+                mj_step = self._mj.mj_step
+                fw_tick(0, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
+                step2(m, d)
+                for k in range(1, last):
+                    fw_tick(k, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
+                    mj_step(m, d)
+                fw_tick(last, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
+                opt.disableflags = flags       # the period's last step computes the sensors
+                mj_step(m, d)
+                step1(m, d)
+            for k in range(0 if merged else self.n_sub):
                 if prof is not None:
                     ta = time.perf_counter_ns()
                 fw_tick(k, B, FW, EN, sat, qpos, qvel, ctrl, NZ, ibuf, IX, tau_ref, applied)
