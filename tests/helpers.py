@@ -74,3 +74,27 @@ def same_metrics(a: dict, b: dict) -> bool:
         if not (x == y or (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y))):
             return False
     return True
+
+
+def mit_ranges():
+    """configs/can.yaml's MIT ranges (the motors of the simulated boards)."""
+    from scitdog_cli.backends.can import mit
+
+    return mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
+
+
+def assert_bounded_stop(run, n_motors: int = 12):
+    """The CAN backend's bounded stop, read from a log's ``/can/tx`` frames: per motor (bus, id)
+    the last frame sent is exit-motor-mode and the one before it a zero-torque, zero-gain
+    command."""
+    from scitdog_cli.backends.can import mit
+
+    c = run.channels["/can/tx"]
+    seen: dict = {}
+    for b, a, d in zip(c["bus"].astype(int), c["arbitration_id"].astype(int), c["data"]):
+        seen.setdefault((b, a), []).append(bytes(d))
+    assert len(seen) == n_motors
+    for key, seq in seen.items():
+        assert seq[-1] == mit.EXIT_MOTOR_MODE, key
+        p, v, kp, kd, t = mit.unpack_command(seq[-2], mit_ranges())
+        assert kp == 0 and kd == 0 and abs(t) < 0.01, (key, kp, kd, t)

@@ -3,11 +3,10 @@ driving the MuJoCo robot: same controller code, raw frames in the log, safe stop
 from the log itself."""
 from pathlib import Path
 
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from helpers import QUICK_IMPACT
+from helpers import QUICK_IMPACT, assert_bounded_stop, mit_ranges
 from scitdog_cli.backends.can import FaultInjectingBus, mit
 from scitdog_cli.config import Project
 from scitdog_cli.errors import HardwareFault
@@ -15,7 +14,7 @@ from scitdog_cli.logs.reader import read_run
 from scitdog_cli.runner.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
-RANGES = mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
+RANGES = mit_ranges()
 SIM_CAN = {"interface": "virtual", "simulate_motors": True, "plant": "mujoco"}
 
 
@@ -27,19 +26,6 @@ def project():
 def _frames(run, topic):
     c = run.channels[topic]
     return c["bus"].astype(int), c["arbitration_id"].astype(int), c["dlc"].astype(int), c["data"], c["flags"]
-
-
-def _assert_safe_stop(run):
-    """Per motor (bus, id): the last frame sent is exit-motor-mode, the one before zero torque."""
-    bus, aid, dlc, data, _ = _frames(run, "/can/tx")
-    seen = {}
-    for b, a, d in zip(bus, aid, data):
-        seen.setdefault((b, a), []).append(bytes(d))
-    assert len(seen) == 12
-    for key, seq in seen.items():
-        assert seq[-1] == mit.EXIT_MOTOR_MODE, key
-        p, v, kp, kd, t = mit.unpack_command(seq[-2], RANGES)
-        assert kp == 0 and kd == 0 and abs(t) < 0.01, (key, kp, kd, t)
 
 
 def test_sine_tracking_over_can(project, tmp_path):
@@ -57,7 +43,7 @@ def test_sine_tracking_over_can(project, tmp_path):
     bus, aid, dlc, data, _ = _frames(run, "/can/tx")
     cmd = [mit.unpack_command(bytes(d), RANGES) for d, l in zip(data, dlc) if l == 8 and bytes(d[:7]) != b"\xff" * 7]
     assert cmd and all(c[2] == 0 and c[3] == 0 for c in cmd[-100:])
-    _assert_safe_stop(run)
+    assert_bounded_stop(run)
     with open(r.log, "rb") as f:
         assert make_reader(f).get_summary() is not None
     assert "scitdog.can_stats" in run.metadata
@@ -70,7 +56,7 @@ def test_impact_over_can_lands(project, tmp_path):
                        backend_opts=SIM_CAN)
     m = r.metrics
     assert m["upright"] == 1.0 and m["flight"] == 1.0 and m["knee_load_mean_Nm"] > 0
-    _assert_safe_stop(read_run(r.log))
+    assert_bounded_stop(read_run(r.log))
 
 
 def test_silenced_motor_latches_fault_and_stops_everything(project, tmp_path):
@@ -88,7 +74,7 @@ def test_silenced_motor_latches_fault_and_stops_everything(project, tmp_path):
     assert not run.salvaged
     assert any(e["level_name"] == "FATAL" and "hardware fault" in e["message"] for e in run.events)
     assert len(run.channels["/outer"]) < 600
-    _assert_safe_stop(run)
+    assert_bounded_stop(run)
 
 
 def test_no_motors_preflight_refuses_before_anything_moves(project, tmp_path):

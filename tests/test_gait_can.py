@@ -7,33 +7,19 @@ from pathlib import Path
 
 import pytest
 
-from scitdog_cli.backends.can import mit
 from scitdog_cli.config import Project
 from scitdog_cli.logs.reader import read_run
 from scitdog_cli.runner.run import run_experiment
 
+from helpers import assert_bounded_stop
+
 ROOT = Path(__file__).resolve().parents[1]
-RANGES = mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
 SIM_CAN = {"interface": "virtual", "simulate_motors": True, "plant": "mujoco"}
 
 
 @pytest.fixture(scope="module")
 def project():
     return Project.load(ROOT)
-
-
-def _assert_bounded_stop(run):
-    """Per motor (bus, id): the last frame sent is exit-motor-mode, the one before it a
-    zero-torque, zero-gain command."""
-    c = run.channels["/can/tx"]
-    seen = {}
-    for b, a, d in zip(c["bus"].astype(int), c["arbitration_id"].astype(int), c["data"]):
-        seen.setdefault((b, a), []).append(bytes(d))
-    assert len(seen) == 12
-    for key, seq in seen.items():
-        assert seq[-1] == mit.EXIT_MOTOR_MODE, key
-        p, v, kp, kd, t = mit.unpack_command(seq[-2], RANGES)
-        assert kp == 0 and kd == 0 and abs(t) < 0.01, (key, kp, kd, t)
 
 
 def test_bound_over_can_walks_after_the_soft_start(project, tmp_path):
@@ -48,7 +34,7 @@ def test_bound_over_can_walks_after_the_soft_start(project, tmp_path):
     assert m["settled"] == 1.0 and m["t_gait_start_s"] > float(proto["t_torque_ready_s"]) + 0.3
     assert m["fell"] == 0.0 and m["n_contacts"] >= 4
     assert m["speed_mps"] > 0.1                       # it travels forward (0.67 m/s commanded)
-    _assert_bounded_stop(run)
+    assert_bounded_stop(run)
 
 
 def test_a_fall_over_can_ends_in_the_bounded_stop(project, tmp_path):
@@ -63,7 +49,7 @@ def test_a_fall_over_can_ends_in_the_bounded_stop(project, tmp_path):
     assert m["fell"] == 1.0 and m["t_gait_start_s"] < m["t_fall_s"] < 3.0
     assert r.duration_s == pytest.approx(m["t_fall_s"] + 0.001, abs=1e-6)      # stopped at the fall
     assert any("fall: trunk tilt" in e["message"] for e in r.events)
-    _assert_bounded_stop(read_run(r.log))
+    assert_bounded_stop(read_run(r.log))
 
 
 def test_no_imu_no_gait(project, tmp_path):
@@ -76,4 +62,4 @@ def test_no_imu_no_gait(project, tmp_path):
     assert math.isnan(r.metrics["t_gait_start_s"]) and r.duration_s < 2.8 - 0.5
     assert any(e["level"] == "ERROR" and "IMU" in e["message"] for e in r.events)
     assert r.criteria["speed_mps"]["pass"] is False
-    _assert_bounded_stop(read_run(r.log))
+    assert_bounded_stop(read_run(r.log))
