@@ -81,6 +81,23 @@ def console(stderr: bool = False):
     return Console(stderr=stderr, width=None if stream.isatty() else 200)
 
 
+def executor_options(f):
+    """The options that say where a command's runs go (``compare``, ``sweep``): ``--executor``,
+    ``--scheduler``, ``--batch``, ``--threads``."""
+    opts = [
+        click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
+                     help="where the runs go: this machine's processes, or a dask.distributed cluster"),
+        click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address"),
+        click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
+                     help="robots per process in the batched engine (default 32; 1 = one process per run)"),
+        click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
+                     help="threads per batch (MuJoCo's steps run outside the GIL)"),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
 def load_project(overrides=()):
     from .config import Project
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from .analysis.tables import fmt_metric as _fmt_metric
-from .cli import emit_json, load_project, main, parse_overrides
+from .cli import emit_json, executor_options, load_project, main, parse_overrides
 from .errors import ScitdogError
 
 
@@ -293,13 +293,7 @@ def _split_peaks(args, peaks):
               help="impact: find each controller's push peak that gives jump height H m (within 5 mm), then "
                    "compare at those peaks (the same landing energy for all)")
 @click.option("--reference", metavar="NAME", help="controller the paired differences start from (default nonlinear)")
-@click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
-              help="where the runs go: this machine's processes, or a dask.distributed cluster")
-@click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address")
-@click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
-              help="robots per process in the batched engine (default 32; 1 = one process per run)")
-@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
-              help="threads per batch (MuJoCo's steps run outside the GIL)")
+@executor_options
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, seeds, match_jump,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, load_project, main, parse_overrides
+from .cli import emit_json, executor_options, load_project, main, parse_overrides
 
 
 @main.command("bench")
@@ -127,13 +127,7 @@ def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, exp
 @click.option("--jobs", "-j", "jobs", type=click.IntRange(1, 64), default=2, show_default=True,
               help="parallel runs (local executor)")
 @click.option("--workers", "jobs", type=click.IntRange(1, 64), hidden=True, help="old name of --jobs")
-@click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True,
-              help="where the runs go: this machine's processes, or a dask.distributed cluster")
-@click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address")
-@click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
-              help="robots per process in the batched engine (default 32; 1 = one process per run)")
-@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
-              help="threads per batch (MuJoCo's steps run outside the GIL)")
+@executor_options
 @click.option("--ci", is_flag=True, help="use the experiment's shortened ci_duration_s")
 @click.option("--keep-logs", is_flag=True, help="keep every run's MCAP (default: metrics only)")
 @click.option("--named", "named", multiple=True,
