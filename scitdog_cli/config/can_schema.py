@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 from .. import JOINT_NAMES
 from ..errors import ConfigError
-from .spec import AnyOf, Bool, Int, Interval, List, Map, Num, Obj, Raw, Str
+from .spec import AnyOf, Bool, Int, Interval, List, Map, Num, Obj, POS, Raw, Str
 
 __all__ = [
     "CAN", "BITRATES", "MOTOR_KEYS", "validate_can", "check_can_map", "check_can_margins",
@@ -36,7 +36,6 @@ __all__ = [
 #: CAN 2.0 bitrates the map accepts (bit/s)
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 
-POS = dict(lo=0.0, lo_open=True)
 
 # the keys a motor inherits from motor_defaults (default None: "not set here")
 _INHERITED = {

@@ -16,9 +16,8 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from .spec import Bool, Int, List, Map, Num, Obj, OneOf, Str, to_plain
+from .spec import Bool, Int, List, Map, Num, Obj, OneOf, POS, Str, to_plain
 
-POS = dict(lo=0.0, lo_open=True)
 NONNEG = dict(lo=0.0)
 
 

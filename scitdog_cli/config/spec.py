@@ -33,6 +33,10 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
+#: ``Num(**POS, ...)``: a number that must be > 0
+POS = dict(lo=0.0, lo_open=True)
+
+
 @dataclass
 class Num(Spec):
     """A real number in [lo, hi] (``lo_open``/``hi_open`` make that end exclusive)."""

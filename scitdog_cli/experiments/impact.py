@@ -13,12 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import LEGS, N_LEGS
-from ..config.spec import List, Num, Obj, Str
+from ..config.spec import List, Num, Obj, POS, Str
 from ..errors import ConfigError, ScitdogError
 from ..registry import register
 from .base import Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, plain_ns
-
-POS = dict(lo=0.0, lo_open=True)
 
 
 def push_window(log: LogView) -> tuple[float, float]:
@@ -315,8 +313,6 @@ def static_load_shares(x_des: np.ndarray, x: np.ndarray, k_vs: np.ndarray) -> np
     if not np.isfinite(tot) or tot == 0.0 or np.any(fz / tot <= 0.0):
         return np.full(N_LEGS, np.nan)
     return fz / tot
-
-
 
 
 # -------------------------------------------------------------------------------- hooks

@@ -7,11 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config.spec import Int, Num, Obj
+from ..config.spec import Int, Num, Obj, POS
 from ..registry import register
 from .base import ExperimentType, after
-
-POS = dict(lo=0.0, lo_open=True)
 
 
 class PiTorque(ExperimentType):

@@ -7,11 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.spec import Bool, Int, List, Num, Obj
+from ..config.spec import Bool, Int, List, Num, Obj, POS
 from ..registry import register
 from .base import Condition, ExperimentType, Hooks
-
-POS = dict(lo=0.0, lo_open=True)
 
 
 def desired_spring_force(controller: dict, e_m: np.ndarray) -> np.ndarray:
