@@ -228,6 +228,7 @@ class CanBackend(Backend):
         self.node: SimulatedMotorNode | None = None
         self.fault_buses: dict[int, FaultInjectingBus] = {}
         self._initialized = False
+        self._imu_source = None         # set at initialize (the simulated robot behind the boards)
         self._motor_mode = False
         self._fault: str | None = None
         self.last_preflight: dict | None = None
@@ -765,6 +766,8 @@ class CanBackend(Backend):
             self._stop_motors(damping=False)
             raise HardwareFault("after enter-motor-mode: " + "; ".join(problems))
         self._update_obs(got)
+        sim = getattr(getattr(self.node, "actuator", None), "sim", None) if self.node is not None else None
+        self._imu_source = sim          # the simulated robot behind the boards, if any
         self._read_imu()
         self._applied[:] = 0.0
         self._last_reply_cycle[:] = 0
@@ -782,7 +785,7 @@ class CanBackend(Backend):
         robot, that robot's simulated IMU (its noise, bias and rate as robot.yaml's sensors say)
         fills the observation's IMU fields each cycle, as an IMU driver would on the robot; with
         real motors (or the per-joint plant) they stay as initialised (level, at rest)."""
-        sim = getattr(getattr(self.node, "actuator", None), "sim", None) if self.node is not None else None
+        sim = self._imu_source
         if sim is None:
             return
         src = sim.get_latest_observation()
