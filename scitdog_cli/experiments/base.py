@@ -240,6 +240,19 @@ def roll_pitch_yaw(quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return roll, pitch, np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def stance_body_forces(w_world: np.ndarray, R: np.ndarray | None, contact: np.ndarray, body: np.ndarray,
+                       out: np.ndarray) -> np.ndarray:
+    """A task force's last step: the per-leg world-frame foot forces ``w_world`` (4, 3) in the
+    body frame (each row ``R.T @ w_i``, into the scratch ``body``; ``R`` None = level trunk)
+    copied into ``out`` for the legs in ``contact`` only (the other rows of ``out`` are left
+    as they are: the callers zero them first). No allocation."""
+    if R is not None:
+        np.dot(w_world, R, out=body)
+        w_world = body
+    np.copyto(out, w_world, where=contact[:, None])
+    return out
+
+
 def gravity_mps2(robot) -> float:
     """Magnitude of gravity from the robot config (``sim.gravity_mps2``)."""
     return float(robot.sim.gravity_mps2)

@@ -31,7 +31,7 @@ from ..config.spec import Bool, Int, List, Num, Obj, POS, Str
 from ..errors import ConfigError
 from ..registry import register
 from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, nominal_feet,
-                   roll_pitch_yaw)
+                   roll_pitch_yaw, stance_body_forces)
 
 NAN = float("nan")
 
@@ -151,12 +151,7 @@ class GaitTask:
         if ph is not None:
             st = ph < self.beta
             w[st, 2] -= self.push_peak_N * np.sin(np.pi * ph[st] / self.beta)
-        if R is None:
-            self.f[contact] = w[contact]
-        else:
-            np.dot(w, R, out=self._body)                 # each row R.T @ w_i
-            self.f[contact] = self._body[contact]
-        return self.f
+        return stance_body_forces(w, R, contact, self._body, self.f)
 
 
 class GaitHooks(Hooks):

@@ -16,7 +16,8 @@ from .. import LEGS, N_LEGS
 from ..config.spec import List, Num, Obj, POS, Str
 from ..errors import ConfigError, ScitdogError
 from ..registry import register
-from .base import Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, plain_ns
+from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, plain_ns,
+                   stance_body_forces)
 
 
 def push_window(log: LogView) -> tuple[float, float]:
@@ -296,11 +297,7 @@ class ImpactPush:
             np.multiply(self.shares, -(F + self.w_body), out=w[:, 2])
         else:       # standing before the push: the body-weight share is a quarter per leg
             w[:, 2] = -self.w_body / N_LEGS
-        if R is not None:
-            np.dot(w, R, out=self._body)          # each row: R.T @ w_i
-            w = self._body
-        np.copyto(self.f, w, where=contact[:, None])      # legs in contact only
-        return self.f
+        return stance_body_forces(w, R, contact, self._body, self.f)
 
 
 def static_load_shares(x_des: np.ndarray, x: np.ndarray, k_vs: np.ndarray) -> np.ndarray:
