@@ -338,7 +338,9 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     raw, raw_cpu = max(raw_before[0], raw_after[0]), max(raw_before[1], raw_after[1])
     agg = steps / wall if wall > 0 else 0.0
     cpu = sum(s["cpu_s"] for s in ex.stats)
-    per_robot = [(s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
+    # resident memory can be handed back (freed signals, allocator trimming): a tiny batch can
+    # show no growth at all, never less than none
+    per_robot = [max(0.0, s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
     out = {
         "experiment": experiment, "base": base, "points": n, "processes": min(jobs, n), "threads": threads,
         "lockstep": bool(lockstep),
