@@ -3,9 +3,9 @@
 # start); the ground beyond is terrain_height_m lower. The controller plans flat ground and is
 # not told. Metrics (gait.py::terrain_metrics): fell, the knee load peak at the first contact
 # on the new level, trunk height above the stance feet and attitude deviation, recovery time.
-# `scitdog compare linear nonlinear -e step_down --seeds 10` gives intervals (study); the
-# heights 2, 4, 6 cm: `--set inputs.compare_heights_m=[-0.02,-0.04,-0.06]`.
-# Short on purpose (a 10-seed x 5-controller study is 50 runs): at 0.6 m/s the front feet
+# `scitdog compare linear nonlinear -e step_down --seeds 10` gives intervals (study) at the
+# heights 2, 4 and 6 cm (compare_heights_m; `scitdog run step_down` runs terrain_height_m).
+# Short on purpose (a 10-seed x 5-controller x 3-height study is 150 runs): at 0.6 m/s the front feet
 # reach the edge about 0.8 s (more than a period of measured gait before it) after the gait
 # starts, the rear feet about 1.7 s after.
 kind: experiment
@@ -23,7 +23,7 @@ inputs:
   terrain: step
   terrain_x_m: 0.8
   terrain_height_m: -0.04
-  compare_heights_m: [-0.04]
+  compare_heights_m: [-0.02, -0.04, -0.06]
 log: {inner: false}       # the study's runs stay small and fast (no 5 kHz firmware channel)
 criteria:
   fell: {max: 0, claim: "the robot does not fall down an unexpected 4 cm step"}

@@ -83,7 +83,11 @@ def test_balance_is_a_condition_of_a_study():
     from scitdog_cli.runner.study import condition_of, summarize
 
     p = Project.load()
-    reqs = plan(p, "step_down", ["nonlinear"], [("inputs.compare_balance", [False, True])], compare=True, seeds=2)
+    # the file's study heights are 2, 4 and 6 cm: by default a comparison runs all three
+    three = plan(p, "step_down", ["nonlinear"], [], compare=True, seeds=1)
+    assert sorted(condition_of(r.params_dict) for r in three) == ["ground -0.02 m", "ground -0.04 m", "ground -0.06 m"]
+    reqs = plan(p, "step_down", ["nonlinear"], [("inputs.compare_balance", [False, True]),
+                                                ("inputs.compare_heights_m", [-0.04])], compare=True, seeds=2)
     assert [(r.params_dict.get("bal", 0), r.seed) for r in reqs] == [(0, 0), (0, 1), (1, 0), (1, 1)]
     assert {condition_of(r.params_dict) for r in reqs} == {"ground -0.04 m", "ground -0.04 m + balance"}
     rows = [{"controller": "nonlinear", "params": r.params_dict, "seed": r.seed,

@@ -152,3 +152,38 @@ def test_locomotion_ramp_study_over_seeds_by_hand():
     assert ("with 95 % confidence for no controller; it lowers it with 95 % confidence for linear-ls-ld, "
             "linear-ls-hd; for the remaining 1 of 3") in md2
     assert "higher with the balance for 0 (none) and lower for 3 (linear-hs-hd, linear-ls-ld, linear-ls-hd) of 3" in md2
+
+
+def test_terrain_study_table_and_sentence_by_hand():
+    """An unknown-ground study (two step heights, 3 seeds): the table's intervals, the falls and
+    the paired sentence against numbers computed by hand (t(0.975, 2) = 4.302653; half-width of
+    a mean of 3 samples with sd 1: 4.302653 / sqrt(3) = 2.484)."""
+    from scitdog_cli.runner.results import render_terrain
+
+    nl = {0: 30.0, 1: 31.0, 2: 32.0}
+    # nonlinear minus linear at ground -0.02, seed by seed
+    diff = {"linear-hs-ld": (-9, -9, -9), "linear-hs-hd": (1, 2, 3), "linear-ls-ld": (5, 5, 5),
+            "linear-ls-hd": (-1, -2, -3)}
+    rows = []
+    for h in (-0.02, -0.06):
+        for s in range(3):
+            rows.append({"controller": "nonlinear", "params": {"ground": h}, "seed": s,
+                         "metrics": {"knee_load_unplanned_Nm": nl[s], "fell": 0.0, "height_dev_max_m": 0.02}})
+            for c, d in diff.items():
+                k = nl[s] - d[s] if h == -0.02 else nl[s] + 10.0
+                fell = 1.0 if (h == -0.06 and c == "linear-ls-ld" and s == 1) else 0.0
+                rows.append({"controller": c, "params": {"ground": h}, "seed": s,
+                             "metrics": {"knee_load_unplanned_Nm": k, "fell": fell, "height_dev_max_m": 0.02}})
+    part = {"rows": rows, "study": {**summarize(rows), "seeds": [0, 1, 2]}, "figures": []}
+    L = []
+    render_terrain(L, "step_down", part)
+    md = "\n".join(L)
+    assert "`scitdog compare linear nonlinear -e step_down --seeds 3`" in md
+    # nonlinear at -0.02: mean 31, [31 - 2.484, 31 + 2.484]; height 20 mm, a single value's interval [20, 20]
+    assert "| ground -0.02 m | nonlinear | 31 [28.5, 33.5] | n/a | 20 [20, 20] |" in md
+    assert "| ground -0.06 m | linear-ls-ld | 41 [38.5, 43.5] |" in md and md.count(" | 1/3 |") == 1
+    # paired: -9 on every seed (PASS), 2 [-0.484, 4.48] (unresolved), +5 (FAIL), -2 (unresolved)
+    assert "| linear-hs-ld | knee_load_unplanned_Nm [Nm] | -9 [-9, -9] PASS | -10 [-10, -10] PASS |" in md
+    assert "| linear-hs-hd | knee_load_unplanned_Nm [Nm] | 2 [-0.484, 4.48] INCONCLUSIVE |" in md
+    assert ("ground -0.02 m: smaller than 1, larger than 1, unresolved against 2 of 4; "
+            "ground -0.06 m: smaller than 4, larger than 0, unresolved against 0 of 4.") in md

@@ -53,6 +53,20 @@ ABLATIONS = (
 )
 
 
+#: the unknown-ground studies (experiments/*.yaml of type terrain) and their seeds: the step
+#: down (at the file's three heights) over the study's seeds ("step"), the others over fewer
+TERRAIN_STUDIES = (("step_down", "step"), ("step_up", "small"), ("rough", "small"))
+#: what the terrain tables show: metric key, scale, column title
+TERRAIN_COLUMNS = (("knee_load_unplanned_Nm", 1.0, "knee load at the unplanned contact [Nm]"),
+                   ("knee_load_terrain_max_Nm", 1.0, "largest knee load on the terrain [Nm]"),
+                   ("height_dev_max_m", 1e3, "trunk height deviation [mm]"),
+                   ("pitch_dev_max_rad", 1e3, "pitch deviation [mrad]"),
+                   ("roll_dev_max_rad", 1e3, "roll deviation [mrad]"),
+                   ("recovery_time_s", 1.0, "recovery time [s]"))
+#: the terrain titles and what the controller is not told
+TERRAIN_TITLES = {"step_down": "Unexpected step down", "step_up": "Unexpected step up",
+                  "rough": "Unknown rough ground"}
+
 #: seeds of the trot speed ramp study and its foot-placement ablation (at most; fewer when
 #: ``scitdog results --seeds`` asks for fewer): 5 controllers x balance off/on x foot placement
 #: off/on x 3 seeds = 60 ramps of up to 34 s (a ramp that falls at ~19 s runs in ~6 s on one core)
@@ -159,17 +173,22 @@ class Results:
         self.note("trot")
         out["trot"] = self.compare("trot", [], seeds=None)
         n_ramp = min(RAMP_SEEDS_MAX, n)
-        self.note(f"beyond the paper: step down x {n_small} seeds, trot speed ramp x {n_ramp} seeds")
-        out.update(self.run_locomotion(n_small, n_ramp))
+        self.note(f"beyond the paper: step down x {n} seeds, step up and rough ground x {n_small} seeds, "
+                  f"trot speed ramp x {n_ramp} seeds")
+        out.update(self.run_locomotion(n_small, n_ramp, n_step=n))
         return out
 
-    def run_locomotion(self, n_small: int, n_ramp: int = RAMP_SEEDS_MAX) -> dict[str, Any]:
-        """The locomotion studies (issue 15): the step down over ``n_small`` seeds, the trot speed
-        ramp with the balance off and on (the file's ``compare_balance``) over ``n_ramp`` seeds, and
-        the foot-placement ablation over the same seeds (paired with the ramp's runs)."""
+    def run_locomotion(self, n_small: int, n_ramp: int = RAMP_SEEDS_MAX, n_step: int | None = None) -> dict[str, Any]:
+        """The locomotion studies (issue 15): the step down at the file's ``compare_heights_m``
+        (2, 4, 6 cm) over ``n_step`` seeds (default ``n_small``), the step up and the rough ground
+        over ``n_small`` seeds (rough: a new terrain per seed), the trot speed ramp with the
+        balance off and on (the file's ``compare_balance``) over ``n_ramp`` seeds, and the
+        foot-placement ablation over the same seeds (paired with the ramp's runs)."""
         out: dict[str, Any] = {}
-        out["step_down"] = self.compare("step_down", ["linear", "nonlinear"], seeds=n_small, figures="step_down",
-                                        failures_count=False)
+        for name, n_seeds in TERRAIN_STUDIES:
+            seeds = (n_step or n_small) if n_seeds == "step" else n_small
+            out[name] = self.compare(name, ["linear", "nonlinear"], seeds=max(1, int(seeds)), figures=name,
+                                     failures_count=False)
         out["trot_speed"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=max(1, int(n_ramp)),
                                          figures="trot_speed", failures_count=False)
         out["trot_speed_fp"] = self.compare("trot_speed", ["linear", "nonlinear"], seeds=max(1, int(n_ramp)),
@@ -347,31 +366,69 @@ def _range_txt(g: dict) -> str:
     return f"{_f(g['top_median'])} ({_f(g['top_min'])}–{_f(g['top_max'])})"
 
 
+def render_terrain(L: list[str], name: str, part: dict, base: Path | None = None) -> None:
+    """One unknown-ground study (step down, step up, rough ground): every controller at every
+    ground condition with intervals over the seeds, the nonlinear controller's paired
+    differences of the knee loads, one sentence computed from them, the figures."""
+    st = part["study"]
+    conds = _conds(st)
+    ctrls = list(dict.fromkeys(g["controller"] for g in st["groups"]))
+    n = len(st.get("seeds", []))
+    L.append(f"**{TERRAIN_TITLES.get(name, name)}** (`scitdog compare linear nonlinear -e {name} --seeds {n}`): the "
+             "robot trots from its settled stand onto ground the controller is not told about (it plans flat "
+             "ground).\n")
+    L.append("| ground | controller | " + " | ".join(t for _, _, t in TERRAIN_COLUMNS) + " | falls |")
+    L.append("|---" * (len(TERRAIN_COLUMNS) + 3) + "|")
+    for cond in conds:
+        for c in ctrls:
+            g = _group(st, c, cond)
+            if g is None:
+                continue
+            m = g["metrics"]
+            cells = [_iv(m.get(k), sc) for k, sc, _ in TERRAIN_COLUMNS]
+            fell = (m.get("fell") or {}).get("mean")
+            falls = "-" if fell is None or not math.isfinite(fell) else f"{int(round(fell * g['runs']))}/{g['runs']}"
+            L.append(f"| {cond} | {c} | " + " | ".join(cells) + f" | {falls} |")
+    L.append("\n(mean [95 % interval] over the seeds; deviations are the largest after the unplanned contact, "
+             "from the settled gait before it; `scitdog_cli/experiments/gait.py::terrain_metrics`)\n")
+    keys = (("knee_load_unplanned_Nm", 1.0, "Nm"), ("knee_load_terrain_max_Nm", 1.0, "Nm"))
+    if st.get("reference") == "nonlinear" and any(p["condition"] in conds for p in st.get("paired", [])):
+        L.append("Paired over the same seeds, nonlinear minus each linear controller (PASS: the nonlinear "
+                 "controller's knee load is smaller with 95 % confidence):\n")
+        _paired_table(L, st, conds, keys)
+        L.append(terrain_sentence(st, conds) + "\n")
+    _figs(L, part, base, which=("_traces", "_knee_load"))
+
+
+def terrain_sentence(st: dict, conds: list[str], key: str = "knee_load_unplanned_Nm") -> str:
+    """What the paired differences of ``key`` say, condition by condition: against how many
+    linear controllers the nonlinear one is smaller (PASS) or larger (FAIL) with 95 % confidence."""
+    parts = []
+    for cond in conds:
+        v = [((_paired(st, b, cond) or {}).get("metrics", {}).get(key) or {}).get("verdict_smaller")
+             for b in LINEAR]
+        known = [x for x in v if x is not None]
+        if not known:
+            continue
+        parts.append(f"{cond}: smaller than {v.count('PASS')}, larger than {v.count('FAIL')}, unresolved against "
+                     f"{len(known) - v.count('PASS') - v.count('FAIL')} of {len(known)}")
+    if not parts:
+        return "No paired differences (fewer than two seeds)."
+    return ("The nonlinear controller's knee load at the unplanned contact, with 95 % confidence against the "
+            "linear controllers: " + "; ".join(parts) + ".")
+
+
 def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None:
-    """The locomotion section (beyond the paper; issue 15): step down, top stable trot speed per
+    """The locomotion section (beyond the paper; issue 15): the unknown-ground studies (step down,
+    step up, rough ground: :func:`render_terrain`), the top stable trot speed per
     controller with and without the balance term, the foot-placement ablation, the figures."""
-    sd, ts, fp = res.get("step_down"), res.get("trot_speed"), res.get("trot_speed_fp")
-    if not (sd or ts):
+    ts, fp = res.get("trot_speed"), res.get("trot_speed_fp")
+    terrain = [(name, res[name]) for name, _ in TERRAIN_STUDIES if (res.get(name) or {}).get("study")]
+    if not (terrain or ts):
         return
     L.append("## Beyond the paper: dynamic locomotion, unknown ground and balance\n")
-    if sd and sd.get("study"):
-        sst = sd["study"]
-        sconds = _conds(sst)
-        sctrls = [g["controller"] for g in sst["groups"] if g["condition"] == sconds[0]]
-        L.append(f"**Unexpected step down** (`scitdog compare linear nonlinear -e step_down --seeds "
-                 f"{len(sst.get('seeds', []))}`): the robot trots from its settled stand onto ground the controller "
-                 "is not told about.\n")
-        L.append("| controller | knee load at the unplanned contact [Nm] | largest knee load on the terrain [Nm] | "
-                 "trunk height deviation [mm] | recovery time [s] | falls |")
-        L.append("|---|---|---|---|---|---|")
-        for c in sctrls:
-            g = _group(sst, c, sconds[0]) or {"metrics": {}}
-            m = g["metrics"]
-            L.append(f"| {c} | {_iv(m.get('knee_load_unplanned_Nm'))} | {_iv(m.get('knee_load_terrain_max_Nm'))} | "
-                     f"{_iv(m.get('height_dev_max_m'), 1e3)} | {_iv(m.get('recovery_time_s'))} | "
-                     f"{_f((m.get('fell') or {}).get('mean'))} |")
-        L.append("")
-        _figs(L, sd, base, which=("_traces", "_knee_load"))
+    for name, part in terrain:
+        render_terrain(L, name, part, base)
     rr = _ramp_rows(ts)
     if rr:
         ctrls = list(dict.fromkeys(c for c, _ in rr))
