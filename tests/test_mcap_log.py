@@ -688,12 +688,13 @@ def test_writer_rejects_misuse(tmp_path: Path) -> None:
     assert len(run.channels["/outer"]) == 0 and run.channels["/outer"]["tau_ref"].shape == (0, 12)
 
 
-def test_write_is_faster_than_real_time(tmp_path: Path) -> None:
-    """1 s of 5 kHz + 1 kHz logging must take well under 1 s (measured ~0.07 s)."""
+def test_a_second_at_full_rate_reads_back_row_for_row(tmp_path: Path) -> None:
+    """1 s of 5 kHz + 1 kHz logging (flushed every 0.1 s) reads back with every row and value in
+    place. Its speed is measured by ``scitdog bench`` (logging_vs_no_logging, docs/BENCHMARKS.md),
+    not here."""
     spec_in, spec_out = inner_spec(), outer_spec()
     q = np.random.default_rng(0).normal(size=(10, 12))
     names = [f"sig{i}" for i in range(10)]
-    start = time.perf_counter()
     with RunLogWriter(tmp_path / "speed.mcap", t0_epoch_ns=T0, flush_every_s=0.1) as w:
         hi, ho = w.add_channel(spec_in), w.add_channel(spec_out)
         cols = hi.columns
@@ -705,4 +706,11 @@ def test_write_is_faster_than_real_time(tmp_path: Path) -> None:
             hi.commit(w.tick_ns(k, 200_000))
             if k % 5 == 0:
                 ho.write(w.tick_ns(k, 200_000), t=k * 2e-4, tau_ref=q[0], gain=q[1, :4], tick=k, contact=(1, 0, 0, 1))
-    assert time.perf_counter() - start < 1.0
+    run = read_run(tmp_path / "speed.mcap", salvage=False)
+    inner, outer = run.channels[spec_in.topic], run.channels[spec_out.topic]
+    assert len(inner) == 5000 and len(outer) == 1000
+    np.testing.assert_array_equal(inner["t"], np.arange(5000) * 2e-4)
+    np.testing.assert_array_equal(inner["sig3"], np.tile(q[3], (5000, 1)))
+    np.testing.assert_array_equal(outer["tick"], np.arange(0, 5000, 5))
+    assert outer["gain"].dtype == np.float32                  # the schedule's gains are logged as float32
+    np.testing.assert_array_equal(outer["gain"], np.tile(q[1, :4].astype(np.float32), (1000, 1)))
