@@ -187,3 +187,35 @@ def test_terrain_study_table_and_sentence_by_hand():
     assert "| linear-hs-hd | knee_load_unplanned_Nm [Nm] | 2 [-0.484, 4.48] INCONCLUSIVE |" in md
     assert ("ground -0.02 m: smaller than 1, larger than 1, unresolved against 2 of 4; "
             "ground -0.06 m: smaller than 4, larger than 0, unresolved against 0 of 4.") in md
+
+
+def test_study_figure_plots_the_types_own_metrics(monkeypatch, tmp_path):
+    """A terrain study's figure shows its knee loads (the type's ``study_table``), each
+    controller's mean with its interval, not the impact landing metrics it does not have."""
+    import warnings
+
+    from scitdog_cli.analysis import plots
+    from scitdog_cli.registry import experiment_type
+
+    rows = [{"controller": c, "params": {"ground": -0.04}, "seed": s,
+             "metrics": {"knee_load_unplanned_Nm": k + s, "knee_load_terrain_max_Nm": 2 * k, "fell": 0.0}}
+            for c, k in (("nonlinear", 30.0), ("linear-hs-ld", 40.0)) for s in range(3)]
+    st = {**summarize(rows), "seeds": [0, 1, 2]}
+    et = experiment_type("terrain")
+    keys = tuple((k, f"{t} [{u}]", sc) for k, t, sc, u in et.study_table[:2])
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figs.append(fig) or path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                     # no "no artists with labels" legend
+        plots.fig_study(st, tmp_path / "s.png", keys=keys)
+    ax0, ax1 = figs[0].axes[:2]
+    assert ax0.get_ylabel() == "knee load at the unplanned contact [Nm]"
+    assert [list(ln.get_ydata()) for ln in ax0.lines[::3]] == [[31.0], [41.0]]   # means over seeds 0, 1, 2
+    assert [list(ln.get_ydata()) for ln in ax1.lines[::3]] == [[60.0], [80.0]]
+    assert [t.get_text() for t in ax0.get_legend().get_texts()] == ["nonlinear", "linear-hs-ld"]
+    # the landing's default metrics are absent from a terrain study: empty panels, no legend
+    # (and no matplotlib warning about one)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plots.fig_study(st, tmp_path / "d.png")
+    assert not figs[1].axes[0].lines and figs[1].axes[0].get_legend() is None

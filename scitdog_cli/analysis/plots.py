@@ -185,7 +185,8 @@ def fig_study(study: dict, path: Path, title: str = "",
         ax.set_xticks(range(len(conds)), conds)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, axis="y")
-    axs[0].legend(fontsize=7)
+    if axs[0].get_legend_handles_labels()[0]:
+        axs[0].legend(fontsize=7)
     n = len(study.get("seeds", []))
     fig.suptitle(title or f"mean and 95 % interval over {n} seeds")
     return _save(fig, path)

@@ -365,7 +365,11 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
 
             d = Path(fig_dir) if fig_dir else project.data_dir / "reports" / "compare" / Path(exp_name).stem
             name = f"{Path(exp_name).stem}_study" + ("_matched_jump" if matched is not None else "") + ".png"
-            result["figures"].append(str(fig_study(result["study"], d / name)))
+            et = experiment_type(e_type)
+            # the type's own study metrics (unknown ground: knee loads); else the landing's
+            keys = {"keys": tuple((k, f"{title} [{unit}]", sc) for k, title, sc, unit in et.study_table[:2])} \
+                if et.study_table else {}
+            result["figures"].append(str(fig_study(result["study"], d / name, **keys)))
     if matched is not None:
         result["matched_jump"] = {"target_m": float(match_jump_m), "controllers": matched}
     return result
