@@ -677,6 +677,7 @@ class Terrain(Gait):
                    ("knee_load_terrain_max_Nm", "largest knee load on the terrain", 1.0, "Nm"),
                    ("height_dev_max_m", "trunk height deviation", 1e3, "mm"),
                    ("pitch_dev_max_rad", "pitch deviation", 1e3, "mrad"),
+                   ("roll_dev_max_rad", "roll deviation", 1e3, "mrad"),
                    ("recovery_time_s", "recovery time", 1.0, "s"),
                    ("fell", "falls (share of runs)", 1.0, "1"))
 

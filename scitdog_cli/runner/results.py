@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from ..registry import experiment_type
+
 
 LINEAR = ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
 IMPACT_CTRLS = ("nonlinear",) + LINEAR
@@ -56,14 +58,7 @@ ABLATIONS = (
 #: the unknown-ground studies (experiments/*.yaml of type terrain) and their seeds: the step
 #: down (at the file's three heights) over the study's seeds ("step"), the others over fewer
 TERRAIN_STUDIES = (("step_down", "step"), ("step_up", "small"), ("rough", "small"))
-#: what the terrain tables show: metric key, scale, column title
-TERRAIN_COLUMNS = (("knee_load_unplanned_Nm", 1.0, "knee load at the unplanned contact [Nm]"),
-                   ("knee_load_terrain_max_Nm", 1.0, "largest knee load on the terrain [Nm]"),
-                   ("height_dev_max_m", 1e3, "trunk height deviation [mm]"),
-                   ("pitch_dev_max_rad", 1e3, "pitch deviation [mrad]"),
-                   ("roll_dev_max_rad", 1e3, "roll deviation [mrad]"),
-                   ("recovery_time_s", 1.0, "recovery time [s]"))
-#: the terrain titles and what the controller is not told
+#: the titles of the unknown-ground studies in the document
 TERRAIN_TITLES = {"step_down": "Unexpected step down", "step_up": "Unexpected step up",
                   "rough": "Unknown rough ground"}
 
@@ -377,15 +372,18 @@ def render_terrain(L: list[str], name: str, part: dict, base: Path | None = None
     L.append(f"**{TERRAIN_TITLES.get(name, name)}** (`scitdog compare linear nonlinear -e {name} --seeds {n}`): the "
              "robot trots from its settled stand onto ground the controller is not told about (it plans flat "
              "ground).\n")
-    L.append("| ground | controller | " + " | ".join(t for _, _, t in TERRAIN_COLUMNS) + " | falls |")
-    L.append("|---" * (len(TERRAIN_COLUMNS) + 3) + "|")
+    # the terrain type's own study metrics (experiments/gait.py), falls as a count at the end
+    cols = [(k, sc, f"{title} [{unit}]") for k, title, sc, unit in experiment_type("terrain").study_table
+            if k != "fell"]
+    L.append("| ground | controller | " + " | ".join(t for _, _, t in cols) + " | falls |")
+    L.append("|---" * (len(cols) + 3) + "|")
     for cond in conds:
         for c in ctrls:
             g = _group(st, c, cond)
             if g is None:
                 continue
             m = g["metrics"]
-            cells = [_iv(m.get(k), sc) for k, sc, _ in TERRAIN_COLUMNS]
+            cells = [_iv(m.get(k), sc) for k, sc, _ in cols]
             fell = (m.get("fell") or {}).get("mean")
             falls = "-" if fell is None or not math.isfinite(fell) else f"{int(round(fell * g['runs']))}/{g['runs']}"
             L.append(f"| {cond} | {c} | " + " | ".join(cells) + f" | {falls} |")
