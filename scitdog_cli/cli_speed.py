@@ -113,6 +113,8 @@ def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, exp
         click.echo(f"mujoco.rollout, physics alone, {ro['robots']} robots on {ro['nthread']} threads: "
                    f"{ro['vs_raw_core_5_per_call']:.2f} x one core (5 steps per call), "
                    f"{ro['vs_raw_core_1_per_call']:.2f} x (1 step per call)")
+    click.echo(f"ticking alone (without each process's start and builds, {res['wall_s'] - res['ticking_s']:.2f} s): "
+               f"{res['ticking_vs_raw_core']} x one core")
     click.echo(f"sweep_vs_raw_core: {out['sweep_vs_raw_core']}  target {out['target_sweep_vs_raw_core']}")
 
 

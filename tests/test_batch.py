@@ -165,6 +165,11 @@ def test_bench_sweep_json(tmp_path):
     assert s["physics_steps"] == 2 * 1000                # 2 runs x 0.2 s / 0.2 ms
     assert out["sweep_vs_raw_core"] == pytest.approx(s["physics_steps_per_s"] / s["raw_mj_step_core_steps_per_s"],
                                                      rel=1e-3)
+    # ticking alone: the batch's wall without its builds (one batch here), same steps
+    assert s["ticking_s"] == pytest.approx(s["engine_wall_s"] - s["build_s"], abs=2e-3)
+    assert s["ticking_vs_raw_core"] == pytest.approx(s["physics_steps"] / s["ticking_s"]
+                                                     / s["raw_mj_step_core_steps_per_s"], rel=1e-2)  # ticking_s rounded to 1 ms
+    assert s["ticking_s"] < s["wall_s"]             # the process start and the builds are outside it
     # two 0.2 s robots may fit in pages the first one already had: growth can be 0, never negative
     assert 0 <= s["memory"]["per_robot_MB"] < 100 and s["memory"]["batch_rss_peak_MB"][0] > 50
     assert s["rollout_physics_only"]["steps_per_s_5_per_call"] > 0

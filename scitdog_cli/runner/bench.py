@@ -338,6 +338,7 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     raw, raw_cpu = max(raw_before[0], raw_after[0]), max(raw_before[1], raw_after[1])
     agg = steps / wall if wall > 0 else 0.0
     cpu = sum(s["cpu_s"] for s in ex.stats)
+    tick_wall = max((s["wall_s"] - s["build_s"] for s in ex.stats), default=0.0)
     # resident memory can be handed back (freed signals, allocator trimming): a tiny batch can
     # show no growth at all, never less than none
     per_robot = [max(0.0, s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
@@ -352,6 +353,11 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
         "physics_steps_per_s": round(agg, 1),
         "raw_mj_step_core_steps_per_s": round(raw, 1),
         "sweep_vs_raw_core": round(agg / raw, 4) if raw > 0 else None,
+        # the same without each process's start and its robots' builds: the engine's ticking
+        # alone (the slowest batch from its first tick to its last metric), what a sweep
+        # approaches as N grows; the difference to sweep_vs_raw_core is the fixed cost
+        "ticking_s": round(tick_wall, 3),
+        "ticking_vs_raw_core": round(steps / tick_wall / raw, 4) if raw > 0 and tick_wall > 0 else None,
         # the same per CPU second the workers got: what a core achieves when it is not shared
         # (this machine is; wall-clock figures then drop with the other processes' load)
         "worker_cpu_s": round(cpu, 3),
