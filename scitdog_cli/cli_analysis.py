@@ -401,7 +401,8 @@ def report_cmd(out_dir, ci, fresh, runs_dir, sets, jobs, strict, seeds, no_progr
 @click.option("--out", "out_md", type=click.Path(dir_okay=False), default="docs/RESULTS.md", show_default=True,
               help="the Markdown file to write (figures go to figures/ beside it)")
 @click.option("--seeds", type=click.IntRange(2, 100), default=10, show_default=True,
-              help="seeds of the impact study (drops and matched jumps use half, at least 3)")
+              help="seeds of the impact study and the step down (drops, matched jumps, step up and rough "
+                   "ground use half, at least 3; the trot speed ramp at most 3)")
 @click.option("--runs", "runs_dir", type=click.Path(file_okay=False), help="directory of run logs (default data/runs)")
 @click.option("--fresh", is_flag=True, help="run everything again (default: reuse logs with the same config hash)")
 @click.option("--quick", is_flag=True, help="3 seeds everywhere: checks the generator, not a study")
@@ -413,7 +414,9 @@ def results_cmd(out_md, seeds, runs_dir, fresh, quick, jobs, no_progress, as_jso
 
     The impact comparison over seeds with 95 % intervals and paired differences, the claims'
     verdicts (PASS / FAIL / INCONCLUSIVE), equal-energy drops and matched jumps, the physics-step
-    convergence study, the ablations of each modelling choice, and the other experiments.
+    convergence study, the ablations of each modelling choice, the other experiments of the
+    paper, and beyond it the unknown ground (step down at 2, 4 and 6 cm, step up, rough ground)
+    and the trot speed ramp with the balance term off and on, with its foot-placement ablation.
     """
     from .runner.results import build_results
 
