@@ -219,3 +219,23 @@ def test_study_figure_plots_the_types_own_metrics(monkeypatch, tmp_path):
         warnings.simplefilter("error")
         plots.fig_study(st, tmp_path / "d.png")
     assert not figs[1].axes[0].lines and figs[1].axes[0].get_legend() is None
+
+
+def test_knee_load_boxes_name_their_ground_when_it_varies(monkeypatch, tmp_path):
+    """The knee-load box plot of a study over several step heights labels each box with its
+    ground and separates the heights; one height: the controller alone."""
+    import numpy as np
+
+    from scitdog_cli.analysis import plots
+
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figs.append(fig) or path)
+    ss = [{"controller": c, "ground": g, "knee_peaks": np.array([10.0, 20.0, 30.0])}
+          for g in (-0.02, -0.04) for c in ("nonlinear", "linear-hs-ld")]
+    plots.fig_knee_load_distribution(ss, tmp_path / "k.png")
+    ax = figs[0].axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == [
+        "nonlinear, -20 mm", "linear-hs-ld, -20 mm", "nonlinear, -40 mm", "linear-hs-ld, -40 mm"]
+    assert [ln.get_xdata()[0] for ln in ax.lines if ln.get_linestyle() == "--"] == [2.5]
+    plots.fig_knee_load_distribution(ss[:2], tmp_path / "k1.png")
+    assert [t.get_text() for t in figs[1].axes[0].get_xticklabels()] == ["nonlinear", "linear-hs-ld"]

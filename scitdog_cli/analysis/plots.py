@@ -363,7 +363,14 @@ def fig_knee_load_distribution(series: list[dict], path: Path, title: str = "") 
         patch.set_facecolor(color_for(s["controller"], i))
         patch.set_alpha(0.35 if s.get("bal") else 0.7)
         patch.set_hatch("//" if s.get("bal") else "")
-    ax.set_xticks(range(1, len(series) + 1), [_loco_label(s) for s in series], rotation=30, ha="right", fontsize=7)
+    labels = [_loco_label(s) for s in series]
+    grounds = [s.get("ground") for s in series]
+    if len(set(grounds)) > 1:           # several unknown-ground conditions: name each box's, split the groups
+        labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds)]
+        for i in range(1, len(grounds)):
+            if grounds[i] != grounds[i - 1]:
+                ax.axvline(i + 0.5, color="0.6", lw=0.8, ls="--")
+    ax.set_xticks(range(1, len(series) + 1), labels, rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("knee load peak per contact [Nm]")
     ax.grid(alpha=0.3, axis="y")
     fig.suptitle(title or "knee load peak per contact (box: quartiles, whiskers: 5-95 %)")
