@@ -70,13 +70,10 @@ def _ramp_row(c, bal, seed, top, reached, knee_p95, tilt, fell=1.0, fp=0):
     return {"controller": c, "label": c, "params": params, "seed": seed, "metrics": m}
 
 
-def test_locomotion_ramp_study_over_seeds_by_hand():
-    """The ramp over 3 seeds: medians, ranges, intervals and paired differences against numbers
-    computed by hand (t quantiles: t(0.975, 2) = 4.302653, t(0.975, 1) = 12.706205)."""
-    from scitdog_cli.runner.results import render_locomotion
-
+def _ramp_study_rows():
+    """A ramp study over 3 seeds, controllers x balance off/on, with known tops (see the test)."""
     R = _ramp_row
-    rows = [
+    return [
         # nonlinear: off tops 1, 1.25, 1.5; on 1.5, 1.75, 1.75 (seed 2 on does not fall)
         R("nonlinear", 0, 0, 1.0, 0.9, 40.0, 0.2), R("nonlinear", 0, 1, 1.25, 1.0, 42.0, 0.2),
         R("nonlinear", 0, 2, 1.5, 1.1, 44.0, 0.2),
@@ -91,6 +88,15 @@ def test_locomotion_ramp_study_over_seeds_by_hand():
         *[R("linear-ls-ld", 0, s, 1.0, 0.9, 30.0, 0.2) for s in range(3)],
         *[R("linear-ls-ld", 1, s, 0.75, 0.7, 30.0, 0.1) for s in range(3)],
     ]
+
+
+def test_locomotion_ramp_study_over_seeds_by_hand():
+    """The ramp over 3 seeds: medians, ranges, intervals and paired differences against numbers
+    computed by hand (t quantiles: t(0.975, 2) = 4.302653, t(0.975, 1) = 12.706205)."""
+    from scitdog_cli.runner.results import render_locomotion
+
+    R = _ramp_row
+    rows = _ramp_study_rows()
     # foot placement: nonlinear with the balance 2, 1.75, 2 (without: 1.5, 1.75, 1.75); linear-ls-ld
     # without the balance one stage higher on every seed (1.25 against 1)
     fp_rows = [R("nonlinear", 1, 0, 2.0, 1.8, 55.0, 0.1, fp=1), R("nonlinear", 1, 1, 1.75, 1.6, 55.0, 0.1, fp=1),
@@ -239,3 +245,32 @@ def test_knee_load_boxes_name_their_ground_when_it_varies(monkeypatch, tmp_path)
     assert [ln.get_xdata()[0] for ln in ax.lines if ln.get_linestyle() == "--"] == [2.5]
     plots.fig_knee_load_distribution(ss[:2], tmp_path / "k1.png")
     assert [t.get_text() for t in figs[1].axes[0].get_xticklabels()] == ["nonlinear", "linear-hs-ld"]
+
+
+def test_headlines_top_speed_and_unknown_ground_by_hand():
+    """The headline section beyond the paper: per controller the top stable speed's median
+    (range) with the balance off and on and the paired verdict (the numbers of the ramp test
+    above), and one sentence per unknown-ground study."""
+    from scitdog_cli.runner.results import render_headlines
+
+    sd_rows = [{"controller": c, "params": {"ground": -0.04}, "seed": s,
+                "metrics": {"knee_load_unplanned_Nm": (30.0 + s) if c == "nonlinear" else 40.0 + s}}
+               for c in ("nonlinear",) + ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
+               for s in range(3)]
+    res = {"trot_speed": {"rows": _ramp_study_rows()},
+           "step_down": {"rows": sd_rows, "study": {**summarize(sd_rows), "seeds": [0, 1, 2]}}}
+    L = []
+    render_headlines(L, res)
+    md = "\n".join(L)
+    assert "## Beyond the paper: headlines" in md and "over 3 seeds" in md
+    assert "| nonlinear | 1.25 (1–1.5) | 1.75 (1.5–1.75) | raises |" in md
+    # linear-hs-hd without the balance: seed 1 has no stable stage
+    assert "| linear-hs-hd | 0.875 (0.75–1), 1 of 3 seeds without | 0.75 (0.5–1) | no: interval contains 0 |" in md
+    assert "| linear-ls-ld | 1 (1–1) | 0.75 (0.75–0.75) | lowers |" in md
+    # nonlinear 10 Nm below every linear controller on every seed: PASS against all 4
+    assert ("- **Unexpected step down**, 3 seeds: The nonlinear controller's knee load at the unplanned contact, "
+            "with 95 % confidence against the linear controllers: ground -0.04 m: smaller than 4, larger than 0, "
+            "unresolved against 0 of 4.") in md
+    L2 = []
+    render_headlines(L2, {})
+    assert L2 == []                                    # no locomotion studies: no section

@@ -416,6 +416,41 @@ def terrain_sentence(st: dict, conds: list[str], key: str = "knee_load_unplanned
             "linear controllers: " + "; ".join(parts) + ".")
 
 
+def render_headlines(L: list[str], res: dict) -> None:
+    """Beyond the paper, in brief (issue 15): the top stable trot speed per controller with the
+    balance term off and on (median and range over the seeds, the paired on-minus-off verdict),
+    and what each unknown-ground study says of the nonlinear controller's knee load at the
+    unplanned contact. The full tables are in the locomotion section."""
+    rr = _ramp_rows(res.get("trot_speed"))
+    terrain = [(name, res[name]) for name, _ in TERRAIN_STUDIES if (res.get(name) or {}).get("study")]
+    if not (rr or terrain):
+        return
+    L.append("## Beyond the paper: headlines\n")
+    if rr:
+        ctrls = list(dict.fromkeys(c for c, _ in rr))
+        n = len({s for g in rr.values() for s in g})
+        L.append(f"Top stable trot speed (m/s; median and range over {n} seeds, commanded speed of the last "
+                 "stable 0.25 m/s stage; section \"Beyond the paper\" below for the definition):\n")
+        L.append("| controller | balance off | balance on | on minus off, paired |")
+        L.append("|---|---|---|---|")
+        for c in ctrls:
+            off, on = rr.get((c, 0)), rr.get((c, 1))
+            cells = []
+            for g in (off, on):
+                gg = _ramp_group(g) if g else None
+                cells.append("-" if gg is None else _range_txt(gg) + (
+                    f", {gg['n_none']} of {gg['n']} seeds without" if 0 < gg["n_none"] < gg["n"] else ""))
+            pair = _sign_txt(_ramp_paired(on, off)) if (on and off) else "-"
+            L.append(f"| {c} | " + " | ".join(cells) + f" | {pair} |")
+        L.append("")
+    for name, part in terrain:
+        st = part["study"]
+        L.append(f"- **{TERRAIN_TITLES.get(name, name)}**, {len(st.get('seeds', []))} seeds: "
+                 + terrain_sentence(st, _conds(st)))
+    if terrain:
+        L.append("")
+
+
 def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None:
     """The locomotion section (beyond the paper; issue 15): the unknown-ground studies (step down,
     step up, rough ground: :func:`render_terrain`), the top stable trot speed per
@@ -558,6 +593,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
             L.append(f"**{c['id']}:**\n")
             L.extend(f"- {d}" for d in c["details"])
             L.append("")
+    render_headlines(L, res)
     # ---- impact protocol
     imp = res["impact"]
     st = imp["study"]
