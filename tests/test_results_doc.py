@@ -268,7 +268,7 @@ def test_headlines_top_speed_and_unknown_ground_by_hand():
     assert "| linear-hs-hd | 0.875 (0.75–1), 1 of 3 seeds without | 0.75 (0.5–1) | no: interval contains 0 |" in md
     assert "| linear-ls-ld | 1 (1–1) | 0.75 (0.75–0.75) | lowers |" in md
     # nonlinear 10 Nm below every linear controller on every seed: PASS against all 4
-    assert ("- **Unexpected step down**, 3 seeds: The nonlinear controller's knee load at the unplanned contact, "
+    assert ("- **Unexpected step down**, 3 seeds: the nonlinear controller's knee load at the unplanned contact, "
             "with 95 % confidence against the linear controllers: ground -0.04 m: smaller than 4, larger than 0, "
             "unresolved against 0 of 4.") in md
     L2 = []

@@ -445,8 +445,8 @@ def render_headlines(L: list[str], res: dict) -> None:
         L.append("")
     for name, part in terrain:
         st = part["study"]
-        L.append(f"- **{TERRAIN_TITLES.get(name, name)}**, {len(st.get('seeds', []))} seeds: "
-                 + terrain_sentence(st, _conds(st)))
+        txt = terrain_sentence(st, _conds(st))
+        L.append(f"- **{TERRAIN_TITLES.get(name, name)}**, {len(st.get('seeds', []))} seeds: {txt[0].lower()}{txt[1:]}")
     if terrain:
         L.append("")
 
