@@ -568,7 +568,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     L: list[str] = []
     L.append("# Simulated results against the paper's claims\n")
     fresh = res["n_runs"] - res.get("n_reused", 0)
-    L.append(f"Regenerate this file with **`{command}`** (about 9 min from scratch on a 2-core machine; logs are "
+    L.append(f"Regenerate this file with **`{command}`** (about 8 min from scratch on a 2-core machine; logs are "
              f"reused by config hash, `--fresh` runs everything again). Generated {time.strftime('%Y-%m-%d')} by "
              f"{code} on `{platform.machine()}`: {res['n_runs']} runs ({fresh} run now, {res.get('n_reused', 0)} "
              f"reused), {wall_s / 60:.1f} min. Every "
