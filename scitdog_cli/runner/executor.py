@@ -185,15 +185,7 @@ def run_task(task: dict, out_dir: str | None = None, return_log: bool = False) -
         r = run_experiment(project, name, task["controller"], overrides=list(task["controller_overrides"]),
                            out_dir=dest, seed=task["seed"], ci=task["ci"], progress=False,
                            wire_comp=task["wire_comp"], code_version=task.get("code_version"))
-        out = {"ok": True, "log": str(r.log) if out_dir else None, "log_name": r.log.name, "wall_s": r.wall_s,
-               "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
-               "timestep_s": float(project.robot.sim.timestep_s)}
-        if task.get("config_hash") and r.config_hash != task["config_hash"]:
-            out = {"ok": False, "error": f"the worker's config hash {r.config_hash} != planned {task['config_hash']} "
-                                         "(different scitdog versions on the worker and here?)"}
-        elif return_log and not out_dir:
-            out["log_bytes"] = r.log.read_bytes()
-        return out
+        return task_result(task, r, float(project.robot.sim.timestep_s), out_dir, return_log)
     except Terminated:
         if _IN_POOL:
             os._exit(143)  # the log is finished; the parent is stopping the pool: end this worker
@@ -204,6 +196,22 @@ def run_task(task: dict, out_dir: str | None = None, return_log: bool = False) -
         return {"ok": False, "error": f"{type(e).__name__}: {e}"}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def task_result(task: dict, r, timestep_s: float, out_dir: str | None, return_log: bool, logged: bool = True) -> dict:
+    """The result of a task whose run finished as ``r`` (:class:`.run.RunResult`), as the
+    executors hand it back: its log (a path under ``out_dir``, or with ``return_log`` and no
+    ``out_dir`` the log's bytes; ``logged`` False: metrics from memory, no log), metrics and
+    sizes; a failed result if the worker's config hash is not the one planned."""
+    if task.get("config_hash") and r.config_hash != task["config_hash"]:
+        return {"ok": False, "error": f"the worker's config hash {r.config_hash} != planned {task['config_hash']} "
+                                      "(different scitdog versions on the worker and here?)"}
+    out = {"ok": True, "log": str(r.log) if logged and out_dir else None, "log_name": r.log.name if logged else None,
+           "wall_s": r.wall_s, "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
+           "timestep_s": timestep_s}
+    if return_log and logged and not out_dir:
+        out["log_bytes"] = r.log.read_bytes()
+    return out
 
 
 def task_project(task: dict, root: Path):
@@ -232,11 +240,10 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
     finished (in a pool worker, then the worker)."""
     import json as _json
     import shutil
-    import signal
     import tempfile
 
     from .batch import RobotRun, run_batch
-    from .run import Terminated
+    from .run import Terminated, sigterm_raises
 
     tmp = Path(tempfile.mkdtemp(prefix="scitdog-batch-"))
     projects: dict[str, Any] = {}
@@ -244,54 +251,32 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
     keep: list[tuple[int, dict]] = []
     out: list[tuple[int, dict]] = []
     dest = Path(out_dir) if out_dir else tmp / "runs"
-
-    def _on_term(signum, frame):
-        raise Terminated("terminated by SIGTERM; the logs were finished")
-
-    old_term = None
     try:
-        old_term = signal.signal(signal.SIGTERM, _on_term)
-    except ValueError:  # not in the main thread
-        pass
-    try:
-        for i, t in items:
-            key = _json.dumps([t["robot"], t["controllers"], t["experiment"], t["experiment_name"]], sort_keys=True,
-                              default=str)
-            try:
-                if key not in projects:
-                    projects[key] = task_project(t, tmp / f"p{len(projects)}")
-            except Exception as e:
-                out.append((i, {"ok": False, "error": f"{type(e).__name__}: {e}"}))
-                continue
-            robots.append(RobotRun(projects[key], t["experiment_name"], t["controller"],
-                                   tuple(t["controller_overrides"]), seed=t["seed"], ci=t["ci"],
-                                   wire_comp=t["wire_comp"], log=bool(t.get("log", True)), out_dir=dest,
-                                   code_version=t.get("code_version")))
-            keep.append((i, t))
-        results, stats = run_batch(robots, threads, lockstep=lockstep)
-        for (i, t), rr in zip(keep, results):
-            if not rr.ok:
-                out.append((i, {"ok": False, "error": rr.error}))
-                continue
-            r = rr.result
-            logged = bool(t.get("log", True))
-            res = {"ok": True, "log": str(r.log) if logged and out_dir else None,
-                   "log_name": r.log.name if logged else None, "wall_s": r.wall_s, "config_hash": r.config_hash, "metrics": r.metrics, "sim_s": r.duration_s,
-                   "timestep_s": rr.timestep_s}
-            if t.get("config_hash") and r.config_hash != t["config_hash"]:
-                res = {"ok": False, "error": f"the worker's config hash {r.config_hash} != planned {t['config_hash']} "
-                                             "(different scitdog versions on the worker and here?)"}
-            elif return_log and logged and not out_dir:
-                res["log_bytes"] = r.log.read_bytes()
-            out.append((i, res))
+        with sigterm_raises("the logs were finished"):
+            for i, t in items:
+                key = _json.dumps([t["robot"], t["controllers"], t["experiment"], t["experiment_name"]], sort_keys=True,
+                                  default=str)
+                try:
+                    if key not in projects:
+                        projects[key] = task_project(t, tmp / f"p{len(projects)}")
+                except Exception as e:
+                    out.append((i, {"ok": False, "error": f"{type(e).__name__}: {e}"}))
+                    continue
+                robots.append(RobotRun(projects[key], t["experiment_name"], t["controller"],
+                                       tuple(t["controller_overrides"]), seed=t["seed"], ci=t["ci"],
+                                       wire_comp=t["wire_comp"], log=bool(t.get("log", True)), out_dir=dest,
+                                       code_version=t.get("code_version")))
+                keep.append((i, t))
+            results, stats = run_batch(robots, threads, lockstep=lockstep)
+            for (i, t), rr in zip(keep, results):
+                out.append((i, task_result(t, rr.result, rr.timestep_s, out_dir, return_log, bool(t.get("log", True)))
+                            if rr.ok else {"ok": False, "error": rr.error}))
         return out, stats
     except Terminated:
         if _IN_POOL:
             os._exit(143)  # the logs are finished; the parent is stopping the pool: end this worker
         raise
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
         shutil.rmtree(tmp, ignore_errors=True)
 
 

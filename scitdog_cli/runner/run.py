@@ -8,6 +8,7 @@ finished file itself, by the same function ``scitdog replay`` uses.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import signal
@@ -28,6 +29,25 @@ class Terminated(ScitdogError):
     """SIGTERM received: the run stopped and its log was finished."""
 
     exit_code = 143
+
+
+@contextlib.contextmanager
+def sigterm_raises(what: str = "the log was finished"):
+    """While the block runs, SIGTERM raises :class:`Terminated` (``"terminated by SIGTERM;
+    <what>"``) so that the runs' ``finally`` clauses finish their logs; the previous handler is
+    restored after. Outside the main thread (no signal handlers there) the block runs as is."""
+    def _on_term(signum, frame):
+        raise Terminated(f"terminated by SIGTERM; {what}")
+
+    try:
+        old = signal.signal(signal.SIGTERM, _on_term)
+    except ValueError:  # not in the main thread
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 @dataclass
@@ -275,31 +295,19 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
                   backend_opts=backend_opts, live_port=live_port, profiler=profiler, progress=progress)
     rec, backend, n_ticks = s.rec, s.backend, s.n_ticks
     t_wall0 = time.perf_counter()
-    old_term = signal.getsignal(signal.SIGTERM)
-
-    def _on_term(signum, frame):
-        raise Terminated("terminated by SIGTERM; the log was finished")
-
-    try:
-        signal.signal(signal.SIGTERM, _on_term)
-    except ValueError:  # not in the main thread
-        old_term = None
     n_done = 0
-    try:
-        start_run(s, code_version)
-        bar = _Progress(progress, f"{s.exp.name}/{s.cname}", n_ticks)
-        n_done = tick_loop(backend, s.world, s.ctrl, s.hooks, rec, s.obs, n_ticks, bar)
-        bar.close()
-        rec.finish(n_done, n_ticks)
-    except (Exception, KeyboardInterrupt) as e:
-        record_failure(rec, e)
-        raise
-    finally:
+    with sigterm_raises("the log was finished"):
         try:
-            close_run(s)
+            start_run(s, code_version)
+            bar = _Progress(progress, f"{s.exp.name}/{s.cname}", n_ticks)
+            n_done = tick_loop(backend, s.world, s.ctrl, s.hooks, rec, s.obs, n_ticks, bar)
+            bar.close()
+            rec.finish(n_done, n_ticks)
+        except (Exception, KeyboardInterrupt) as e:
+            record_failure(rec, e)
+            raise
         finally:
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
+            close_run(s)
     wall = time.perf_counter() - t_wall0
     if not log_enabled:
         return run_result(s, n_done, wall, events=False)
