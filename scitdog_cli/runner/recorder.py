@@ -87,6 +87,13 @@ def knee_radial_function(geom):
     return rk
 
 
+def end_events(event, n_done: int, n_ticks: int, dt_s: float) -> None:
+    """The events that close a completed run of ``n_done`` of ``n_ticks`` ticks (both recorders)."""
+    if n_done < n_ticks:
+        event(n_done * dt_s, "INFO", "protocol end: the experiment's protocol is complete")
+    event(n_done * dt_s, "INFO", "end of run")
+
+
 def _open_channels(writer, backend, truth0, ctrl, log_inner):
     from ..control.leg_controller import OUTER_FIELDS
 
@@ -416,9 +423,7 @@ class Recorder:
         if self.timing_ch is not None and rest:
             _write_timing(self.timing_ch, self.tblock[:rest], n_done - rest, self.dt, self.writer, self.period_ns,
                           self.use_can)
-        if n_done < n_ticks:
-            self.event(n_done * self.dt, "INFO", "protocol end: the experiment's protocol is complete")
-        self.event(n_done * self.dt, "INFO", "end of run")
+        end_events(self.event, n_done, n_ticks, self.dt)
         if self.writer is not None:
             self.writer.add_metadata("scitdog.end", {"ticks": str(n_done), "t_end_s": repr(n_done * self.dt)})
 
@@ -567,9 +572,7 @@ class MemoryRecorder:
         pass
 
     def finish(self, n_done: int, n_ticks: int) -> None:
-        if n_done < n_ticks:
-            self.event(n_done * self.dt, "INFO", "protocol end: the experiment's protocol is complete")
-        self.event(n_done * self.dt, "INFO", "end of run")
+        end_events(self.event, n_done, n_ticks, self.dt)
 
     def fatal(self, level: str, msg: str) -> None:
         self.error = msg
