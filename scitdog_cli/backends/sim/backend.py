@@ -125,6 +125,14 @@ def raw_mj_step_rate(model, n_steps: int = 20000, qpos=None) -> float:
     return int(n_steps) / (time.perf_counter() - t0)
 
 
+def _profile_row(prof, t0_ns: int, t_fw_ns: int, t2_ns: int) -> None:
+    """``scitdog bench``'s split of this tick's backend time: firmware, physics, the rest."""
+    row = prof.ns[prof.tick]
+    row[PROF_INNER] = t_fw_ns
+    row[PROF_PHYSICS] = t2_ns - t0_ns - t_fw_ns
+    row[PROF_BACKEND] = time.perf_counter_ns() - t2_ns
+
+
 @register_backend("sim")
 class SimBackend(Backend):
     """The robot in MuJoCo, driven through the same firmware inner loop as the hardware model."""
@@ -611,10 +619,7 @@ class SimBackend(Backend):
         self._measure()
         self._publish()
         if prof is not None:
-            row = prof.ns[prof.tick]
-            row[PROF_INNER] = t_fw
-            row[PROF_PHYSICS] = t2 - t0 - t_fw
-            row[PROF_BACKEND] = time.perf_counter_ns() - t2
+            _profile_row(prof, t0, t_fw, t2)
         return self._applied
 
     def _apply_fused(self, action: Action) -> Action:
@@ -640,7 +645,7 @@ class SimBackend(Backend):
         # noise (n_sub x 12), then at the period's end velocity noise (12) and the IMU's (3 per
         # noisy channel, only at an IMU sample)
         t_end = (self._steps + self.n_sub * self.n_phys) * self.timestep_s
-        imu_sample = t_end + 1e-12 >= self._imu_next_t
+        imu_sample = self._imu_due(t_end)
         n_enc = fz["n_enc"]
         nd = n_enc + (12 if (robot_sensors and self._sd_dq > 0.0) else 0)
         if imu_sample:
@@ -698,16 +703,10 @@ class SimBackend(Backend):
             t2 = time.perf_counter_ns()
         self._steps += self.n_sub * n_phys
         if imu_sample:
-            self._imu_next_t += self._imu_period
-            if self._imu_next_t <= t_end:
-                self._imu_next_t = t_end + self._imu_period
+            self._imu_advance(t_end)
             B[F.B_TILT:F.B_TILT + 4] = self._tilt_bias
         L = self._latency
-        if L:
-            self._ring_w = (self._ring_w + 1) % (L + 1)
-            w, r = self._ring_w, (self._ring_w - L) % (L + 1)
-        else:
-            w = r = 0
+        w, r = self._ring_advance() if L else (0, 0)
         ce = self.contact_estimator
         ok = F.period_end(B, FW, EN, qpos, qvel, ibuf, IX, self._sd, self._imu_held, NZ, imu_sample, self._meas,
                           self._grf, self._ring, w, r, self._obs_flat, self._obs.foot_contact, ce.contact,
@@ -716,10 +715,7 @@ class SimBackend(Backend):
             self._check_divergence()         # diagnoses and raises
         self._obs.t_s = max(0.0, self._steps * self.timestep_s - L * self.dt_outer_s)
         if prof is not None:
-            row = prof.ns[prof.tick]
-            row[PROF_INNER] = t_fw
-            row[PROF_PHYSICS] = t2 - t0 - t_fw
-            row[PROF_BACKEND] = time.perf_counter_ns() - t2
+            _profile_row(prof, t0, t_fw, t2)
         return self._applied
 
     def get_latest_observation(self) -> Observation:
@@ -846,14 +842,29 @@ class SimBackend(Backend):
             grf[self.setup.press_leg] += self._sd_press
         np.greater(self._grf_z, self._contact_N, out=mv["contact"])   # true switch, bool -> 0/1 float
 
+    def _imu_due(self, t: float) -> bool:
+        """An IMU sample is taken at the end of the period that ends at ``t`` (s)."""
+        return t + 1e-12 >= self._imu_next_t
+
+    def _imu_advance(self, t: float) -> None:
+        """The next IMU sample time after a sample at ``t``."""
+        self._imu_next_t += self._imu_period
+        if self._imu_next_t <= t:             # (first sample, or a period below the outer one)
+            self._imu_next_t = t + self._imu_period
+
+    def _ring_advance(self) -> tuple[int, int]:
+        """Advance the latency ring (``latency`` periods): the slot to write this period's
+        measurement into and the slot the observation reads, ``latency`` periods older."""
+        L = self._latency
+        self._ring_w = (self._ring_w + 1) % (L + 1)
+        return self._ring_w, (self._ring_w - L) % (L + 1)
+
     def _measure_imu(self) -> None:
         """IMU sample (at its own rate, held in between) with tilt/gyro biases and noise."""
         mv, sd, held = self._mv, self._sd, self._imu_held
         t = self._steps * self.timestep_s
-        if t + 1e-12 >= self._imu_next_t:
-            self._imu_next_t += self._imu_period
-            if self._imu_next_t <= t:             # (first sample, or a period below the outer one)
-                self._imu_next_t = t + self._imu_period
+        if self._imu_due(t):
+            self._imu_advance(t)
             q = tuple(sd[self._s_quat].tolist())
             if self._sd_tilt > 0.0 or self._tilt_bias[0] != 1.0:
                 q = _qmul(q, self._tilt_bias)
@@ -886,9 +897,9 @@ class SimBackend(Backend):
         if L == 0:
             np.copyto(self._obs_flat, self._meas)
         else:
-            self._ring_w = (self._ring_w + 1) % (L + 1)
-            self._ring[self._ring_w] = self._meas
-            self._obs_flat[:] = self._ring[(self._ring_w - L) % (L + 1)]
+            w, r = self._ring_advance()
+            self._ring[w] = self._meas
+            self._obs_flat[:] = self._ring[r]
         o = self._obs
         if self.ideal_contact:
             np.greater(self._obs_contact, 0.5, out=o.foot_contact)
