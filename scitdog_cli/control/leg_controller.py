@@ -216,8 +216,7 @@ class LegController:
         P[F.P_L1], P[F.P_L2], P[F.P_D] = g.l1_m, g.l2_m, g.span_offset_m
         P[F.P_CR2], P[F.P_CR0], P[F.P_CRD] = 2.0 * g.l1_m * g.l2_m, g.l1_m * g.l1_m + g.l2_m * g.l2_m, -g.l1_m * g.l2_m
         mk = m.masses_kg
-        P[F.P_MA], P[F.P_MB] = float(np.dot(mk, m.a_m)), float(np.dot(mk, m.b_m))   # LegMassModel's point
-        P[F.P_MSD:F.P_MSD + 4] = float(mk.sum()) * g.side_d_m
+        P[F.P_MA], P[F.P_MB], P[F.P_MSD:F.P_MSD + 4] = m.weighted_point
         P[F.P_G] = -self._g_world[2]
         P[F.P_EPS] = eps
         P[F.P_GRAV_FF] = float(bool(self.gravity_ff))

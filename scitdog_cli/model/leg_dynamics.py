@@ -105,6 +105,12 @@ class LegMassModel:
     def leg_mass_kg(self) -> float:
         return float(self.masses_kg.sum())
 
+    @property
+    def weighted_point(self) -> tuple[float, float, np.ndarray]:
+        """The mass-weighted sum of the leg's points as one point of the kinematics kernel:
+        ``(sum m a, sum m b, sum m * side_d)`` (kg m; the last per leg, (4,)). Read-only."""
+        return self._ma, self._mb, self._msd
+
     def _points(self, q, need_jac=True):
         """Positions (4, K, 3) and Jacobians (4, K, 3, 3) of every mass, into scratch buffers."""
         np.copyto(self._qbuf[:, 0, :], q)

@@ -388,12 +388,10 @@ class SimBackend(Backend):
         B[F.B_IDEAL_CONTACT] = float(self.ideal_contact)
         ce = self.contact_estimator
         B[F.B_ON_N], B[F.B_OFF_N] = ce.on_N, ce.off_N
-        g, mm = ce.geom, ce.mass
-        mk = mm.masses_kg
+        g = ce.geom
         B[F.B_L1], B[F.B_L2] = g.l1_m, g.l2_m
-        B[F.B_MA], B[F.B_MB] = float(np.dot(mk, mm.a_m)), float(np.dot(mk, mm.b_m))    # LegMassModel's point
+        B[F.B_MA], B[F.B_MB], B[F.B_MSD:F.B_MSD + 4] = ce.mass.weighted_point
         B[F.B_SD:F.B_SD + 4] = g.side_d_m
-        B[F.B_MSD:F.B_MSD + 4] = float(mk.sum()) * g.side_d_m
         B[F.B_PRESS] = -1.0 if self.setup.press_leg is None else float(self.setup.press_leg)
         B[F.B_TAU_MAX] = self.tau_max_Nm
         B[F.B_GRF] = float(self._grf_idx is not None)
