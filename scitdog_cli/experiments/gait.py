@@ -358,7 +358,7 @@ def gait_metrics(log: LogView) -> dict[str, float]:
     contact = tr["contact"] > 0.5
     knee = np.abs(tr["tau_wire"])
     feet = tr["foot_pos_world"].reshape(t.size, N_LEGS, 3)
-    cs_all = steps.contacts(contact, t, float(inp.get("contact_merge_s", 0.03)))
+    cs_all = gait_contacts(tr, inp)
     cs = [c for c in cs_all if t[c.i0] >= t_meas - 1e-12]
     m["n_contacts"] = float(len(cs))
     peak, imp = steps.contact_peak_impulse(t, knee, cs)
@@ -406,6 +406,12 @@ def protocol_metrics(log: LogView) -> dict[str, float]:
             "imu_missing": float(p.get("imu_missing", 0.0)), "measured_signals": 1.0}
 
 
+def _switches(inputs: dict) -> dict[str, int]:
+    """``bal`` / ``fp``: 1 when a gait's balance term / foot placement is on (plain inputs dict)."""
+    return {"bal": int(bool((inputs.get("balance") or {}).get("enabled"))),
+            "fp": int(bool((inputs.get("foot_placement") or {}).get("enabled")))}
+
+
 def contact_knee_peaks(log: LogView) -> np.ndarray:
     """The knee load peak of every contact of the measured gait (:func:`gait_metrics`'s
     ``knee_load_peak_*`` sample), Nm."""
@@ -414,9 +420,16 @@ def contact_knee_peaks(log: LogView) -> np.ndarray:
     tr = log.ch("/truth")
     t = tr["t_s"].ravel()
     _, t_meas, _ = _gait_window(log)
-    cs = [c for c in steps.contacts(tr["contact"] > 0.5, t, float(log.experiment["inputs"].get("contact_merge_s", 0.03)))
-          if t[c.i0] >= t_meas - 1e-12]
+    cs = [c for c in gait_contacts(tr, log.experiment["inputs"]) if t[c.i0] >= t_meas - 1e-12]
     return steps.contact_peak_impulse(t, np.abs(tr["tau_wire"]), cs)[0]
+
+
+def gait_contacts(tr: dict, inputs: dict) -> list:
+    """Every foot contact of a gait log's ``/truth`` (:func:`scitdog_cli.analysis.steps.contacts`
+    of the true contact switch, gaps below ``inputs.contact_merge_s`` merged)."""
+    from ..analysis import steps
+
+    return steps.contacts(tr["contact"] > 0.5, tr["t_s"].ravel(), float(inputs.get("contact_merge_s", 0.03)))
 
 
 def trunk_height_above_feet(tr: dict) -> np.ndarray:
@@ -450,10 +463,9 @@ def terrain_metrics(log: LogView, m: dict) -> dict[str, float]:
     inp = log.experiment["inputs"]
     x0 = float(inp["terrain_x_m"])
     _, t_meas, _ = _gait_window(log)
-    contact = tr["contact"] > 0.5
     feet = tr["foot_pos_world"].reshape(t.size, N_LEGS, 3)
     knee = np.abs(tr["tau_wire"])
-    cs = [c for c in steps.contacts(contact, t, float(inp.get("contact_merge_s", 0.03))) if feet[c.i0, c.leg, 0] >= x0]
+    cs = [c for c in gait_contacts(tr, inp) if feet[c.i0, c.leg, 0] >= x0]
     out = {"t_unplanned_s": NAN, "knee_load_unplanned_Nm": NAN, "knee_load_terrain_max_Nm": NAN,
            "height_dev_max_m": NAN, "roll_dev_max_rad": NAN, "pitch_dev_max_rad": NAN, "recovery_time_s": NAN,
            "reached_terrain": float(bool(cs))}
@@ -585,8 +597,7 @@ class Gait(ExperimentType):
     def series(self, view, metrics, label, controller):
         """Per-contact knee load peaks and the ramp's stages (commanded, reached) for the figures."""
         s = super().series(view, metrics, label, controller)
-        s["bal"] = int(bool(view.experiment["inputs"].get("balance", {}).get("enabled")))
-        s["fp"] = int(bool(view.experiment["inputs"].get("foot_placement", {}).get("enabled")))
+        s.update(_switches(view.experiment["inputs"]))
         s["knee_peaks"] = contact_knee_peaks(view)
         k = [int(n[5:-8]) for n in metrics if n.startswith("stage") and n.endswith("_cmd_mps")]
         s["stage_cmd"] = np.array([metrics[f"stage{i}_cmd_mps"] for i in sorted(k)])
@@ -607,9 +618,7 @@ class Gait(ExperimentType):
 
     def params(self, exp, wire_comp=None):
         """Beside the controller: ``bal`` / ``fp`` (1) when the balance / foot placement is on."""
-        i = exp["inputs"]
-        on = {"bal": int(bool((i.get("balance") or {}).get("enabled"))),
-              "fp": int(bool((i.get("foot_placement") or {}).get("enabled")))}
+        on = _switches(exp["inputs"])
         return {**{k: v for k, v in on.items() if v}, **super().params(exp, wire_comp)}
 
     def conditions(self, exp, overrides=(), *, compare=False, given=None):
