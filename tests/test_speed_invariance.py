@@ -1,19 +1,30 @@
-"""Speed work must not change results (GitHub issue 6).
+"""Speed work must not change results (GitHub issue 6), and the golden says what it guards.
 
 ``tests/data/golden_metrics.json`` holds the metrics of ``run_experiment(..., ci=True)`` for
 every experiment and controller that ``scitdog run all --ci`` runs (plus an 800 N impact and a
-constant-gain override as the sweep uses), recorded with the code *before* any optimisation
-(the git commit is in the file). Each case here re-runs one of them with the same seed and
-asserts the metrics are reproduced within floating-point tolerance, and that every logged
-signal (/outer, /truth, /inner: per field sum of |x| and of x^2) is too. The payload hash
-is reported but not required (it is bitwise; the tolerance is rel 1e-7).
+constant-gain override as the sweep uses), and a digest of every logged signal (/outer, /truth,
+/inner: per field sum of |x| and of x^2, rel 1e-7), recorded with the versions in its
+``versions`` key (the packages that move a simulated number: MuJoCo, numpy, scipy, numba).
 
-Regenerate (only when results are meant to change, and say why in the commit)::
+* With those versions installed (``constraints.txt``), each case re-runs and must reproduce
+  the golden's resolved config hash, every signal and every metric.
+* With other versions (``.ci/latest``), simulated numbers legitimately move (MuJoCo 4.0.1 ->
+  4.2.0 moved one CI-length landing's knee-load peak from 31 to 43 Nm), so each case instead
+  checks what does not depend on them: the config hash, and the fused tick against the numpy
+  reference path in the same process (metrics rel 1e-6, signals 1e-9 of each field's scale).
+  pytest's header names the mode.
+* The metrics are keyed by the source of their definitions (``metrics_source_sha256``): when a
+  metric's code changes, the test fails until the metrics are re-recorded, and re-recording
+  metrics refuses if a signal changed too (a metric change must not hide a simulation change).
 
-    python tests/test_speed_invariance.py --regenerate
+Re-record (only when results are meant to change, and say why in the commit)::
+
+    python tests/test_speed_invariance.py --regenerate metrics   # metric code changed, signals must not
+    python tests/test_speed_invariance.py --regenerate all       # the simulation changed (or the versions)
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -78,15 +89,15 @@ def signal_digest(path: Path) -> dict:
 
 
 def metrics_source_hash() -> str:
-    """sha256 of the metric definitions (the experiment type modules and the signal analysis):
-    metrics are a pure function of the log, so when they are redefined only the logged signals
-    can be compared to the golden."""
-    import scitdog_cli.analysis.impact as an
+    """sha256 of the metric definitions: the experiment type modules and the signal analysis
+    (metrics are a pure function of the log, so these files are all they depend on)."""
+    import scitdog_cli.analysis as an
     import scitdog_cli.experiments.base as base
 
-    files = sorted(Path(base.__file__).parent.glob("*.py")) + [Path(an.__file__)]
+    files = sorted(Path(base.__file__).parent.glob("*.py")) + sorted(Path(an.__file__).parent.glob("*.py"))
     h = hashlib.sha256()
     for f in files:
+        h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()
 
@@ -100,50 +111,102 @@ def run_case(project, case, out_dir: Path):
     return r
 
 
-def _close(a, b) -> bool:
+def _close(a, b, rtol=RTOL) -> bool:
     # JSON has no NaN: the golden file stores a NaN metric as null
     a = float("nan") if a is None else a
     b = float("nan") if b is None else b
     a, b = float(a), float(b)
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
-    return math.isclose(a, b, rel_tol=RTOL, abs_tol=ATOL)
+    return math.isclose(a, b, rel_tol=rtol, abs_tol=ATOL)
 
 
 def _jsonable(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def regenerate(out_dir: Path | None = None) -> dict:
+def signal_differences(now: dict, golden: dict) -> list[str]:
+    """What differs between two :func:`signal_digest` results (empty: the same signals)."""
+    out = []
+    for topic, gd in golden.items():
+        if topic not in now:
+            out.append(f"{topic} missing")
+            continue
+        d = now[topic]
+        if d["n"] != gd["n"]:
+            out.append(f"{topic}: {d['n']} rows, golden {gd['n']}")
+        if set(d["fields"]) != set(gd["fields"]):
+            out.append(f"{topic}: field names changed")
+            continue
+        bad = {f: (d["fields"][f], v) for f, v in gd["fields"].items()
+               if not all(_close(a, b) for a, b in zip(d["fields"][f], v))}
+        if bad:
+            out.append(f"{topic}: logged signals changed (now, golden): {bad}")
+    return out
+
+
+def regenerate(mode: str = "all", out_dir: Path | None = None) -> dict:
+    """Re-record the golden. ``metrics``: keep the signals (every case must reproduce them, else
+    refuse) and record the metrics of today's definitions; ``all``: signals and metrics."""
     import tempfile
 
     from scitdog_cli.config import Project
+    from scitdog_cli.runner.versions import result_versions
 
     project = Project.load(ROOT)
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
+    old = _golden() if mode == "metrics" else None
+    if old is not None and old.get("versions") != result_versions():
+        raise SystemExit(f"the golden was recorded with {old.get('versions')}, installed {result_versions()}: "
+                         "install constraints.txt, or re-record all")
     tmp = Path(out_dir or tempfile.mkdtemp(prefix="golden-"))
     cases = {}
     for case in all_cases(project):
+        cid = case_id(*case)
         r = run_case(project, case, tmp)
-        cases[case_id(*case)] = {
+        sig = signal_digest(r.log)
+        if old is not None:
+            if cid not in old["cases"]:
+                raise SystemExit(f"{cid}: not in the golden; re-record all")
+            diff = signal_differences(sig, old["cases"][cid]["signals"])
+            if diff or r.config_hash != old["cases"][cid]["config_hash"]:
+                raise SystemExit(f"{cid}: the simulation changed too ({diff or 'config hash'}): re-record all "
+                                 "and say why in the commit")
+            sig = old["cases"][cid]["signals"]
+        if old is None:
+            agrees = not reference_differences(case, r, tmp / "reference")
+        else:
+            agrees = old["cases"][cid]["reference_path_agrees"]
+        cases[cid] = {
             "experiment": case[0], "controller": case[1], "wire_comp": case[2], "overrides": case[3],
             "duration_s": r.duration_s, "config_hash": r.config_hash,
             "metrics": {k: _jsonable(v) for k, v in r.metrics.items()},
-            "signals": signal_digest(r.log),
+            "signals": sig,
+            # the fused and the numpy reference path give the same run within rounding (with many
+            # contacts, a gait's rounding grows until they part: then no version-independent check)
+            "reference_path_agrees": agrees,
         }
-        print(f"{case_id(*case)}: {r.wall_s:.2f} s wall", file=sys.stderr)
-    import mujoco
-
-    data = {"git_commit": commit, "note": "run_experiment(..., ci=True), default seeds; recorded with the "
-                                          "simulation model of issue 10 (knee motor on the hip, RL motor "
-                                          "electrics, robot-like sensors, estimated contact)",
+        print(f"{cid}: {r.wall_s:.2f} s wall", file=sys.stderr)
+    data = {"git_commit": commit if old is None else old["git_commit"],
+            "metrics_commit": commit,
+            "note": "run_experiment(..., ci=True), default seeds; recorded with the simulation model of issue 10 "
+                    "(knee motor on the hip, RL motor electrics, robot-like sensors, estimated contact)",
             "metrics_source_sha256": metrics_source_hash(),
-            "python": sys.version.split()[0], "numpy": np.__version__, "mujoco": mujoco.__version__,
+            "python": sys.version.split()[0], "versions": result_versions(),
             "cases": cases}
     GOLDEN.parent.mkdir(parents=True, exist_ok=True)
     GOLDEN.write_text(json.dumps(data, indent=1, sort_keys=False) + "\n")
     return data
+
+
+def golden_mode() -> tuple[str, list[str]]:
+    """``("exact", [])`` when the installed result versions are the golden's, else
+    ``("reference", differences)`` (the version-independent checks)."""
+    from scitdog_cli.runner.versions import version_differences
+
+    diff = version_differences(_golden().get("versions", {"mujoco": "unknown"}))
+    return ("exact" if not diff else "reference"), diff
 
 
 # ------------------------------------------------------------------------------ tests
@@ -169,7 +232,7 @@ def test_golden_covers_the_ci_runs(project):
     """Every `run all --ci` run of an experiment type the golden knows is in it. (An experiment
     type added later has no pre-optimisation golden; regenerate from unoptimised code to add it.)"""
     g = _golden()
-    assert g["git_commit"] and g["cases"]
+    assert g["git_commit"] and g["cases"] and g["versions"]["mujoco"]
     known_types = {project.experiment(c["experiment"])[0].type for c in g["cases"].values()
                    if c["experiment"] in project.experiment_files()}
     want = {case_id(*c) for c in all_cases(project) if project.experiment(c[0])[0].type in known_types}
@@ -177,33 +240,107 @@ def test_golden_covers_the_ci_runs(project):
     assert not missing, f"golden_metrics.json lacks {missing} (regenerate with the pre-change code)"
 
 
+def test_golden_metrics_match_their_definitions():
+    """The golden's metrics were recorded with today's metric code (else: re-record the metrics,
+    which checks that the signals did not change)."""
+    assert _golden()["metrics_source_sha256"] == metrics_source_hash(), (
+        "the metric definitions (scitdog_cli/experiments/*.py, scitdog_cli/analysis/*.py) changed since the "
+        "golden was recorded: python tests/test_speed_invariance.py --regenerate metrics")
+
+
+_KERNEL_CLASSES = ("scitdog_cli.model.leg_dynamics:LegModelKinematics", "scitdog_cli.control.inner_loop:InnerLoop",
+                   "scitdog_cli.backends.sim.backend:SimBackend", "scitdog_cli.control.compliance:ComplianceLaw",
+                   "scitdog_cli.control.estimator:LoadVelocityEstimator",
+                   "scitdog_cli.control.feedforward:FeedForward", "scitdog_cli.control.leg_controller:LegController")
+
+
+@contextlib.contextmanager
+def reference_path():
+    """The numpy reference path inside the block: no fused tick, no per-block kernels."""
+    import importlib
+
+    from scitdog_cli.backends.sim.backend import SimBackend
+    from scitdog_cli.control.leg_controller import LegController
+
+    flags = [(LegController, "use_fused"), (SimBackend, "use_fused")]
+    for spec in _KERNEL_CLASSES:
+        mod, cls = spec.split(":")
+        flags.append((getattr(importlib.import_module(mod), cls), "use_kernel"))
+    saved = [(c, n, c.__dict__[n]) for c, n in flags]
+    try:
+        for c, n in flags:
+            setattr(c, n, False)
+        yield
+    finally:
+        for c, n, v in saved:
+            setattr(c, n, v)
+
+
+def reference_differences(case, fused, out_dir: Path) -> list[str]:
+    """Run ``case`` on the numpy reference path; what differs from the ``fused`` run's result
+    beyond rounding (metrics rel 1e-6, every logged field within 1e-9 of its scale)."""
+    from scitdog_cli.config import Project
+    from scitdog_cli.logs.reader import read_run
+
+    with reference_path():
+        ref = run_case(Project.load(ROOT), case, out_dir)
+    out = [f"metric {k}: fused {fused.metrics[k]!r}, reference {v!r}" for k, v in ref.metrics.items()
+           if not _close(fused.metrics[k], v, 1e-6)]
+    a, b = read_run(fused.log), read_run(ref.log)
+    for topic in CHANNELS:
+        if topic in a.channels:
+            ca, cb = a.channels[topic], b.channels[topic]
+            if set(ca.fields) != set(cb.fields) or len(ca) != len(cb):
+                out.append(f"{topic}: other fields or row count")
+                continue
+            out += [f"{topic}.{n}" for n in ca.fields if not _scale_close(ca[n], cb[n], 1e-9)]
+    return out
+
+
+def _scale_close(a, b, rel) -> bool:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape:
+        return False
+    fin = np.isfinite(a) & np.isfinite(b)
+    if not np.array_equal(np.isfinite(a), np.isfinite(b)):
+        return False
+    scale = max(1.0, float(np.abs(a[fin]).max(initial=0.0)))
+    return bool(np.all(np.abs(a[fin] - b[fin]) <= rel * scale))
+
+
 @pytest.mark.parametrize("cid", _golden_ids())
 def test_results_unchanged(project, cid, tmp_path):
     g = _golden()["cases"][cid]
     case = (g["experiment"], g["controller"], g["wire_comp"], g["overrides"])
-    r = run_case(project, case, tmp_path)
+    r = run_case(project, case, tmp_path / "fused")
     assert r.config_hash == g["config_hash"], "the resolved config changed (not a speed change)"
-    if _golden().get("metrics_source_sha256") == metrics_source_hash():
+    mode, diff = golden_mode()
+    if mode == "exact":
         assert set(r.metrics) == set(g["metrics"])
-        bad = {k: (r.metrics[k], v) for k, v in g["metrics"].items() if not _close(r.metrics[k], v)}
-        assert not bad, f"metrics changed (now, golden): {bad}"
-    # (metric definitions changed since the golden was recorded: the signals below decide; to
-    # compare metrics again, regenerate the golden from the pre-change simulation code)
-    dig = signal_digest(r.log)
-    for topic, gd in g["signals"].items():
-        assert topic in dig, f"{topic} missing"
-        d = dig[topic]
-        assert d["n"] == gd["n"]
-        assert set(d["fields"]) == set(gd["fields"]), f"{topic}: field names changed"
-        badf = {f: (d["fields"][f], v) for f, v in gd["fields"].items()
-                if not all(_close(a, b) for a, b in zip(d["fields"][f], v))}
-        assert not badf, f"{topic}: logged signals changed (now, golden): {badf}"
+        if _golden()["metrics_source_sha256"] == metrics_source_hash():   # else the test above fails
+            bad = {k: (r.metrics[k], v) for k, v in g["metrics"].items() if not _close(r.metrics[k], v)}
+            assert not bad, f"metrics changed (now, golden): {bad}"
+        problems = signal_differences(signal_digest(r.log), g["signals"])
+        assert not problems, problems
+        return
+    # other versions than the golden's (named in the test report): the fused tick against the numpy
+    # reference path in this process, which no version change can make differ
+    if not g["reference_path_agrees"]:
+        pytest.skip(f"versions {diff}: no version-independent check for {cid}: its fused and reference runs "
+                    "part by rounding alone even with the golden's versions (contacts amplify it); the gait "
+                    "tests check its physics")
+    problems = reference_differences(case, r, tmp_path / "reference")
+    assert not problems, f"versions {diff}: fused and reference paths differ: {problems}"
 
 
 if __name__ == "__main__":
     if "--regenerate" in sys.argv:
-        d = regenerate()
-        print(f"wrote {GOLDEN} ({len(d['cases'])} cases, commit {d['git_commit']})")
+        i = sys.argv.index("--regenerate")
+        mode = sys.argv[i + 1] if len(sys.argv) > i + 1 else ""
+        if mode not in ("metrics", "all"):
+            raise SystemExit("usage: python tests/test_speed_invariance.py --regenerate {metrics,all}")
+        d = regenerate(mode)
+        print(f"wrote {GOLDEN} ({len(d['cases'])} cases, {mode}, versions {d['versions']})")
     else:
         print(__doc__)
 

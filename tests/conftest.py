@@ -1,0 +1,20 @@
+"""The test report names which goldens ran exactly and which fell back to version-independent checks."""
+from __future__ import annotations
+
+
+def _golden_line() -> str:
+    from test_speed_invariance import golden_mode
+
+    mode, diff = golden_mode()
+    if mode == "exact":
+        return "goldens: recorded with the installed MuJoCo/numpy/scipy/numba: exact comparison"
+    return (f"goldens: recorded with other versions ({', '.join(diff)}): checked the fused tick against the "
+            "numpy reference path instead (tests/test_speed_invariance.py)")
+
+
+def pytest_report_header(config):
+    return _golden_line()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    terminalreporter.write_line(_golden_line())
