@@ -4,6 +4,7 @@ All on python-can's ``virtual`` interface (this machine has no SocketCAN) agains
 boards and fault injection."""
 from __future__ import annotations
 
+from pathlib import Path
 import copy
 import json
 import time
@@ -30,7 +31,7 @@ ROOT = CONFIGS.parent
 
 
 def _dict(**safety):
-    d = yaml.safe_load(open(CAN_YAML))
+    d = yaml.safe_load(Path(CAN_YAML).read_text())
     d["safety"].update({"soft_start_s": 0.0, "fault_damping_s": 0.0, **safety})
     d["timing"]["pace"] = False
     return d

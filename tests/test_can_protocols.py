@@ -3,6 +3,7 @@ vectors computed by hand from the firmware / vendor formulas (arithmetic in the 
 decoded end to end by the backend against simulated boards speaking each layout."""
 from __future__ import annotations
 
+from pathlib import Path
 import copy
 
 import numpy as np
@@ -22,7 +23,7 @@ CAN_YAML = CONFIGS / "can.yaml"
 
 
 def _dict(**motor_defaults):
-    d = yaml.safe_load(open(CAN_YAML))
+    d = yaml.safe_load(Path(CAN_YAML).read_text())
     d["motor_defaults"].update(motor_defaults)
     d["safety"].update({"soft_start_s": 0.0, "fault_damping_s": 0.0, "max_velocity_radps": 25.0})
     d["timing"]["pace"] = False

@@ -36,12 +36,12 @@ def cluster(tmp_path_factory):
     wdir = tmp_path_factory.mktemp("dask-worker-cwd")          # no configs/ here
     env = {k: v for k, v in os.environ.items() if not k.startswith("SCITDOG")}
     log = tmp_path_factory.mktemp("dask-logs")
+    outs = [open(log / "s.out", "w"), open(log / "w.out", "w")]  # noqa: SIM115 (closed in finally)
     sched = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], cwd=wdir, env=env,
-                             stdout=open(log / "s.out", "w"), stderr=subprocess.STDOUT)
+                              "--no-dashboard"], cwd=wdir, env=env, stdout=outs[0], stderr=subprocess.STDOUT)
     work = subprocess.Popen([str(BIN / "dask"), "worker", addr, "--nworkers", "1", "--nthreads", "1",
                              "--no-dashboard", "--local-directory", str(wdir)], cwd=wdir, env=env,
-                            stdout=open(log / "w.out", "w"), stderr=subprocess.STDOUT)
+                            stdout=outs[1], stderr=subprocess.STDOUT)
     try:
         from distributed import Client
 
@@ -65,6 +65,8 @@ def cluster(tmp_path_factory):
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+        for f in outs:
+            f.close()
 
 
 def _same(a: dict, b: dict) -> bool:

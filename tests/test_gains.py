@@ -159,7 +159,7 @@ def test_make_schedule_errors():
 
 def test_all_config_controllers_build():
     import yaml
-    d = yaml.safe_load(open(str(CONFIGS / "controllers.yaml")))
+    d = yaml.safe_load((CONFIGS / "controllers.yaml").read_text())
     for name, c in d["controllers"].items():
         for key in ("stiffness", "damping"):
             sched = gs.make_schedule(c[key])

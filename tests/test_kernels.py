@@ -34,6 +34,7 @@ def _kin_pair():
     return a, b
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # the NaN/inf injected below
 def test_leg_kinematics_kernel_equals_numpy():
     a, b = _kin_pair()
     rng = np.random.default_rng(5)
@@ -183,6 +184,7 @@ def test_whole_run_kernels_equal_numpy(exp, ctrl, tmp_path, monkeypatch):
     assert digests[0] == digests[1]
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # the NaN/inf injected below
 @pytest.mark.parametrize("electrics", ["rl", "ideal"])
 @pytest.mark.parametrize("noise", [True, False])
 def test_firmware_kernels_equal_numpy(electrics, noise):

@@ -123,6 +123,7 @@ def test_scitdog_run_live_streams_outer(tmp_path):
     finally:
         proc.terminate()
         proc.wait(30)
+        proc.stderr.close()
     dec = _decoder(ch)
     msgs = [dec(p) for _, p in got]
     # 1 kHz sim ticks: consecutive messages 1 ms apart in sim time, log time = t0 + t_s

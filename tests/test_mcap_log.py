@@ -524,6 +524,12 @@ _SIGNALLED_WRITER = """
 """ % T0
 
 
+def _close_pipes(proc: subprocess.Popen) -> None:
+    for pipe in (proc.stdout, proc.stderr):
+        if pipe is not None:
+            pipe.close()
+
+
 @pytest.mark.parametrize("sig, code, mode", [
     (signal.SIGTERM, 128 + signal.SIGTERM, "exit"),
     (signal.SIGINT, -signal.SIGINT, "exit"),
@@ -539,11 +545,13 @@ def test_signal_finishes_file(tmp_path: Path, sig: int, code: int, mode: str) ->
         proc.send_signal(sig)
         proc.wait(timeout=30)
         seen = proc.stdout.read().split()
+        stderr = proc.stderr.read() if proc.stderr else ""
     finally:
         if proc.poll() is None:
             proc.kill()
+        _close_pipes(proc)
     # SIGTERM -> SystemExit(143); SIGINT -> KeyboardInterrupt, which CPython ends by re-raising SIGINT
-    assert proc.returncode == code, proc.stderr.read() if proc.stderr else ""
+    assert proc.returncode == code, stderr
     if sig == signal.SIGTERM:
         assert seen == ["SystemExit", "143", "True"]  # already closed when the exception reached us
     else:
@@ -571,6 +579,7 @@ def test_sigkill_mid_run_loses_only_the_open_chunk(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+        _close_pipes(proc)
     assert proc.returncode == -signal.SIGKILL and not has_footer(path)
     with pytest.warns(SalvageWarning):
         run = read_run(path)

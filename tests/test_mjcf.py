@@ -171,16 +171,13 @@ def test_stand_pose_feet_on_floor_and_under_hips():
     assert np.allclose(feet[:, 0], hips[:, 0], atol=1e-3)               # "foot under the hip"
 
 
-def test_load_inertia_vs_config(capsys):
-    """J_l in robot.yaml vs MuJoCo's mass matrix at the stand pose (printed for the config)."""
+def test_load_inertia_vs_config():
+    """J_l in robot.yaml vs MuJoCo's mass matrix at the stand pose (the failure message gives both)."""
     r = _robot()
     m = build_model(r, SimSetup())
     J = joint_load_inertia(m, stand_qpos(m, r, SimSetup()))
     assert np.allclose(J, J[0])                                          # all legs alike
     cfg = np.asarray(r.motor.J_l)
-    with capsys.disabled():
-        print(f"\nMuJoCo J_l at stand [span, swing, knee] = {np.array2string(J[0], precision=5)} kg m^2;"
-              f" robot.yaml motor.J_l = {cfg.tolist()}")
     # the knee value is fully determined by the Table-1 masses: shank rod + translating foot
     l2 = r.leg.l2_m
     rl = 0.015

@@ -217,6 +217,7 @@ def killed_log(tmp_path_factory):
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
+        proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     return path
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -47,10 +48,13 @@ def test_video_is_rendered_headless_from_the_log(log, tmp_path):
     info = json.loads(res.stdout)["video"]
     # 0.6 s of sim (first to last /truth tick: 0.599 s) at 30 fps, 2x slow: floor(0.599*2*30) + 1 frames
     assert info["frames"] == 36 and info["fps"] == 30 and info["slow"] == 2
-    gen = imageio_ffmpeg.read_frames(str(mp4))
-    meta = next(gen)
-    assert tuple(meta["size"]) == (640, 480) and meta["fps"] == pytest.approx(30)
-    frames = [np.frombuffer(f, np.uint8).reshape(480, 640, 3) for f in gen]
+    # decoded by the ffmpeg the wheel ships (imageio_ffmpeg.read_frames leaves its pipes open)
+    dec = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(mp4), "-f", "rawvideo",
+                          "-pix_fmt", "rgb24", "-"], capture_output=True, timeout=120, check=True)
+    stream = re.search(rb"Video: .*?, (\d+)x(\d+).*?, ([0-9.]+) fps", dec.stderr)
+    assert stream is not None, dec.stderr[-2000:]
+    assert (int(stream[1]), int(stream[2])) == (640, 480) and float(stream[3]) == pytest.approx(30)
+    frames = np.frombuffer(dec.stdout, np.uint8).reshape(-1, 480, 640, 3)
     assert len(frames) == 36
     first, last = frames[0].astype(float), frames[-1].astype(float)
     # lit scene: the floor is bright grey, the robot's dark links and feet are there too
