@@ -7,6 +7,7 @@ to its logger.
 """
 from __future__ import annotations
 
+from pathlib import Path
 import importlib
 import json
 import sys
@@ -44,7 +45,7 @@ STAND = np.tile(np.asarray(ROBOT.leg.stand_q_rad, float), 4)
 
 
 def _cfg_dict(**safety):
-    d = yaml.safe_load(open(CAN_YAML))
+    d = yaml.safe_load(Path(CAN_YAML).read_text())
     d["safety"].update({"soft_start_s": 0.02, "fault_damping_s": 0.005, **safety})
     d["timing"]["pace"] = False
     return d
@@ -131,7 +132,7 @@ def test_config_file_validates_and_maps_joints():
     (lambda d: d["motor_defaults"]["ranges"].update(kp=[1.0, 500.0]), "ranges.kp"),          # kp = 0 impossible
 ])
 def test_config_rejects_unsafe(mutate, key):
-    d = yaml.safe_load(open(CAN_YAML))
+    d = yaml.safe_load(Path(CAN_YAML).read_text())
     mutate(d)
     with pytest.raises(ConfigError) as e:
         can_config_from_dict(d, "can.yaml")
@@ -139,7 +140,7 @@ def test_config_rejects_unsafe(mutate, key):
 
 
 def test_config_checked_against_robot():
-    d = yaml.safe_load(open(CAN_YAML))
+    d = yaml.safe_load(Path(CAN_YAML).read_text())
     d["motor_defaults"]["ranges"]["p"] = [-2.0, 2.0]          # knee limit -2.7 maps outside
     cfg = can_config_from_dict(d)
     with pytest.raises(ConfigError, match="ranges.p"):
@@ -370,6 +371,17 @@ def test_injected_faults_end_safe(inject, expect):
                         fb.bus_error_at = fb.sends + v
                 else:
                     setattr(fb, k, v)
+        if "delay_s" in inject:
+            # Whether a late reply is drained as stale depends on when the next cycle starts: right
+            # after the window (unpaced, a busy machine) it may arrive inside the next window and be
+            # taken as that cycle's reply (the test used to race on this). Deterministically: one
+            # cycle (every reply is held past its 0.85 ms window), a pause that lets them all
+            # arrive, one more cycle, which drains exactly those 12 as stale before it sends.
+            _run(b, 1)
+            assert b.stats()["missed_replies_total"] == 12 and b.stats()["stale_frames"] == 0
+            time.sleep(5 * inject["delay_s"])
+            _run(b, 1)
+            assert b.stats()["stale_frames"] == 12 and b.stats()["missed_replies_total"] == 24
         at = _run_until_fault(b, 300)
         if expect is not None:
             assert at is not None and expect in b.fault, b.fault
@@ -390,9 +402,9 @@ def test_injected_faults_end_safe(inject, expect):
         log.assert_safe_end()
     if "delay_s" in inject:
         # MIT replies carry no sequence number: a reply past its window counts as missed and is
-        # drained as stale at the next cycle; one released inside a later window is
+        # drained as stale at the next cycle (checked above); one released inside a later window is
         # indistinguishable from fresh data (= extra latency). Either way it ends safe.
-        assert st["stale_frames"] > 0 and st["missed_replies_total"] >= 12
+        assert st["stale_frames"] >= 12 and st["missed_replies_total"] >= 24
     if "drop" in inject:
         assert at == b.cfg.safety.max_missed_replies - 1
     # every motor of the healthy buses ended out of motor mode in the simulation
