@@ -48,6 +48,19 @@ def err(msg: str) -> None:
     click.echo(f"scitdog: error: {msg}", err=True)
 
 
+def warn(msg: str) -> None:
+    click.echo(f"scitdog: warning: {msg}", err=True)
+
+
+def warn_doc_versions(doc: Path) -> None:
+    """One warning line when ``doc`` (RESULTS.md, BENCHMARKS.md) records other result versions."""
+    from .runner.versions import doc_version_warning
+
+    w = doc_version_warning(doc)
+    if w:
+        warn(w)
+
+
 class ScitdogGroup(click.Group):
     """Turns user errors into one line and an exit code; never a traceback."""
 

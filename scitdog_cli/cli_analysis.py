@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from .analysis.tables import fmt_metric as _fmt_metric
-from .cli import emit_json, executor_options, load_project, main, parse_overrides
+from .cli import emit_json, executor_options, load_project, main, parse_overrides, warn_doc_versions
 from .errors import ScitdogError
 
 
@@ -424,6 +424,7 @@ def results_cmd(out_md, seeds, runs_dir, fresh, quick, jobs, no_progress, as_jso
     out = Path(out_md)
     if not out.is_absolute():
         out = (Path.cwd() / out).resolve()
+    warn_doc_versions(out)
     cmd = "scitdog results" + (f" --seeds {seeds}" if seeds != 10 else "") + (" --quick" if quick else "")
     res = build_results(project, out, seeds=seeds, jobs=jobs, fresh=fresh,
                         runs_dir=Path(runs_dir).resolve() if runs_dir else None, quick=quick,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, executor_options, load_project, main, parse_overrides
+from .cli import emit_json, executor_options, load_project, main, parse_overrides, warn_doc_versions
 
 
 @main.command("bench")
@@ -48,6 +48,7 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     ov = parse_overrides(sets, peak)
     project = load_project(ov)
     say = None if as_json else (lambda m: click.echo(m, err=True))
+    warn_doc_versions(project.root / "docs" / "BENCHMARKS.md")
     if sweep_n is not None:
         _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say,
                      lockstep)

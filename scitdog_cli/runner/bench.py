@@ -97,13 +97,12 @@ def machine_info() -> dict:
                 break
     except OSError:
         cpu = platform.processor() or "unknown"
-    import mujoco
-
-    from .recorder import package_versions
+    from .versions import package_versions
 
     v = package_versions()
     return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "numpy": v.get("numpy"),
-            "mujoco": mujoco.__version__, "mcap": v.get("mcap"), "platform": platform.platform()}
+            "scipy": v.get("scipy"), "numba": v.get("numba"), "mujoco": v.get("mujoco"), "mcap": v.get("mcap"),
+            "platform": platform.platform()}
 
 
 def _maxrss_mb() -> float:

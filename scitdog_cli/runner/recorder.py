@@ -25,6 +25,7 @@ import numpy as np
 from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter
+from .versions import package_versions
 
 
 _UNIT_SUFFIX = re.compile(r"_(A|Nm|N|m|mps|rad|radps|radps2|Npm|Nspm|kgm2)$")
@@ -58,18 +59,6 @@ def git_commit(root: Path) -> str:
     except Exception:
         pass
     return "unknown"
-
-
-def package_versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for p in ("numpy", "scipy", "mujoco", "mcap", "foxglove-sdk", "python-can", "click", "pyyaml"):
-        try:
-            out[p] = version(p)
-        except PackageNotFoundError:
-            out[p] = "missing"
-    return out
 
 
 def knee_radial_function(geom):

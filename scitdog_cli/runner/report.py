@@ -280,7 +280,7 @@ def _gains(cfg: dict | None) -> tuple[str, str]:
 
 def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: str, ci: bool, wall_s: float,
                     overrides=()) -> str:
-    from .recorder import package_versions
+    from .versions import package_versions
 
     rel = lambda p: Path(p).relative_to(out_dir).as_posix()  # noqa: E731
     r = project.robot

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..registry import experiment_type
+from .versions import versions_line
 
 
 LINEAR = ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
@@ -567,6 +568,8 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     r = project.robot
     L: list[str] = []
     L.append("# Simulated results against the paper's claims\n")
+    L.append(versions_line() + " Other versions give other numbers: install the locked set "
+             "(`constraints.txt`, the README's first command); `scitdog results` warns when they differ.\n")
     fresh = res["n_runs"] - res.get("n_reused", 0)
     L.append(f"Regenerate this file with **`{command}`** (about 8 min from scratch on a 2-core machine; logs are "
              f"reused by config hash, `--fresh` runs everything again). Generated {time.strftime('%Y-%m-%d')} by "
