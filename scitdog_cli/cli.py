@@ -16,7 +16,7 @@ from typing import Any
 import click
 
 from . import __version__
-from .errors import ConfigError, ScitdogError
+from .errors import ScitdogError
 
 
 def _jsonable(x: Any) -> Any:
@@ -176,7 +176,6 @@ def controllers_cmd(as_json):
     if as_json:
         emit_json({"controllers": rows, "groups": groups})
         return
-    from rich.console import Console
     from rich.table import Table
 
     t = Table(title="controllers (configs/controllers.yaml)")
@@ -215,7 +214,6 @@ def experiments_cmd(as_json):
     if as_json:
         emit_json({"experiments": rows})
         return
-    from rich.console import Console
     from rich.table import Table
 
     t = Table(title="experiments (experiments/*.yaml)")
@@ -443,7 +441,6 @@ def stability_cmd(controller, joint, undamped_wire, as_json):
 
 
 def _print_stability(out):
-    from rich.console import Console
     from rich.table import Table
 
     con = console()
@@ -473,9 +470,12 @@ def _print_stability(out):
     for n in out["notes"]:
         con.print(f"note: {n}")
     con.print(f"overall: {'[green]stable[/]' if out['stable'] else '[red]NOT stable[/]'} (robot's motor-side feedback, 1 kHz)")
+# The subcommand modules register on `main` when imported, in this order (isort would merge them).
+# isort: off
 from . import cli_analysis  # noqa: E402,F401  (registers replay, compare, report)
 from . import cli_hw  # noqa: E402,F401  (registers preflight)
 from . import cli_speed  # noqa: E402,F401
 from . import cli_export  # noqa: E402,F401  (registers export: --can, --merge, --csv, --parquet)
 from . import cli_project  # noqa: E402,F401  (registers init, completion)
 from . import cli_ablation  # noqa: E402,F401  (registers ablation)
+# isort: on

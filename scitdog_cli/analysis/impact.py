@@ -21,9 +21,8 @@ Definitions (the metrics' docstrings in ``experiments/impact.py`` refer to these
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 

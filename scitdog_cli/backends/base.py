@@ -6,7 +6,7 @@ The controller never knows which backend runs.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from ..interfaces import Action, Backend, Observation
 

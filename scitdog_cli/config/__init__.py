@@ -12,9 +12,19 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError, ScitdogError, UnknownName
-from .schema import (CONTROLLER, ROBOT, check_controllers, check_robot, load_controllers,
-                     load_experiment, load_robot, read_yaml, to_plain, validate_experiment, CONTROLLERS)
-
+from .schema import (
+    CONTROLLER,
+    CONTROLLERS,
+    ROBOT,
+    check_controllers,
+    check_robot,
+    load_controllers,
+    load_experiment,
+    load_robot,
+    read_yaml,
+    to_plain,
+    validate_experiment,
+)
 
 #: Environment variables: the project directory (configs/, experiments/) and the output directory.
 PROJECT_ENV = "SCITDOG_PROJECT"
@@ -133,7 +143,7 @@ class Project:
         return data_dir()
 
     @classmethod
-    def load(cls, root: Path | None = None, overrides: list[tuple[str, Any]] = ()) -> "Project":
+    def load(cls, root: Path | None = None, overrides: list[tuple[str, Any]] = ()) -> Project:
         root = Path(root) if root else project_root()
         rpath, cpath = root / "configs" / "robot.yaml", root / "configs" / "controllers.yaml"
         robot_raw, ctrl_raw = read_yaml(rpath), read_yaml(cpath)

@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .. import JOINT_NAMES
 from ..errors import ConfigError
-from .spec import AnyOf, Bool, Int, Interval, List, Map, Num, Obj, POS, Raw, Str
+from .spec import POS, AnyOf, Bool, Int, Interval, List, Map, Num, Obj, Raw, Str
 
 __all__ = [
     "CAN", "BITRATES", "MOTOR_KEYS", "validate_can", "check_can_map", "check_can_margins",

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from .spec import Bool, Int, List, Map, Num, Obj, OneOf, POS, Str, to_plain
+from .spec import POS, Bool, Int, List, Map, Num, Obj, OneOf, Str, to_plain
 
 NONNEG = dict(lo=0.0)
 

@@ -102,7 +102,7 @@ class InnerLoopParams:
                 object.__setattr__(self, f, float(getattr(self, f)))
 
     @classmethod
-    def from_robot(cls, robot) -> "InnerLoopParams":
+    def from_robot(cls, robot) -> InnerLoopParams:
         il, m = robot.inner_loop, robot.motor
         return cls(
             K_I_NmPerA=float(m.K_I_NmPerA),

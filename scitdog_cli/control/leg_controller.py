@@ -22,11 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import N_JOINTS, N_LEGS, _fused, _kernels
-from ..interfaces import Action, Observation
 from ..config.spec import to_plain
-from ..model.kinematics import LegGeometry, LegKinematics, foot_position, inverse_kinematics
-from ..model.kinematics import joint_acceleration_from_foot, joint_velocity_from_foot  # noqa: F401
-from ..model.kinematics import JointReferences
+from ..interfaces import Action, Observation
+from ..model.kinematics import (
+    JointReferences,
+    LegGeometry,
+    joint_acceleration_from_foot,  # noqa: F401  (re-exported)
+    joint_velocity_from_foot,  # noqa: F401  (re-exported)
+)
 from ..model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque  # noqa: F401
 from ..model.motor_leg import MotorLegParams
 from ..model.transmission import KneeDrive
@@ -92,7 +95,7 @@ class ControllerSpec:
     span_damping: float = -1.0  # N s/m; negative: the damping schedule's midpoint
 
     @classmethod
-    def from_config(cls, c) -> "ControllerSpec":
+    def from_config(cls, c) -> ControllerSpec:
         return cls(to_plain(c.stiffness), to_plain(c.damping), bool(c.wire_compensation), float(c.span_damping))
 
 

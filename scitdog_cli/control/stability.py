@@ -61,8 +61,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import scipy.optimize
@@ -147,7 +148,7 @@ class JointPlant:
         return {"J_m": self.J_m, "B_m": self.B_m, "J_l": self.J_l, "B_l": self.B_l, "K_w": self.K_w}
 
     @classmethod
-    def from_robot(cls, robot, joint: str | int = "knee", wire_damping: bool = False) -> "JointPlant":
+    def from_robot(cls, robot, joint: str | int = "knee", wire_damping: bool = False) -> JointPlant:
         """Build the plant of one joint type from the robot config (configs/robot.yaml).
 
         ``joint`` is ``'span'``, ``'swing'``, ``'knee'`` or 0..2. ``J_m = rotor_inertia_kgm2 *
@@ -368,7 +369,7 @@ def kvs_max_popov(plant: JointPlant, K_d: float, return_q: bool = False):
     K_d = float(K_d)
     g, a, b, c, d = (float(v) for v in _popov_gain_and_coefficients(plant, K_d))
     # critical-case conditions
-    if not (d > 0 and g / d > 0 and (a == 0.0 and b == 0.0 or b * c > a * d)):
+    if not (d > 0 and g / d > 0 and ((a == 0.0 and b == 0.0) or b * c > a * d)):
         return (0.0, math.nan) if return_q else 0.0
     grid = _popov_frequency_grid(a, b, c, d)
     margin = lambda q: _popov_margin(plant, K_d, q, grid)  # noqa: E731

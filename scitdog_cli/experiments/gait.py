@@ -27,11 +27,20 @@ import numpy as np
 
 from .. import N_LEGS
 from ..config.schema import BALANCE, FOOT_PLACEMENT
-from ..config.spec import Bool, Int, List, Num, Obj, POS, Str
+from ..config.spec import POS, Bool, Int, List, Num, Obj, Str
 from ..errors import ConfigError
 from ..registry import register
-from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, nominal_feet,
-                   roll_pitch_yaw, stance_body_forces)
+from .base import (
+    Condition,
+    ExperimentType,
+    Hooks,
+    LogView,
+    gravity_mps2,
+    log_gravity_mps2,
+    nominal_feet,
+    roll_pitch_yaw,
+    stance_body_forces,
+)
 
 NAN = float("nan")
 

@@ -13,11 +13,19 @@ from pathlib import Path
 import numpy as np
 
 from .. import LEGS, N_LEGS
-from ..config.spec import List, Num, Obj, POS, Str
+from ..config.spec import POS, List, Num, Obj, Str
 from ..errors import ConfigError, ScitdogError
 from ..registry import register
-from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, plain_ns,
-                   stance_body_forces)
+from .base import (
+    Condition,
+    ExperimentType,
+    Hooks,
+    LogView,
+    gravity_mps2,
+    log_gravity_mps2,
+    plain_ns,
+    stance_body_forces,
+)
 
 
 def push_window(log: LogView) -> tuple[float, float]:
@@ -140,8 +148,14 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     K_vs / K_d range and the total vertical GRF peak over ``[all down, + w)`` (simulation only).
     """
     from .. import LEGS
-    from ..analysis.impact import (max_abs_deviation, max_in_interval, per_leg_aligned, roll_pitch,
-                                   settling_time, window_mask)
+    from ..analysis.impact import (
+        max_abs_deviation,
+        max_in_interval,
+        per_leg_aligned,
+        roll_pitch,
+        settling_time,
+        window_mask,
+    )
 
     outer = log.ch("/outer")
     sig = impact_signals(log)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config.spec import Int, Num, Obj, POS
+from ..config.spec import POS, Int, Num, Obj
 from ..registry import register
 from .base import ExperimentType, after
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.spec import Bool, Int, List, Num, Obj, POS
+from ..config.spec import POS, Bool, Int, List, Num, Obj
 from ..registry import register
 from .base import Condition, ExperimentType, Hooks
 

@@ -63,7 +63,7 @@ GIL_CHUNK = 32          # rows copied between two releases of the interpreter (w
 class _Block:
     __slots__ = ("arr", "cols", "floats", "views", "times", "n", "handle")
 
-    def __init__(self, handle: "AsyncChannelHandle", dtype: np.dtype, rows: int, nfloat: int | None):
+    def __init__(self, handle: AsyncChannelHandle, dtype: np.dtype, rows: int, nfloat: int | None):
         self.handle = handle
         self.arr = np.zeros(rows, dtype=dtype)
         self.cols = {name: self.arr[name] for name in dtype.names}
@@ -76,7 +76,7 @@ class _Block:
 class AsyncChannelHandle:
     """Control-thread side of one channel (same methods as ``ChannelHandle``)."""
 
-    def __init__(self, owner: "AsyncRunLogWriter", inner, spec: ChannelSpec, block_rows: int, n_blocks: int):
+    def __init__(self, owner: AsyncRunLogWriter, inner, spec: ChannelSpec, block_rows: int, n_blocks: int):
         self.spec = spec
         self.inner = inner
         self._owner = owner
@@ -275,7 +275,7 @@ class AsyncRunLogWriter:
 
     @classmethod
     def open(cls, path: str | os.PathLike[str], *, flush_every_s: float = 0.25, fsync_every_s: float | None = None,
-             time_base: str = "host", queue_s: float = 2.0, **writer_kw) -> "AsyncRunLogWriter":
+             time_base: str = "host", queue_s: float = 2.0, **writer_kw) -> AsyncRunLogWriter:
         """A new MCAP at ``path`` written by a background thread."""
         w = RunLogWriter(path, flush_every_s=None, fsync_every_s=fsync_every_s, time_base=time_base, **writer_kw)
         try:
@@ -486,7 +486,7 @@ class AsyncRunLogWriter:
                 raise LogFormatError(f"{self.path}: log writer thread failed: "
                                      f"{type(self.error).__name__}: {self.error}") from self.error
 
-    def __enter__(self) -> "AsyncRunLogWriter":
+    def __enter__(self) -> AsyncRunLogWriter:
         return self
 
     def __exit__(self, *exc) -> None:

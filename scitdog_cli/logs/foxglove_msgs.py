@@ -12,10 +12,9 @@ Times in messages are ``Timestamp(sec, nsec)`` of Unix-epoch nanoseconds.
 
 from __future__ import annotations
 
-import struct
-
 import functools
 import json
+import struct
 import warnings
 from collections.abc import Sequence
 from enum import IntEnum

@@ -35,7 +35,7 @@ import threading
 import time
 import weakref
 from collections.abc import Iterable, Mapping, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import FrameType, TracebackType
@@ -356,7 +356,7 @@ class RunLogWriter:
                 "time_base": time_base,
                 "scitdog_version": __version__,
                 "writer": WRITER_IDENTIFIER,
-                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             },
         )
 

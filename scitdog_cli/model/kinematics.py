@@ -94,7 +94,7 @@ class LegGeometry:
         object.__setattr__(self, "span_offset_m", float(self.span_offset_m))
 
     @classmethod
-    def from_hip_offset(cls, l1_m: float, l2_m: float, span_offset_m: float, hip_offset_m) -> "LegGeometry":
+    def from_hip_offset(cls, l1_m: float, l2_m: float, span_offset_m: float, hip_offset_m) -> LegGeometry:
         """Hips at (+-x, +-y, 0) from ``hip_offset_m = [x, y]``, in the order FL FR RL RR."""
         xy = np.asarray(hip_offset_m, dtype=float)
         if xy.shape != (2,):
@@ -104,7 +104,7 @@ class LegGeometry:
         return cls(l1_m=l1_m, l2_m=l2_m, span_offset_m=span_offset_m, hip_pos_m=hip, side=_SIDE)
 
     @classmethod
-    def from_robot(cls, robot) -> "LegGeometry":
+    def from_robot(cls, robot) -> LegGeometry:
         """From the robot config (``robot.leg.l1_m``, ``robot.body.hip_offset_m``, ...)."""
         return cls.from_hip_offset(robot.leg.l1_m, robot.leg.l2_m, robot.body.span_offset_m,
                                    robot.body.hip_offset_m)

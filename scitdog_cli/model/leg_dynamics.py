@@ -30,8 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import N_LEGS, _kernels
-from .kinematics import (LegGeometry, as_cart, as_q, point_acceleration_bias, point_kernel,
-                         trig_full, foot_jacobian)
+from .kinematics import LegGeometry, as_cart, as_q, foot_jacobian, point_acceleration_bias, point_kernel, trig_full
 
 __all__ = ["LegMassModel", "link_positions", "mass_matrix", "gravity_torque", "coriolis_torque",
            "body_weight_torque"]
@@ -88,7 +87,7 @@ class LegMassModel:
         object.__setattr__(self, "_m_rows", np.repeat(m, 3)[:, None].copy())  # (3K, 1)
 
     @classmethod
-    def from_robot(cls, robot) -> "LegMassModel":
+    def from_robot(cls, robot) -> LegMassModel:
         geom = LegGeometry.from_robot(robot)
         leg = robot.leg
         lf = float(leg.foot_length_m)

@@ -48,7 +48,7 @@ class ElectricalParams:
             object.__setattr__(self, f, v)
 
     @classmethod
-    def from_robot(cls, robot) -> "ElectricalParams":
+    def from_robot(cls, robot) -> ElectricalParams:
         m = robot.motor
         return cls(R_ohm=float(m.winding_resistance_ohm), L_H=float(m.winding_inductance_H),
                    K_I_NmPerA=float(m.K_I_NmPerA), V_bus_V=float(m.bus_voltage_V))

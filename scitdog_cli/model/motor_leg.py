@@ -111,7 +111,7 @@ class MotorLegParams:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_robot(cls, robot, n_legs: int = N_LEGS) -> "MotorLegParams":
+    def from_robot(cls, robot, n_legs: int = N_LEGS) -> MotorLegParams:
         """Build the 12-joint parameters from the robot config (configs/robot.yaml).
 
         ``J_m = rotor_inertia_kgm2 * gear_ratio**2`` on every joint; the wire (``K_w``,
@@ -150,12 +150,12 @@ class MotorLegParams:
         """Boolean mask of rigid joints (``K_w == inf``)."""
         return np.isinf(self.K_w)
 
-    def select(self, idx) -> "MotorLegParams":
+    def select(self, idx) -> MotorLegParams:
         """Parameters of a subset of joints (int, slice, index array or boolean mask)."""
         kw = {f: np.atleast_1d(getattr(self, f)[idx]) for f in _ARRAY_FIELDS}
         return MotorLegParams(**kw, coulomb_eps_radps=self.coulomb_eps_radps)
 
-    def replace(self, **changes) -> "MotorLegParams":
+    def replace(self, **changes) -> MotorLegParams:
         """``dataclasses.replace`` convenience (e.g. ``p.replace(c_w=0.0)``)."""
         return dataclasses.replace(self, **changes)
 

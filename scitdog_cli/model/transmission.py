@@ -54,7 +54,7 @@ class KneeDrive:
         self.coupled = self.c != 0.0
 
     @classmethod
-    def from_robot(cls, robot) -> "KneeDrive":
+    def from_robot(cls, robot) -> KneeDrive:
         return cls(str(getattr(robot.leg, "knee_drive", "hip")))
 
     # ------------------------------------------------------------------ matrices

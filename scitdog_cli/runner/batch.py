@@ -53,8 +53,18 @@ from pathlib import Path
 from typing import Any
 
 from .recorder import MemoryRecorder
-from .run import (RunResult, Terminated, build_run, close_run, engine_tick, metrics_from_log, metrics_of_view,
-                  record_failure, run_result, start_run)
+from .run import (
+    RunResult,
+    Terminated,
+    build_run,
+    close_run,
+    engine_tick,
+    metrics_from_log,
+    metrics_of_view,
+    record_failure,
+    run_result,
+    start_run,
+)
 
 
 @dataclass

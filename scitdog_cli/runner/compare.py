@@ -17,8 +17,9 @@ plant code.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..errors import ScitdogError
 from ..registry import experiment_type
@@ -156,9 +157,8 @@ def print_study(result: dict, con) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from .study import fmt_interval
-
     from ..analysis.tables import unique_in_order
+    from .study import fmt_interval
 
     st = result["study"]
     groups = st["groups"]

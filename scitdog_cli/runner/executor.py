@@ -12,9 +12,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .plan import RunRequest
 
@@ -69,7 +70,7 @@ class LogIndex:
     def _cache_path(self) -> Path:
         return self.dir / INDEX_NAME
 
-    def scan(self) -> "LogIndex":
+    def scan(self) -> LogIndex:
         cache: dict[str, dict] = {}
         try:
             cache = json.loads(self._cache_path().read_text()).get("files", {})

@@ -26,7 +26,6 @@ from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter
 
-
 _UNIT_SUFFIX = re.compile(r"_(A|Nm|N|m|mps|rad|radps|radps2|Npm|Nspm|kgm2)$")
 _UNITS = {"A": "A", "Nm": "Nm", "N": "N", "m": "m", "mps": "m/s", "rad": "rad", "radps": "rad/s",
           "radps2": "rad/s^2", "Npm": "N/m", "Nspm": "N s/m", "kgm2": "kg m^2"}

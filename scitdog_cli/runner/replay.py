@@ -320,8 +320,8 @@ def rerun(loaded: LoadedLog, *, controller: str | None = None, project=None, ove
     import time
 
     from .. import N_LEGS
-    from ..interfaces import Observation
     from ..config import to_plain
+    from ..interfaces import Observation
 
     run = loaded.run
     outer = run.channels.get("/outer")

@@ -26,8 +26,9 @@ from __future__ import annotations
 import math
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..experiments.sine_tracking import PAPER_TRACKING_MM
 from ..registry import experiment_type

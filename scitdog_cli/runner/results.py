@@ -15,12 +15,12 @@ import math
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..registry import experiment_type
-
 
 LINEAR = ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
 IMPACT_CTRLS = ("nonlinear",) + LINEAR

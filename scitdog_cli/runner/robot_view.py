@@ -23,13 +23,12 @@ transform; ``/scene`` (``foxglove.SceneUpdate``) one arrow per foot along its gr
 from __future__ import annotations
 
 import math
-import struct
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from .. import LEGS, N_LEGS
-from ..logs.foxglove_msgs import ros2_string_cdr  # noqa: F401  (re-exported for tests/tools)
+from ..logs.foxglove_msgs import ros2_string_cdr
 
 ROBOT_DESCRIPTION_TOPIC = "/robot_description"
 URDF_ATTACHMENT = "robot.urdf"
@@ -63,7 +62,6 @@ def leg_dimensions(robot) -> dict[str, float]:
 def build_urdf(robot) -> str:
     """URDF text of the robot (see the module docstring); every number from ``robot``."""
     from ..backends.sim.mjcf import hip_positions, trunk_mass_kg
-
     from ..model.leg_dynamics import LegMassModel
 
     d = leg_dimensions(robot)

@@ -25,6 +25,7 @@ from ..registry import experiment_type
 from .assembly import assemble
 from .recorder import Recorder
 
+
 class Terminated(ScitdogError):
     """SIGTERM received: the run stopped and its log was finished."""
 

@@ -16,7 +16,8 @@ controller lands from the same height (the same impact energy).
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from ..analysis.stats import Interval, mean_ci, paired_difference, verdict_less
 

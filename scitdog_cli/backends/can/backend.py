@@ -70,8 +70,9 @@ import itertools
 import signal
 import threading
 import time
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 import can
 import numpy as np
@@ -81,8 +82,8 @@ from ...errors import HardwareFault, ScitdogError
 from ..base import Action, Backend, Observation, register_backend
 from .bus import BusSet, ErrorFrameInfo, FrameLogger
 from .config import BusConfig, CanConfig, can_config_from_dict, frame_bits, load_can_config
-from .link import LinkReader, check_link, is_linux, read_link, restart_link
 from .faults import FaultInjectingBus
+from .link import LinkReader, check_link, is_linux, read_link, restart_link
 from .node import SimulatedMotorNode, StepOnReceiveBus
 from .protocol import MotorProtocol, get_protocol
 from .timing import DeadlinePacer, RealtimeProcess, TimingRecorder
@@ -998,7 +999,7 @@ class CanBackend(Backend):
             out[key] = full
         return out
 
-    def __enter__(self) -> "CanBackend":
+    def __enter__(self) -> CanBackend:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import errno
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, NamedTuple, Sequence
+from typing import NamedTuple
 
 import can
 
@@ -123,7 +124,7 @@ class BusSet:
     def open(cls, configs: Sequence[BusConfig],
              factory: Callable[[BusConfig, int], can.BusABC] | None = None,
              wrap: Callable[[int, can.BusABC], can.BusABC] | None = None,
-             filters: Sequence[list[dict] | None] | None = None, **kw) -> "BusSet":
+             filters: Sequence[list[dict] | None] | None = None, **kw) -> BusSet:
         """Open every bus (``factory(cfg, index)``, default ``can.Bus(**cfg.bus_kwargs(filters))``
         with python-can receive filters ``filters[index]``).
 

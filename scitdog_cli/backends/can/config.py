@@ -20,10 +20,11 @@ Joint <-> motor mapping of one motor (SI units; MIT motors report the output sha
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 from ... import JOINT_NAMES
 from ...config.can_schema import check_can_margins, check_can_robot, validate_can
@@ -155,7 +156,7 @@ class CanConfig:
     def motors_on_bus(self, bus: int) -> tuple[MotorConfig, ...]:
         return tuple(m for m in self.motors if m.bus == bus)
 
-    def with_changes(self, **sections: Mapping[str, Any]) -> "CanConfig":
+    def with_changes(self, **sections: Mapping[str, Any]) -> CanConfig:
         """Copy with fields of ``safety``/``preflight``/``timing`` changed, e.g.
         ``cfg.with_changes(safety={'soft_start_s': 0.0})``."""
         kw = {}
@@ -209,7 +210,7 @@ class BusBudget:
         return f"{txt} = {self.bits} bits at {self.bitrate / 1e6:g} Mbit/s = {self.wire_time_s * 1e3:.3f} ms"
 
 
-def bus_budget(cfg: "CanConfig", b: int) -> BusBudget:
+def bus_budget(cfg: CanConfig, b: int) -> BusBudget:
     """Bus ``b``'s worst-case wire time per cycle: each motor's command and reply frame with
     worst-case bit stuffing (:func:`frame_bits`), reply lengths as the protocol declares them."""
     from .protocol import get_protocol
@@ -291,7 +292,7 @@ def check_bus_budgets(cfg: CanConfig) -> None:
 
 def load_can_config(path: str | Path | None = None) -> CanConfig:
     """Read and validate configs/can.yaml (or ``path``). Raises ConfigError."""
-    from ...config.schema import read_yaml   # the project's YAML reader (1e-3 is a float)
+    from ...config.schema import read_yaml  # the project's YAML reader (1e-3 is a float)
 
     p = Path(path) if path is not None else default_can_config_path()
     return can_config_from_dict(read_yaml(p), str(p))

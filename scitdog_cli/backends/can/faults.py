@@ -37,7 +37,7 @@ import itertools
 import random
 import time
 from collections import Counter, deque
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import can
 

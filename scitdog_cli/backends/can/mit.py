@@ -55,8 +55,9 @@ current loop is the paper's 5 kHz inner PI. Joint PD mode: send ``p, v, kp, kd``
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, NamedTuple, Sequence
+from typing import NamedTuple
 
 __all__ = [
     "MitRanges", "MitCommand", "MitReply", "float_to_uint", "uint_to_float",
@@ -108,7 +109,7 @@ class MitRanges:
                 raise ValueError(f"MitRanges: {k}_min must be < {k}_max")
 
     @classmethod
-    def from_mapping(cls, m: Mapping[str, Sequence[float]]) -> "MitRanges":
+    def from_mapping(cls, m: Mapping[str, Sequence[float]]) -> MitRanges:
         """From ``{'p': [lo, hi], 'v': [...], 'kp': [...], 'kd': [...], 't': [...]}``."""
         kw = {}
         for k in ("p", "v", "kp", "kd", "t"):

@@ -15,7 +15,7 @@ board's PD at 1 kHz instead of 5 kHz (documented approximation).
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

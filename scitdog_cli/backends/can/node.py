@@ -51,7 +51,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Mapping, Protocol, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Protocol
 
 import can
 import numpy as np

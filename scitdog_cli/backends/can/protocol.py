@@ -13,7 +13,8 @@ byte 0). The backend builds one ``key -> motor`` table per bus from :attr:`Motor
 from __future__ import annotations
 
 import abc
-from typing import Callable, ClassVar, NamedTuple, TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 from . import mit
 
@@ -56,33 +57,33 @@ class MotorProtocol(abc.ABC):
 
     name: ClassVar[str] = "abstract"
 
-    def __init__(self, motor: "MotorConfig", master_id: int):
+    def __init__(self, motor: MotorConfig, master_id: int):
         self.motor = motor
         self.master_id = int(master_id)
 
     # ---- configuration ------------------------------------------------------------
     @classmethod
-    def validate(cls, motor: "MotorConfig") -> list[tuple[str, str]]:
+    def validate(cls, motor: MotorConfig) -> list[tuple[str, str]]:
         """Problems with this motor's config as ``(key, expected ...)`` pairs (empty = ok)."""
         return []
 
     @classmethod
-    def reply_dlc(cls, motor: "MotorConfig") -> int:
+    def reply_dlc(cls, motor: MotorConfig) -> int:
         """Data bytes of this motor's reply frame (the bus budget counts it; default: 8)."""
         return 8
 
     @classmethod
-    def key_of(cls, motor: "MotorConfig") -> int:
+    def key_of(cls, motor: MotorConfig) -> int:
         """The routing key this motor's replies carry (:meth:`reply_key`); default its CAN id."""
         return int(motor.can_id)
 
     @classmethod
-    def command_dlc(cls, motor: "MotorConfig") -> int:
+    def command_dlc(cls, motor: MotorConfig) -> int:
         """Data bytes of the per-cycle command frame (default: 8)."""
         return 8
 
     @classmethod
-    def reply_filters(cls, motor: "MotorConfig", master_id: int) -> list[dict]:
+    def reply_filters(cls, motor: MotorConfig, master_id: int) -> list[dict]:
         """python-can ``can_filters`` entries that pass this motor's replies (receive filters
         set on the bus; the driver drops everything else). Default: the master id, 11-bit."""
         return [{"can_id": int(master_id), "can_mask": 0x7FF, "extended": False}]
@@ -214,7 +215,7 @@ class MitProtocol(MotorProtocol):
     DEFAULT_VB_RANGE = mit.VB_RANGE_V
     REPLY_LENGTHS = (6, 7, 8)
 
-    def __init__(self, motor: "MotorConfig", master_id: int):
+    def __init__(self, motor: MotorConfig, master_id: int):
         super().__init__(motor, master_id)
         self.ranges = mit.MitRanges.from_mapping(motor.ranges)
         self.i_range = tuple(motor.ranges["i"]) if motor.reply_effort == "current" else None
@@ -238,11 +239,11 @@ class MitProtocol(MotorProtocol):
     OPTIONAL_RANGES: ClassVar[tuple[str, ...]] = ("vb",)
 
     @classmethod
-    def reply_dlc(cls, motor: "MotorConfig") -> int:
+    def reply_dlc(cls, motor: MotorConfig) -> int:
         return int(motor.reply_dlc) if motor.reply_dlc is not None else 8
 
     @classmethod
-    def validate(cls, motor: "MotorConfig") -> list[tuple[str, str]]:
+    def validate(cls, motor: MotorConfig) -> list[tuple[str, str]]:
         out: list[tuple[str, str]] = []
         need = ("p", "v", "kp", "kd", "t") + (("i",) if motor.reply_effort == "current" else ())
         for k in need:

@@ -190,7 +190,7 @@ def rough_profile(seed: int, nrow: int, ncol: int) -> np.ndarray:
     return (z - z.min()) / (z.max() - z.min())
 
 
-def _terrain_xml(setup: "SimSetup") -> list[str]:
+def _terrain_xml(setup: SimSetup) -> list[str]:
     """World geoms of ``setup.terrain`` (see :class:`SimSetup`), and the height-field asset."""
     geom = 'contype="1" conaffinity="1" rgba="0.6 0.55 0.5 1"'
     far = 20.0                                      # half-size of the levels beyond the step, m
@@ -205,7 +205,7 @@ def _terrain_xml(setup: "SimSetup") -> list[str]:
             f'pos="{_v(x0 + setup.terrain_length_m / 2, 0, 0)}" {geom}/>']
 
 
-def _terrain_asset(setup: "SimSetup") -> list[str]:
+def _terrain_asset(setup: SimSetup) -> list[str]:
     if setup.terrain != "rough":
         return []
     ncol = max(2, int(round(setup.terrain_length_m / setup.terrain_cell_m)) + 1)
