@@ -456,7 +456,7 @@ def _print_stability(out):
         t.add_column("Hurwitz", justify="right")
         t.add_column("motor-side (eig)", justify="right")
         for i, kd in enumerate(r["kd"]):
-            def g(key):
+            def g(key, r=r, i=i):
                 v = r.get(key)
                 v = v[i] if isinstance(v, list) else v
                 return "inf" if v is None else f"{v:.4g}"

@@ -42,8 +42,11 @@ def preflight_cmd(can_config, can_interface, can_channels, protocols, simulate_m
         t = Table(title="preflight (torque off)")
         for c in ("joint", "bus", "id", "answered", "position [rad]", "velocity [rad/s]", "torque [Nm]", "ok", "reason"):
             t.add_column(c)
+
+        def f(v):
+            return "-" if v is None else f"{v:+.3f}"
+
         for j, m in rep["motors"].items():
-            f = lambda v: "-" if v is None else f"{v:+.3f}"
             t.add_row(j, str(m["bus"]), str(m["can_id"]), "yes" if m["answered"] else "[red]no[/]",
                       f(m.get("position_rad")), f(m.get("velocity_radps")), f(m.get("torque_Nm")),
                       "[green]ok[/]" if m["plausible"] else "[red]NO[/]", m.get("reason", ""))

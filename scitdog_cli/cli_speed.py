@@ -149,7 +149,10 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
     ov = parse_overrides(sets, peak)
     project = load_project(ov)
     named_list = None if not named else ([] if list(named) == ["none"] else list(named))
-    say = (lambda m: click.echo(m, err=True))
+
+    def say(m):
+        click.echo(m, err=True)
+
     res = run_sweep(project, experiment, grid, base=base, overrides=ov, ci=ci, jobs=jobs, executor=executor,
                     scheduler=scheduler, batch=batch, threads=threads,
                     keep_logs=keep_logs, out_dir=Path(out_dir) if out_dir else None, named=named_list,

@@ -296,9 +296,9 @@ def fig_signals(s: dict, path: Path, title: str = "") -> Path:
     axs[0].set_ylabel("e_r [mm]")
     axs[0].set_title("radial error e_r = r_des - r (encoders)")
     for leg in range(4):
-        l, = axs[1].plot(to, s["tau_ref_knee"][:, leg], lw=0.9, label=f"{LEG_NAMES[leg]} tau_ref")
+        line, = axs[1].plot(to, s["tau_ref_knee"][:, leg], lw=0.9, label=f"{LEG_NAMES[leg]} tau_ref")
         if s.get("tau_wire") is not None:
-            axs[1].plot(t, s["tau_wire"][:, leg], lw=0.7, ls="--", color=l.get_color())
+            axs[1].plot(t, s["tau_wire"][:, leg], lw=0.7, ls="--", color=line.get_color())
     axs[1].set_ylabel("knee torque [Nm]")
     axs[1].set_title("knee: commanded tau_ref (solid) and wire torque (dashed, truth)")
     axs[2].plot(to, s["k_vs_legs"].mean(axis=1), color="k", lw=1.0, label="K_vs")

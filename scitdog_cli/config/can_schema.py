@@ -247,7 +247,7 @@ def check_can_robot(cfg, robot, file: str) -> None:
         jt = JOINT_NAMES.index(m.joint) % 3
         lo, hi = sorted(m.gear_ratio * m.direction * (float(q) - m.zero_offset_rad) for q in (qmin[jt], qmax[jt]))
         margin = abs(cfg.safety.position_fault_margin_rad * m.gear_ratio)
-        p_lo, p_hi = m.ranges["p"] if "p" in m.ranges else (-math.inf, math.inf)
+        p_lo, p_hi = m.ranges.get("p", (-math.inf, math.inf))
         if lo - margin <= p_lo or hi + margin >= p_hi:
             raise ConfigError(file, f"{key}.ranges.p",
                               f"expected the joint limits (+- fault margin) of {m.joint} to map inside "

@@ -304,7 +304,9 @@ class LegController:
     def _ref_cached(self) -> bool:
         """True if the foot reference is unchanged since the last IK (holding still)."""
         k = self._ref_stack
-        k[:N_LEGS] = self._x_des; k[N_LEGS:2 * N_LEGS] = self._xd_des; k[2 * N_LEGS:] = self._xdd_des
+        k[:N_LEGS] = self._x_des
+        k[N_LEGS:2 * N_LEGS] = self._xd_des
+        k[2 * N_LEGS:] = self._xdd_des
         if self._ref is None:
             return False
         # the same answer as np.array_equal(k, key): equal bytes and no NaN in the key imply it
@@ -423,12 +425,16 @@ class LegController:
         self._clamp_motors()
 
         # signals for the log (the rest were computed in place)
-        np.copyto(self._x_sig, law.x); np.copyto(self._xd_sig, law.xd)
+        np.copyto(self._x_sig, law.x)
+        np.copyto(self._xd_sig, law.xd)
         np.copyto(s["r"], law.r)
-        np.copyto(s["q_motor"], obs.q_motor); np.copyto(s["dq_motor"], obs.dq_motor)
+        np.copyto(s["q_motor"], obs.q_motor)
+        np.copyto(s["dq_motor"], obs.dq_motor)
         np.copyto(s["dq_load_est"], dq_l)
-        np.copyto(s["contact"], contact); np.copyto(s["stance_start"], start)
-        np.copyto(s["imu_quat"], obs.imu_quat); np.copyto(s["imu_gyro"], obs.imu_gyro)
+        np.copyto(s["contact"], contact)
+        np.copyto(s["stance_start"], start)
+        np.copyto(s["imu_quat"], obs.imu_quat)
+        np.copyto(s["imu_gyro"], obs.imu_gyro)
 
     def _clamp_motors(self) -> None:
         """Coupled knee drive: clamp the motor torques ``T^-T tau`` and map back (``T^T``)."""

@@ -364,7 +364,6 @@ def gait_metrics(log: LogView) -> dict[str, float]:
         m["speed_top_mps"], m["speed_cmd_top_mps"], m["stages_completed"] = top, cmd_top, float(k)
         m["speed_cmd_stable_mps"], m["speed_stable_mps"], m["stages_stable"] = cmd_st, v_st, float(n_stable)
     # per contact
-    contact = tr["contact"] > 0.5
     knee = np.abs(tr["tau_wire"])
     feet = tr["foot_pos_world"].reshape(t.size, N_LEGS, 3)
     cs_all = gait_contacts(tr, inp)

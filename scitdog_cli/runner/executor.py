@@ -489,7 +489,7 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     result = []
     for i, r in enumerate(requests):
         o = outcomes.get(i) or outcomes[seen[r.config_hash]]
-        result.append(o if o.request is r else Outcome(r, o.log, True if o.log else False, o.wall_s, o.error,
+        result.append(o if o.request is r else Outcome(r, o.log, bool(o.log), o.wall_s, o.error,
                                                        o.metrics, o.sim_s, o.physics_steps))
     return result
 

@@ -339,7 +339,7 @@ def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: st
             ks, kd = _gains(row.get("controller_config"))
             paper = PAPER_TRACKING_MM.get(row["controller"])
             L.append(f"| {row['controller']} | {ks} | {kd} | {_mm(m.get('tracking_err_max_m'))} | "
-                     f"{_mm(m.get('tracking_err_rms_m'))} | {'+-%g mm' % paper if paper else '-'} |")
+                     f"{_mm(m.get('tracking_err_rms_m'))} | {f'+-{paper:g} mm' if paper else '-'} |")
         L.append("")
         figs("sine_tracking")
     # ---- C3

@@ -741,7 +741,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
         s = rres["study"]
         cond = "peak 800 N"
 
-        def mean(c, k):
+        def mean(c, k, s=s, cond=cond):
             g = _group(s, c, cond)
             return (g or {}).get("metrics", {}).get(k, {}).get("mean", math.nan)
         lin_k = min((mean(c, "knee_load_mean_Nm") for c in LINEAR), default=math.nan)

@@ -208,7 +208,7 @@ class RobotView:
         feet = np.asarray(truth["foot_pos_world_m"], float).reshape(N_LEGS, 3).tolist()
         ts = stamp(log_time_ns)
         entities = []
-        for i, ln in enumerate(LEGS):
+        for i in range(len(LEGS)):
             fx, fy, fz = grf[i]
             mag = math.sqrt(fx * fx + fy * fy + fz * fz)
             arrows = []

@@ -363,7 +363,7 @@ class SimBackend(Backend):
 
     def _fused_setup(self) -> dict:
         F = _fused
-        il, se = self.inner_loop, self.robot.sensors
+        il = self.inner_loop
         p = il.params
         B = np.zeros(F.B_SIZE)
         B[F.B_INV_KI], B[F.B_IMAX], B[F.B_DT] = 1.0 / p.K_I_NmPerA, p.i_max_A, il.dt_s

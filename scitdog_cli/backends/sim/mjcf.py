@@ -374,7 +374,7 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
 
     w('  <tendon>')
     c_knee = KneeDrive("hip" if hip_drive else "thigh").c
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         # the wire: L = motor end of the wire as a knee angle - knee = rotor - c swing - knee;
         # a spring K_w (the wire torque on the knee is K_w L) with the wire mode's damping
         w(f'    <fixed name="{name}_wire" stiffness="{_v(kw)}" damping="{_v(cw)}" springlength="0">')
@@ -387,11 +387,11 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
     w('  </tendon>')
 
     w('  <equality>')
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         w(f'    <tendon name="{name}_foot_parallel" tendon1="{name}_foot_parallel" '
           f'polycoef="0 0 0 0 0" solref="{fp_solref}"/>')
     if setup.lock_load_joints:
-        for leg, name in enumerate(LEGS):
+        for name in LEGS:
             for j, jn in ((0, "span"), (1, "swing")):
                 w(f'    <joint name="{name}_{jn}_lock" joint1="{name}_{jn}" '
                   f'polycoef="{_v(qstand[j])} 0 0 0 0" solref="{lock_solref}" solimp="{lock_solimp}"/>')
@@ -400,7 +400,7 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
     w('  </equality>')
 
     w('  <actuator>')
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         for jn, joint in (("span", "span"), ("swing", "swing"), ("knee", "rotor")):
             w(f'    <motor name="{name}_{jn}_motor" joint="{name}_{joint}" gear="1" '
               f'ctrlrange="{_v(-tau_max, tau_max)}"/>')
