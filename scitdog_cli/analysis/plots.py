@@ -164,7 +164,7 @@ def fig_study(study: dict, path: Path, title: str = "",
     axs = fig.subplots(1, len(keys))
     axs = np.atleast_1d(axs)
     width = 0.8 / max(len(ctrls), 1)
-    for ax, (key, label, sc) in zip(axs, keys):
+    for ax, (key, label, sc) in zip(axs, keys, strict=True):
         for i, c in enumerate(ctrls):
             xs, ys, lo, hi = [], [], [], []
             for j, cond in enumerate(conds):
@@ -359,14 +359,14 @@ def fig_knee_load_distribution(series: list[dict], path: Path, title: str = "") 
     data = [np.asarray(s["knee_peaks"], float) for s in series]
     data = [d[np.isfinite(d)] if d.size else np.array([np.nan]) for d in data]
     bp = ax.boxplot(data, whis=(5, 95), showfliers=False, patch_artist=True)
-    for i, (patch, s) in enumerate(zip(bp["boxes"], series)):
+    for i, (patch, s) in enumerate(zip(bp["boxes"], series, strict=True)):
         patch.set_facecolor(color_for(s["controller"], i))
         patch.set_alpha(0.35 if s.get("bal") else 0.7)
         patch.set_hatch("//" if s.get("bal") else "")
     labels = [_loco_label(s) for s in series]
     grounds = [s.get("ground") for s in series]
     if len(set(grounds)) > 1:           # several unknown-ground conditions: name each box's, split the groups
-        labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds)]
+        labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds, strict=True)]
         for i in range(1, len(grounds)):
             if grounds[i] != grounds[i - 1]:
                 ax.axvline(i + 0.5, color="0.6", lw=0.8, ls="--")

@@ -721,7 +721,7 @@ def analyse(plant: JointPlant, kd_values: Iterable[float], kvs_values: Iterable[
     if any(b < 0 for b in k17):
         msgs.append(f"eq. (17) is positive only for K_d < {kd17:.4g} Nm s/rad"
                     + (" (no K_d >= 0 at all)" if kd17 <= 0 else ""))
-    for k, b17, bp, bh, bm in zip(kd, k17, kpop, khur, kmot):
+    for k, b17, bp, bh, bm in zip(kd, k17, kpop, khur, kmot, strict=True):
         if b17 < 0:
             msgs.append(f"eq. (17) is negative for K_d = {k:.4g} Nm s/rad (K_vs,max = {b17:.4g} Nm/rad): "
                         "no stabilising stiffness under load-side feedback")
@@ -764,7 +764,7 @@ def analyse(plant: JointPlant, kd_values: Iterable[float], kvs_values: Iterable[
                         + ", ".join(f"(K_vs={a:.4g}, K_d={b:.4g})" for a, b in bad)
                         + ": stability of the 1 kHz loop relies on c_w")
     kdd = tuple(kd_max_discrete(plant, ks, T_s, feedback, delay_steps) for ks in kvs)
-    for ks, kmax in zip(kvs, kdd):
+    for ks, kmax in zip(kvs, kdd, strict=True):
         msgs.append(f"K_vs = {ks:.4g} Nm/rad: sampled {feedback}-side loop (T_s = {T_s:g} s, {delay_steps} sample "
                     f"delay) needs K_d < {_fmt(kmax)} Nm s/rad (rule of thumb 2 J/T = {rule:.4g})")
         if max(kd) >= kmax:

@@ -405,7 +405,7 @@ class ImpactHooks(Hooks):
                         raise ScitdogError(f"{self.exp.name}: cannot share the push by static load: a leg carries "
                                            "no load in the settled stand (use inputs.push_shares: equal)")
                     self.task.set_shares(sh)
-                    self.protocol.update({f"push_share_{leg}": float(v) for leg, v in zip(LEGS, sh)})
+                    self.protocol.update({f"push_share_{leg}": float(v) for leg, v in zip(LEGS, sh, strict=True)})
                 self.task.start(t)
             self.protocol.update(t_push_start_s=t, settle_time_s=t, settle_speed_mps=self.settle.speed_mps,
                                  settle_joint_speed_max_radps=self.settle.joint_speed_radps)

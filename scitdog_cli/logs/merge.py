@@ -68,7 +68,7 @@ def _slug(s: str) -> str:
 def run_names(metas: list[dict], paths: list[Path]) -> list[str]:
     """A distinct topic prefix per run: controller[-variant], then experiment, then a counter."""
     base = []
-    for m, p in zip(metas, paths):
+    for m, p in zip(metas, paths, strict=True):
         r = m.get("scitdog.run", {})
         n = r.get("controller") or p.stem
         if r.get("variant"):
@@ -125,7 +125,7 @@ def merge_runs(paths, out, *, names: list[str] | None = None, compression: str =
             raise LogFormatError(f"{p}: no such log file")
         origins.append(_origin(p))
     names = names or run_names([m for _, _, m in origins], paths)
-    inputs = [_Input(p, n, o, what) for p, n, (o, what, _) in zip(paths, names, origins)]
+    inputs = [_Input(p, n, o, what) for p, n, (o, what, _) in zip(paths, names, origins, strict=False)]
     base = inputs[0].origin_ns
     comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
     counts: dict[str, int] = {}

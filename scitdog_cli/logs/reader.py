@@ -204,7 +204,7 @@ class RunLog:
                 wr.writerow(names)
                 wr.writerow(["# unit: " + unit_row[0]] + unit_row[1:])
                 arrs = [ch.t_s] + list(cols.values())
-                for row in zip(*[a.tolist() for a in arrs]):
+                for row in zip(*[a.tolist() for a in arrs], strict=True):
                     wr.writerow([repr(v) if isinstance(v, float) else v for v in row])
             written.append(p)
         return written
@@ -547,7 +547,7 @@ def _decoder(ch: Channel, schema: Schema):
 
 def _events(times: list[int], datas: list[bytes], decode=json.loads) -> list[dict[str, Any]]:
     out = []
-    for t, d in zip(times, datas):
+    for t, d in zip(times, datas, strict=True):
         obj = decode(d)
         level = int(obj.get("level", 0))
         try:
@@ -565,7 +565,7 @@ def _events(times: list[int], datas: list[bytes], decode=json.loads) -> list[dic
 
 def _transforms(times: list[int], datas: list[bytes], decode=json.loads) -> dict[tuple[str, str], TransformSeries]:
     acc: dict[tuple[str, str], tuple[list[int], list[list[float]], list[list[float]]]] = {}
-    for t, d in sorted(zip(times, datas), key=lambda td: td[0]):
+    for t, d in sorted(zip(times, datas, strict=True), key=lambda td: td[0]):
         for tr in decode(d).get("transforms", []):
             key = (tr["parent_frame_id"], tr["child_frame_id"])
             ts, tl, rot = acc.setdefault(key, ([], [], []))
@@ -654,7 +654,7 @@ def _build(path: Path, col: _Collected, salvaged: bool, dropped: int, bad_chunks
         elif ch.message_encoding in ("json", "protobuf") and name == fm.FRAME_TRANSFORMS_SCHEMA_NAME:
             transforms.add(times, datas, _decoder(ch, schema))
             continue
-        raw[ch.topic] = list(zip(times, datas))
+        raw[ch.topic] = list(zip(times, datas, strict=True))
     for topic, text in metadata.get(CHANNELS_METADATA_NAME, {}).items():
         if topic in channels or topic in raw:
             continue

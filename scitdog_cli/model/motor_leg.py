@@ -94,7 +94,7 @@ class MotorLegParams:
             arrs = np.broadcast_arrays(*[np.atleast_1d(a) for a in arrs])
         except ValueError as exc:
             raise ValueError(f"MotorLegParams fields have incompatible shapes: {exc}") from None
-        for f, a in zip(_ARRAY_FIELDS, arrs):
+        for f, a in zip(_ARRAY_FIELDS, arrs, strict=True):
             a = np.array(a, dtype=float)  # own, contiguous copy
             if a.ndim != 1:
                 raise ValueError(f"MotorLegParams.{f} must be 1-D, got shape {a.shape}")

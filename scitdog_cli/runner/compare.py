@@ -317,7 +317,7 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             outs = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet,
                            executor=executor, scheduler=scheduler, **bkw)
             res = {}
-            for c, o in zip(peaks_by, outs):
+            for c, o in zip(peaks_by, outs, strict=True):
                 if o.log is not None:
                     res[c] = row_from_log(o.log, want_series=False)["metrics"].get("jump_height_m", math.nan)
             return res

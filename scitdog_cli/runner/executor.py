@@ -269,7 +269,7 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
                                        code_version=t.get("code_version")))
                 keep.append((i, t))
             results, stats = run_batch(robots, threads, lockstep=lockstep)
-            for (i, t), rr in zip(keep, results):
+            for (i, t), rr in zip(keep, results, strict=True):
                 out.append((i, task_result(t, rr.result, rr.timestep_s, out_dir, return_log, bool(t.get("log", True)))
                             if rr.ok else {"ok": False, "error": rr.error}))
         return out, stats

@@ -216,7 +216,7 @@ def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
         for i in range(buf.shape[0]):
             r = inner.row()
             off = 0
-            for fname, (_, count) in zip(names, backend.inner_fields):
+            for fname, (_, count) in zip(names, backend.inner_fields, strict=True):
                 r[fname] = buf[i, off:off + count] if count > 1 else buf[i, off]
                 off += count
             inner.commit(t_ns + i * sub_ns)

@@ -11,6 +11,7 @@ so a second regeneration after a text change is fast.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import platform
 import statistics
@@ -698,7 +699,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
             L.append(f"- {dt * 1e3:g} ms: not run ({conv.get(dt, {}).get('error', 'missing')})")
     if len(ok_steps) >= 2:
         L.append("| controller | metric | " + " | ".join(f"{dt * 1e3:g} ms" for dt in ok_steps)
-                 + " | " + " | ".join(f"change {a * 1e3:g} -> {b * 1e3:g} ms" for a, b in zip(ok_steps, ok_steps[1:])) + " |")
+                 + " | " + " | ".join(f"change {a * 1e3:g} -> {b * 1e3:g} ms" for a, b in itertools.pairwise(ok_steps)) + " |")
         L.append("|---" * (2 + len(ok_steps) + len(ok_steps) - 1) + "|")
         worst = {a: 0.0 for a in ok_steps[:-1]}
         for c in IMPACT_CTRLS:
@@ -708,7 +709,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                     g = _group(conv[dt]["study"], c, "peak 800 N")
                     vals.append((g or {}).get("metrics", {}).get(key, {}).get("mean", math.nan))
                 ch = []
-                for (a, va), vb in zip(zip(ok_steps, vals), vals[1:]):
+                for (a, va), (_, vb) in itertools.pairwise(zip(ok_steps, vals, strict=True)):
                     rel = abs(va - vb) / abs(vb) if vb else math.nan
                     if math.isfinite(rel):
                         worst[a] = max(worst[a], rel)

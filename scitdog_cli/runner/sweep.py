@@ -133,7 +133,7 @@ def plan_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], base
         raise ScitdogError("--grid: a name appears twice")
     points = []
     for combo in itertools.product(*[vals for _, vals in grid]):
-        params = dict(zip(names, combo))
+        params = dict(zip(names, combo, strict=True))
         label = " ".join(f"{n}={_fmt(v)}" for n, v in params.items())
         ov = point_overrides(params)
         project.controller(base, ov)          # validate now (one-line error before any run)
@@ -188,7 +188,7 @@ def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, ba
         batch = DEFAULT_BATCH if batch is None else max(1, int(batch))
         outs = execute(project, reqs, log_dir, reuse=False, jobs=jobs, progress=False, quiet=True,
                        executor=executor, scheduler=scheduler, batch=batch, threads=threads, logs=keep_logs)
-        for i, (p, o) in enumerate(zip(todo, outs)):
+        for i, (p, o) in enumerate(zip(todo, outs, strict=True)):
             if o.error:
                 p.error = o.error
             else:

@@ -1026,7 +1026,7 @@ class CanBackend(Backend):
             "missed_replies": {JOINT_NAMES[k]: int(v) for k, v in enumerate(self._missed)},
             "max_consecutive_missed": {JOINT_NAMES[k]: int(v) for k, v in enumerate(self._max_consecutive)},
             "bus_errors": ({bc.name: c.tx_errors + c.rx_errors + c.error_frames
-                            for bc, c in zip(self.cfg.buses, self.buses.counters)} if self.buses is not None
+                            for bc, c in zip(self.cfg.buses, self.buses.counters, strict=True)} if self.buses is not None
                            else {bc.name: 0 for bc in self.cfg.buses}),
             "limit_clamps": self._limit_clamps, "soft_start_factor": self.soft_start_factor(),
             "motor_mode": self._motor_mode, "fault": self._fault, "faults_latched": self._faults_latched,

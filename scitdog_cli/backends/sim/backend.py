@@ -49,6 +49,7 @@ outer period: :attr:`SimBackend.inner_buf` (``n_sub x sum(counts)``, columns in
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from math import cos, exp, isfinite, pi, sin, sqrt
 
@@ -273,7 +274,7 @@ class SimBackend(Backend):
         # derived columns (q_motor, dq_motor, q_load, dq_load, tau_wire) = raw @ S, one matmul
         d0 = sl["q_motor"].start
         assert sl["tau_wire_Nm"].stop == ncol and all(
-            sl[a].stop == sl[b].start for a, b in zip(_DERIVED[:-1], _DERIVED[1:]))
+            sl[a].stop == sl[b].start for a, b in itertools.pairwise(_DERIVED))
         S = np.zeros((m.nq + m.nv, ncol - d0))
         cc = {f: sl[f].start - d0 for f in _DERIVED}
         knee = np.arange(2, N_JOINTS, 3)
@@ -528,7 +529,7 @@ class SimBackend(Backend):
         np.copyto(self._theta_prev, self._theta)
         self._vel_f[:] = 0.0
         for k in range(self.n_sub):                      # fill the buffer with the start state
-            for dst, src in zip(self._il_rows[k] + self._raw_rows[k], self._il_arrays + (d.qpos, d.qvel)):
+            for dst, src in zip(self._il_rows[k] + self._raw_rows[k], self._il_arrays + (d.qpos, d.qvel), strict=True):
                 dst[:] = src
         self._tcol[:] = d.time
         np.matmul(self._raw, self._S, out=self._derived_out)
@@ -601,7 +602,7 @@ class SimBackend(Backend):
                     copyto(ctrl, il.advance(omega))
                     step2(m, d)
                     step1(m, d)
-                for dst, src in zip(self._il_rows[k], il_arrays):
+                for dst, src in zip(self._il_rows[k], il_arrays, strict=True):
                     copyto(dst, src)
                 rq, rv = self._raw_rows[k]
                 copyto(rq, qpos)
@@ -778,7 +779,7 @@ class SimBackend(Backend):
         if self._absv[i] > self._div_limit:
             raise SimulationDiverged(pre + f"|qvel| = {self._absv[i]:.3g} at {self._dof_joint_name[i]} "
                                      f"exceeds sim.divergence_limit = {self._div_limit:g}")
-        names = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids)
+        names = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids, strict=True)
                  if int(self._warn_number[i]) > 0]
         self._warn_count = self._warnings()
         raise SimulationDiverged(pre + f"MuJoCo reported {', '.join(names)} (MuJoCo resets the state "
