@@ -18,7 +18,7 @@ import yaml
 from ..errors import ConfigError
 from .spec import POS, Bool, Int, List, Map, Num, Obj, OneOf, Str, to_plain
 
-NONNEG = dict(lo=0.0)
+NONNEG: dict[str, Any] = dict(lo=0.0)
 
 
 def triple(unit: str = "", **kw) -> List:

@@ -35,7 +35,7 @@ def _fmt(x: float) -> str:
 
 
 #: ``Num(**POS, ...)``: a number that must be > 0
-POS = dict(lo=0.0, lo_open=True)
+POS: dict[str, Any] = dict(lo=0.0, lo_open=True)
 
 
 @dataclass
