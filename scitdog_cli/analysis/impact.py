@@ -192,7 +192,7 @@ class SettleDetector:
         self._com = np.zeros((self.n + 1, dim))
         self._wmax = np.zeros(self.n + 1)
         self._d = np.zeros(dim)
-        self._abs = None
+        self._abs: np.ndarray | None = None
         self._k = 0
         self.speed_mps = NAN            # the last computed window speed (for messages)
         self.joint_speed_radps = NAN

@@ -157,7 +157,7 @@ def fig_study(study: dict, path: Path, title: str = "",
     bar), one panel per metric; conditions without a flight are marked "no flight"."""
     from .tables import unique_in_order
 
-    groups = study["groups"]
+    groups: list[dict[str, Any]] = study["groups"]
     conds = unique_in_order(g["condition"] for g in groups)
     ctrls = unique_in_order(g["controller"] for g in groups)
     fig = _figure(5.0 * len(keys), 4.2)
@@ -364,7 +364,7 @@ def fig_knee_load_distribution(series: list[dict], path: Path, title: str = "") 
         patch.set_alpha(0.35 if s.get("bal") else 0.7)
         patch.set_hatch("//" if s.get("bal") else "")
     labels = [_loco_label(s) for s in series]
-    grounds = [s.get("ground") for s in series]
+    grounds: list[Any] = [s.get("ground") for s in series]       # m, or None (no unknown ground)
     if len(set(grounds)) > 1:           # several unknown-ground conditions: name each box's, split the groups
         labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds, strict=True)]
         for i in range(1, len(grounds)):

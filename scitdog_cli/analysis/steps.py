@@ -67,7 +67,7 @@ def contacts(contact: np.ndarray, t: np.ndarray | None = None, merge_gap_s: floa
         for s in starts:
             later = ends[ends > s]
             e = int(later[0]) if later.size else n
-            if runs and merge_gap_s > 0 and runs[-1][1] < n and tt[s] - tt[runs[-1][1]] < merge_gap_s - 1e-12:
+            if runs and merge_gap_s > 0 and tt is not None and runs[-1][1] < n and tt[s] - tt[runs[-1][1]] < merge_gap_s - 1e-12:
                 runs[-1][1], runs[-1][2] = e, bool(later.size)
             else:
                 runs.append([int(s), e, bool(later.size)])

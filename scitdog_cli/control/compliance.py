@@ -20,11 +20,16 @@ This module computes the bracketed spring-damper term; the feed-forward ``tau_al
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 
 from .. import N_LEGS, _kernels
 from ..model.kinematics import LegGeometry, LegKinematics, as_q, dr_dq, foot_jacobian
 from .gains import make_schedule, wire_compensation
+
+if TYPE_CHECKING:
+    from ..model.leg_dynamics import LegModelKinematics
 
 __all__ = ["ComplianceLaw", "radial_wire_stiffness", "joint_space_gains"]
 
@@ -148,7 +153,7 @@ class ComplianceLaw:
     use_kernel = _kernels.AVAILABLE
 
     def _compute_shared_kernel(self, x_des, xd_des) -> np.ndarray:
-        kin = self._kin
+        kin = cast("LegModelKinematics", self._kin)     # compute_shared checked: kernel-backed
         k = _kernels
         d, ddot = kin.d_radial, kin.ddot_radial
         k.law_pre(x_des, xd_des, self.x, self.xd, self.e, self.edot, kin.sd_trig, kin.dq, d, ddot, kin.odot)

@@ -112,6 +112,7 @@ class LoadVelocityEstimator:
         some joints (e.g. the legs entering stance); ``None`` resets all.
         """
         w = np.broadcast_to(np.asarray(omega_m, float), (self.n,))
+        idx: slice | np.ndarray
         if mask is None:
             idx = slice(None)
         else:

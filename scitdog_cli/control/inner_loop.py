@@ -203,7 +203,7 @@ class InnerLoop:
             from ..model.motor_electrics import MotorElectrics
 
             ep = params.electrical()
-            self.elec = MotorElectrics(ep, n, self.physics_dt_s)
+            self.elec: MotorElectrics | None = MotorElectrics(ep, n, self.physics_dt_s)
             self.V_max_V = ep.V_max_V
             self.R_ohm = ep.R_ohm
             self._c_R = np.array(ep.R_ohm)
@@ -239,7 +239,11 @@ class InnerLoop:
             np.minimum(i_des, self._c_imax, out=i_des)
             np.maximum(i_des, self._c_nimax, out=i_des)
         # measured current: the winding current now (rl) or the last tick's output (ideal)
-        i_now = self.elec.i_A if self.rl else self.i_out_A
+        if self.rl:
+            assert self.elec is not None
+            i_now = self.elec.i_A
+        else:
+            i_now = self.i_out_A
         if noise_A is not None:
             np.copyto(self.noise_A, noise_A)
             np.add(i_now, self.noise_A, out=self.i_meas_A)
@@ -296,10 +300,15 @@ class InnerLoop:
             self.noise_A *= self._c_sigma
             use_noise = True
         p = self.params
+        if self.rl:
+            assert self.elec is not None
+            i_now = self.elec.i_A
+        else:
+            i_now = self.i_out_A
         _kernels.firmware_tick(
             np.asarray(tau_ref_Nm, dtype=float), self.noise_A, use_noise, self.rl, self._inv_KI, p.i_max_A,
             self.dt_s, p.kp, p.ki, self._a, p.K_I_NmPerA, float(self._c_ymax), self.R_ohm,
-            self.elec.i_A if self.rl else self.i_out_A, self.i_des_A, self.i_meas_A, self.integral_As,
+            i_now, self.i_des_A, self.i_meas_A, self.integral_As,
             self._y, self.saturated, self.tau_filtered_Nm, self.voltage_V, self.i_out_A, self.tau_out_Nm)
 
     def advance(self, omega_radps=None) -> np.ndarray:
@@ -307,6 +316,7 @@ class InnerLoop:
         ``omega`` (n,) of the step; returns ``tau_out_Nm`` (the torque over the step)."""
         if self.rl:
             el = self.elec
+            assert el is not None
             w = self._zeros if omega_radps is None else omega_radps
             if self.use_kernel:
                 _kernels.winding_advance(self.voltage_V, w, el.K, el.inv_R, el.E, el.F, self.params.K_I_NmPerA,

@@ -655,7 +655,8 @@ class StabilityReport:
     def to_dict(self) -> dict:
         """JSON-ready dict (no numpy types, no inf/NaN: ``None`` plus the ``unbounded`` flags)."""
         lists = ("kvs_max", "kvs_max_popov", "kvs_max_hurwitz", "kvs_max_motor_side", "kd_max_discrete")
-        unbounded = {k: [bool(math.isinf(v) and v > 0) for v in getattr(self, k)] for k in lists}
+        unbounded: dict[str, list[bool] | bool] = {k: [bool(math.isinf(v) and v > 0) for v in getattr(self, k)]
+                                                 for k in lists}
         out: dict[str, Any] = {
             "params": {k: _json_num(v) for k, v in self.params.items()},
             "rigid": bool(math.isinf(self.params["K_w"])),

@@ -66,6 +66,7 @@ class _Block:
     def __init__(self, handle: AsyncChannelHandle, dtype: np.dtype, rows: int, nfloat: int | None):
         self.handle = handle
         self.arr = np.zeros(rows, dtype=dtype)
+        assert dtype.names is not None, "a structured dtype"
         self.cols = {name: self.arr[name] for name in dtype.names}
         self.floats = self.arr.view(np.float64).reshape(rows, nfloat) if nfloat else None
         self.views = [self.arr[i] for i in range(rows)]

@@ -27,11 +27,12 @@ class LiveServer:
     """A running WebSocket server for one log; :meth:`stop` is idempotent."""
 
     def __init__(self, server: foxglove.WebSocketServer, host: str):
-        self._server = server
+        self._server: foxglove.WebSocketServer | None = server
         self.host = host
 
     @property
     def port(self) -> int:
+        assert self._server is not None, "the live server is stopped"
         return int(self._server.port)
 
     @property

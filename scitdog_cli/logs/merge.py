@@ -52,6 +52,7 @@ def _origin(path: Path) -> tuple[int, str, dict]:
         reader = make_reader(f)
         meta = _meta(reader)
         for schema, channel, msg in reader.iter_messages(topics=[fm.EVENTS_TOPIC]):
+            assert schema is not None, "the events channel has a schema"
             ev = fm.decode(schema.name, schema.encoding, schema.data, channel.message_encoding, msg.data)
             if str(ev.get("message", "")).startswith(PUSH_START):
                 return int(msg.log_time), "push start", meta
@@ -148,9 +149,11 @@ def merge_runs(paths, out, *, names: list[str] | None = None, compression: str =
                     if cid is None:
                         sid = 0
                         if schema is not None:
-                            sid = schema_ids.get(schema.id)
-                            if sid is None:
-                                sid = schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+                            known = schema_ids.get(schema.id)
+                            if known is None:
+                                known = schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                                                  schema.data)
+                            sid = known
                         cid = channel_ids[channel.id] = w.register_channel(
                             f"/{inp.name}{channel.topic}", channel.message_encoding, sid, dict(channel.metadata))
                     data = msg.data

@@ -42,7 +42,7 @@ except ImportError:  # pragma: no cover - mcap's own zstd dependency
 try:
     import lz4.frame as lz4_frame
 except ImportError:  # pragma: no cover
-    lz4_frame = None  # type: ignore[assignment]
+    lz4_frame = None
 
 from . import foxglove_msgs as fm
 from .schema import (
@@ -648,10 +648,11 @@ def _build(path: Path, col: _Collected, salvaged: bool, dropped: int, bad_chunks
                 continue
             except LogFormatError as exc:
                 warnings.warn(f"{path}: {ch.topic}: kept as raw bytes: {exc}", stacklevel=3)
-        elif ch.message_encoding in ("json", "protobuf") and name == fm.LOG_SCHEMA_NAME:
+        elif ch.message_encoding in ("json", "protobuf") and schema is not None and name == fm.LOG_SCHEMA_NAME:
             events.extend(_events(times, datas, _decoder(ch, schema)))
             continue
-        elif ch.message_encoding in ("json", "protobuf") and name == fm.FRAME_TRANSFORMS_SCHEMA_NAME:
+        elif (ch.message_encoding in ("json", "protobuf") and schema is not None
+              and name == fm.FRAME_TRANSFORMS_SCHEMA_NAME):
             transforms.add(times, datas, _decoder(ch, schema))
             continue
         raw[ch.topic] = list(zip(times, datas, strict=True))

@@ -27,7 +27,7 @@ the same formula with ``(l1, l2) -> (a, b)``; the foot is ``(a, b) = (l1, l2)``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -75,7 +75,7 @@ class LegGeometry:
     l2_m: float
     span_offset_m: float
     hip_pos_m: np.ndarray
-    side: np.ndarray = (1.0, -1.0, 1.0, -1.0)  # FL, FR, RL, RR
+    side: np.ndarray = field(default_factory=lambda: np.array((1.0, -1.0, 1.0, -1.0)))  # FL, FR, RL, RR
 
     def __post_init__(self):
         hip = _readonly(self.hip_pos_m)

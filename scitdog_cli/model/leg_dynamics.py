@@ -25,7 +25,8 @@ model per thread.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -51,6 +52,26 @@ class LegMassModel:
     a_m: np.ndarray
     b_m: np.ndarray
     names: tuple = _LINKS
+
+    if TYPE_CHECKING:
+        # scratch buffers and constants that __post_init__ sets (not dataclass fields at run
+        # time: this block is for the type checker only)
+        _sd: np.ndarray = field(init=False)
+        _qbuf: np.ndarray = field(init=False)
+        _T: np.ndarray = field(init=False)
+        _tmp: np.ndarray = field(init=False)
+        _w: np.ndarray = field(init=False)
+        _pos: np.ndarray = field(init=False)
+        _jac: np.ndarray = field(init=False)
+        _Jm: np.ndarray = field(init=False)
+        _ma: float = field(init=False)
+        _mb: float = field(init=False)
+        _msd: np.ndarray = field(init=False)
+        _T4: np.ndarray = field(init=False)
+        _tmp4: np.ndarray = field(init=False)
+        _w4: np.ndarray = field(init=False)
+        _pos4: np.ndarray = field(init=False)
+        _m_rows: np.ndarray = field(init=False)
 
     def __post_init__(self):
         m = np.array(self.masses_kg, dtype=float)
@@ -96,9 +117,10 @@ class LegMassModel:
             raise ValueError(f"LegMassModel: foot_length_m {lf} must be shorter than l1_m {geom.l1_m}")
         l2 = geom.l2_m
         return cls(geom=geom,
-                   masses_kg=[leg.hip_mass_kg, leg.thigh_mass_kg, leg.shank_mass_kg, leg.foot_mass_kg],
-                   a_m=[0.0, lt / 2.0, lt, lt + lf / 2.0],
-                   b_m=[0.0, 0.0, l2 / 2.0, l2])
+                   masses_kg=np.array([leg.hip_mass_kg, leg.thigh_mass_kg, leg.shank_mass_kg, leg.foot_mass_kg],
+                                      dtype=float),
+                   a_m=np.array([0.0, lt / 2.0, lt, lt + lf / 2.0], dtype=float),
+                   b_m=np.array([0.0, 0.0, l2 / 2.0, l2], dtype=float))
 
     @property
     def leg_mass_kg(self) -> float:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import scipy.linalg
@@ -192,7 +193,23 @@ def _coulomb_plus_viscous(omega, tau_c, B, eps, out, work):
     return out
 
 
-def motor_friction(omega_m, p: MotorLegParams, out: np.ndarray | None = None,
+class FrictionParams(Protocol):
+    """What :func:`motor_friction` and :func:`load_friction` read: a :class:`MotorLegParams`,
+    or a view of one (the feed-forward's, whose Coulomb eps is an array)."""
+
+    @property
+    def tau_cfm(self) -> np.ndarray: ...
+    @property
+    def tau_cfl(self) -> np.ndarray: ...
+    @property
+    def B_m(self) -> np.ndarray: ...
+    @property
+    def B_l(self) -> np.ndarray: ...
+    @property
+    def coulomb_eps_radps(self) -> float | np.ndarray: ...
+
+
+def motor_friction(omega_m, p: FrictionParams, out: np.ndarray | None = None,
                    work: np.ndarray | None = None) -> np.ndarray:
     """Motor friction, paper eq. (3): ``tau_fm = tau_cfm sign(omega_m) + B_m omega_m``.
 
@@ -201,7 +218,7 @@ def motor_friction(omega_m, p: MotorLegParams, out: np.ndarray | None = None,
     return _coulomb_plus_viscous(omega_m, p.tau_cfm, p.B_m, p.coulomb_eps_radps, out, work)
 
 
-def load_friction(omega_l, p: MotorLegParams, out: np.ndarray | None = None,
+def load_friction(omega_l, p: FrictionParams, out: np.ndarray | None = None,
                   work: np.ndarray | None = None) -> np.ndarray:
     """Load friction, paper eq. (4): ``tau_fl = tau_cfl sign(omega_l) + B_l omega_l``.
 

@@ -149,7 +149,7 @@ def match_jump(run_batch: Callable[[dict[str, float]], dict[str, float]], contro
     peaks are rounded to 1 N so runs are reusable by config hash. Returns ``{controller:
     {"peak_N", "jump_height_m", "converged", "iterations", "trace"}}``.
     """
-    state = {c: {"pts": [], "lo": lo_N, "hi": hi_N, "done": False} for c in controllers}
+    state: dict[str, dict[str, Any]] = {c: {"pts": [], "lo": lo_N, "hi": hi_N, "done": False} for c in controllers}
     nxt = {c: float(start[0]) for c in controllers}
     for _ in range(max_iter):
         todo = {c: p for c, p in nxt.items() if not state[c]["done"]}
