@@ -30,7 +30,8 @@ def run_experiment(experiment: str, controller: str | None = None, *, overrides:
     from .config import Project, project_root
     from .runner.run import run_experiment as _run
 
-    ov = list(overrides.items()) if isinstance(overrides, Mapping) else [tuple(x) for x in overrides]
+    ov: list[tuple[Any, ...]] = (list(overrides.items()) if isinstance(overrides, Mapping)
+                                 else [tuple(x) for x in overrides])
     proj = Project.load(project_root(project), overrides=ov)
     if controller is None:
         exp, _ = proj.experiment(experiment, ov)

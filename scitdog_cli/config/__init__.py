@@ -5,6 +5,7 @@ import copy
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -143,7 +144,7 @@ class Project:
         return data_dir()
 
     @classmethod
-    def load(cls, root: Path | None = None, overrides: list[tuple[str, Any]] = ()) -> Project:
+    def load(cls, root: Path | None = None, overrides: Sequence[tuple[str, Any]] = ()) -> Project:
         root = Path(root) if root else project_root()
         rpath, cpath = root / "configs" / "robot.yaml", root / "configs" / "controllers.yaml"
         robot_raw, ctrl_raw = read_yaml(rpath), read_yaml(cpath)
@@ -171,7 +172,7 @@ class Project:
             raise UnknownName(f"unknown experiment {name!r}; available: {', '.join(files)} (or a path to a YAML file)")
         return files[name]
 
-    def experiment(self, name: str, overrides: list[tuple[str, Any]] = ()):
+    def experiment(self, name: str, overrides: Sequence[tuple[str, Any]] = ()):
         path = self.experiment_path(name)
         data = copy.deepcopy(read_yaml(path))
         for k, v in overrides:
@@ -199,7 +200,7 @@ class Project:
                 out.extend(m for m in members if m not in out)
         return out
 
-    def controller(self, name: str, overrides: list[tuple[str, Any]] = ()):
+    def controller(self, name: str, overrides: Sequence[tuple[str, Any]] = ()):
         """The named controller config, with ``controller.*`` overrides applied and re-validated."""
         raw = copy.deepcopy(self.controllers_raw["controllers"][name])
         for k, v in overrides:

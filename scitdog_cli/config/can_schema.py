@@ -132,6 +132,7 @@ def _resolve_motor(m, i: int, defaults, bus_protocols: Mapping[str, str | None],
         own, dflt = getattr(m, k), getattr(defaults, k)
         if k == "protocol" and bus_protocols.get(m.bus) is not None:
             dflt = bus_protocols[m.bus]
+        v: Any          # the key's value: a mapping of ranges, a string, a number
         if k == "ranges":
             # motor_defaults' ranges, each range overridden by the motor's own
             v = {**(dflt or {}), **(own or {})} or None

@@ -351,6 +351,7 @@ def validate_experiment(data: dict, file: str):
         etype = None
     if etype is None:
         raise ConfigError(file, "type", f"expected one of {', '.join(sorted(experiment_types()))}, got {t!r}")
+    assert isinstance(t, str)
     exp = experiment_spec(t).check(data, "", file)
     etype.check(exp, file)
     return exp

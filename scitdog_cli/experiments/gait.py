@@ -200,7 +200,7 @@ class GaitHooks(Hooks):
         self._imu_moved = world is not None       # with a simulated world the truth watches too
         self.protocol.update(settle_window_s=self.settle.window_s)
         st = getattr(world, "setup", None) if world is not None else None
-        if st is not None and getattr(st, "terrain", ""):
+        if st is not None and getattr(st, "terrain", None):
             self.protocol["terrain_seed"] = float(st.terrain_seed)    # the ground this run saw
 
     def _torque_ramping(self) -> bool:
@@ -565,7 +565,7 @@ GAIT_KEYS = ("speed_mps", "speed_cmd_mps", "knee_load_peak_median_Nm", "knee_loa
 class Gait(ExperimentType):
     name = "gait"
     inputs = Obj(name="GaitInputs", fields=GAIT_INPUTS)
-    key_metrics = GAIT_KEYS
+    key_metrics: tuple[str, ...] = GAIT_KEYS
 
     def check(self, exp, file):
         i = exp.inputs

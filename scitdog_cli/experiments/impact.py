@@ -186,7 +186,8 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     i1 = int(info["i_first_touch"]) if flight else -1
     t_fl = float(info["t_first_touch_s"]) - float(info["t_takeoff_s"]) if flight else nan
     if sig["measured"]:      # no COM in flight: lift-off height + the ballistic rise of the flight time
-        before = np.nonzero((to < float(info["t_takeoff_s"]) - 1e-12) & np.isfinite(h_kin))[0] if flight else []
+        before: np.ndarray | list[int] = (np.nonzero((to < float(info["t_takeoff_s"]) - 1e-12) & np.isfinite(h_kin))[0]
+                                          if flight else [])
         lift = float(h_kin[before[-1]]) - h_stand if len(before) else 0.0
         g = log_gravity_mps2(log.robot)
         jump = lift + g * t_fl ** 2 / 8.0 if flight else nan

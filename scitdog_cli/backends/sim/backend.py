@@ -347,7 +347,7 @@ class SimBackend(Backend):
         self._warn_count = 0
         self._initialized = False
         self._epoch = 0
-        self._truth_at = None
+        self._truth_at: tuple[int, int] | None = None
         self.profiler = profiler
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
 
@@ -375,6 +375,7 @@ class SimBackend(Backend):
                                                                         self._inv_dt_fw, self._vel_a)
         if il.rl:
             el = il.elec
+            assert el is not None
             B[F.B_E], B[F.B_F], B[F.B_INV_R], B[F.B_KE] = el.E, el.F, el.inv_R, el.K
             # the winding's current arrays become rows of the backend's state (same values, in place)
             for row, name in ((F.EN_ELI, "i_A"), (F.EN_ELIM, "i_mean_A")):
@@ -629,6 +630,7 @@ class SimBackend(Backend):
             t0 = time.perf_counter_ns()
             t_fw = 0
         fz = self._fz
+        assert fz is not None               # apply_action takes this path only with the fused set-up
         F = _fused
         m, d = self.model, self.data
         tau_ref = action.tau_ref_Nm
@@ -779,10 +781,10 @@ class SimBackend(Backend):
         if self._absv[i] > self._div_limit:
             raise SimulationDiverged(pre + f"|qvel| = {self._absv[i]:.3g} at {self._dof_joint_name[i]} "
                                      f"exceeds sim.divergence_limit = {self._div_limit:g}")
-        names = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids, strict=True)
-                 if int(self._warn_number[i]) > 0]
+        warned = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids, strict=True)
+                  if int(self._warn_number[i]) > 0]
         self._warn_count = self._warnings()
-        raise SimulationDiverged(pre + f"MuJoCo reported {', '.join(names)} (MuJoCo resets the state "
+        raise SimulationDiverged(pre + f"MuJoCo reported {', '.join(warned)} (MuJoCo resets the state "
                                  "when this happens)")
 
     def _quantise(self, x: np.ndarray) -> None:
@@ -837,7 +839,7 @@ class SimBackend(Backend):
             np.take(self._sd, self._grf_idx, out=grf)
         else:
             grf[:] = 0.0
-        if self._s_press is not None:
+        if self._sd_press is not None:                  # set with _s_press
             grf[self.setup.press_leg] += self._sd_press
         np.greater(self._grf_z, self._contact_N, out=mv["contact"])   # true switch, bool -> 0/1 float
 
