@@ -172,8 +172,8 @@ class CanBackend(Backend):
         self.protocols: list[MotorProtocol] = [get_protocol(m.protocol)(m, cfg.master_id) for m in cfg.motors]
         self._nb = len(cfg.buses)
         self._bus_motors = [[k for k, m in enumerate(cfg.motors) if m.bus == b] for b in range(self._nb)]
-        self._routes: list[dict[tuple[type, int], int]] = []
-        self._reply_classes: list[tuple[type, ...]] = []
+        self._routes: list[dict[tuple[type[MotorProtocol], int], int]] = []
+        self._reply_classes: list[tuple[type[MotorProtocol], ...]] = []
         for b in range(self._nb):
             classes = tuple(dict.fromkeys(type(self.protocols[k]) for k in self._bus_motors[b]))
             self._reply_classes.append(classes)
@@ -365,6 +365,7 @@ class CanBackend(Backend):
         self._motor_mode = False
 
     def _send(self, b: int, k: int, frame) -> bool:
+        assert self.buses is not None
         return self.buses.send(b, frame.arbitration_id, frame.data, extended=frame.is_extended_id)
 
     def _route(self, b: int, msg: can.Message) -> int | None:
@@ -405,6 +406,7 @@ class CanBackend(Backend):
 
     def _collect(self, deadline_ns: int, expect: np.ndarray, unexpected: list | None = None) -> None:
         """Read replies on every bus until each expected motor answered or the deadline."""
+        assert self.buses is not None
         for b in range(self._nb):
             want = sum(1 for k in self._bus_motors[b] if expect[k] and not self._rx_count[k])
             while want > 0:
@@ -418,6 +420,7 @@ class CanBackend(Backend):
 
     def _drain_stale(self, count: bool = True) -> None:
         """Read (and log) whatever is queued; replies arriving after their cycle's window."""
+        assert self.buses is not None
         for b in range(self._nb):
             n = len(self.buses.drain(b))
             if count:
@@ -425,6 +428,7 @@ class CanBackend(Backend):
 
     def _linger(self, until_ns: int, unexpected: list | None) -> None:
         """Take every frame arriving on any bus until ``until_ns`` (duplicate-id detection)."""
+        assert self.buses is not None
         for b in range(self._nb):
             while True:
                 left = (until_ns - time.perf_counter_ns()) / 1e9
@@ -498,7 +502,7 @@ class CanBackend(Backend):
                 out.append(f"{name}: temperature {self._temp[k]:.0f} C above {s.max_temperature_C:g} C")
         return out
 
-    def _motor_label(self, k: int) -> str:
+    def _motor_label(self, k: int | np.integer) -> str:
         m = self.cfg.motors[k]
         return f"{m.joint} (bus {self.cfg.buses[m.bus].name}, id {m.can_id})"
 
@@ -583,6 +587,7 @@ class CanBackend(Backend):
         if link_problems:                 # nothing is opened or sent on a misconfigured link
             return self._report(link_problems, {}, [], np.zeros(n, dtype=bool))
         self.open()
+        assert self.buses is not None
         answered = np.zeros(n, dtype=bool)
         dup = np.zeros(n, dtype=bool)
         unexpected: list = []
@@ -673,17 +678,17 @@ class CanBackend(Backend):
             if txt not in unexp_txt:
                 unexp_txt.append(txt)
         problems = list(problems) + unexp_txt
-        opened = self.buses is not None and not self.buses.closed
-        bus_off = self.buses.take_bus_off() if opened else []
-        for b in bus_off:
-            problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({self.buses.counters[b].last_error})")
+        buses = self.buses if self.buses is not None and not self.buses.closed else None   # None: not open
+        if buses is not None:
+            for b in buses.take_bus_off():
+                problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({buses.counters[b].last_error})")
         for k, mc in enumerate(self.cfg.motors):
             if mc.joint in motors:
                 motors[mc.joint]["bus_voltage_V"] = (float(self._vbus[k]) if answered[k] and np.isfinite(self._vbus[k])
                                                      else None)
         report = {"ok": not problems, "problems": problems, "unexpected": unexp_txt, "motors": motors,
                   "buses": [{"name": bc.name, "interface": bc.interface, "channel": bc.channel,
-                             "bitrate": bc.bitrate, **{k: getattr(self.buses.counters[b], k) if opened else 0 for k in
+                             "bitrate": bc.bitrate, **{k: getattr(buses.counters[b], k) if buses is not None else 0 for k in
                                                        ("tx_frames", "rx_frames", "tx_errors", "error_frames")}}
                             for b, bc in enumerate(self.cfg.buses)],
                   "config": self.cfg.file}
@@ -708,6 +713,7 @@ class CanBackend(Backend):
         take ``frame_bits(8)`` bits on the wire); after each burst the host waits for the
         burst's worst-case wire time and collects answers, and a probe refused with ENOBUFS is
         sent again after one frame time (never dropped; at most 20 tries)."""
+        assert self.buses is not None
         pf = self.cfg.preflight
         for b in range(self._nb):
             if all(answered[k] for k in self._bus_motors[b]):
@@ -742,6 +748,7 @@ class CanBackend(Backend):
     # ================================================================== Backend API
     def initialize(self) -> Observation:
         self.open()
+        assert self.buses is not None
         self._fault = None
         self.obs.fault = False
         self._initialized = False
@@ -863,6 +870,7 @@ class CanBackend(Backend):
         t_motor = (tau * self._dir_over_gear).tolist()        # Python floats: no numpy scalars
         to_joint = self._dir_times_gear.tolist()
         applied = self._applied
+        assert self.buses is not None
         protos, send = self.protocols, self.buses.send
         if gains is None:
             for b, k in self._send_order:
@@ -870,10 +878,10 @@ class CanBackend(Backend):
                 if send(b, frame.arbitration_id, frame.data):
                     applied[k] = to_joint[k] * t_applied
         else:
-            d, g, off = self._dir, self._gear, self._off
+            d, g, zero = self._dir, self._gear, self._off
             for b, k in self._send_order:
                 gk = g[k]
-                frame, t_applied = protos[k].command(gk * d[k] * (gains[0][k] - off[k]), gk * d[k] * gains[1][k],
+                frame, t_applied = protos[k].command(gk * d[k] * (gains[0][k] - zero[k]), gk * d[k] * gains[1][k],
                                                      gains[2][k] / gk ** 2, gains[3][k] / gk ** 2, t_motor[k])
                 if send(b, frame.arbitration_id, frame.data, extended=frame.is_extended_id):
                     applied[k] = to_joint[k] * t_applied
@@ -891,8 +899,8 @@ class CanBackend(Backend):
         self._update_obs(got, readings)
         self._read_imu()
         self._last_reply_cycle[got] = self._cycle
-        for k in np.flatnonzero(self._consecutive >= s.max_missed_replies):
-            problems.append(f"{self._motor_label(k)}: no reply for {self._consecutive[k]} consecutive cycles")
+        for km in np.flatnonzero(self._consecutive >= s.max_missed_replies):
+            problems.append(f"{self._motor_label(km)}: no reply for {self._consecutive[km]} consecutive cycles")
         off = self._buses_down()
         for b in off:
             problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({self.buses.counters[b].last_error})")
@@ -910,6 +918,7 @@ class CanBackend(Backend):
 
     def _buses_down(self) -> list[int]:
         """Buses that went bus-off (error frame) or refused sends with ENETDOWN since last asked."""
+        assert self.buses is not None
         nd = self._netdown_seen
         counters = self.buses.counters
         if not any(c.bus_off_pending or c.tx_netdown != nd[b] for b, c in enumerate(counters)):
@@ -925,6 +934,7 @@ class CanBackend(Backend):
         """After the latched stop of every reachable motor: give each bus-off bus
         ``safety.bus_restart_s`` to come back (kernel restart-ms; the bus is reopened), then stop
         its motors too. The outcome goes into the fault message and the events."""
+        assert self.buses is not None
         s = self._s
         end = time.perf_counter() + s.bus_restart_s
         notes = []

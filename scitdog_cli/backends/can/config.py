@@ -202,7 +202,7 @@ class BusBudget:
     bitrate: int
 
     def describe(self) -> str:
-        parts = {}
+        parts: dict[tuple[int, int], int] = {}
         for c, r in self.frames:
             parts[(c, r)] = parts.get((c, r), 0) + 1
         txt = " + ".join(f"{n} x ({c}-byte command {frame_bits(c)} bits + {r}-byte reply {frame_bits(r)} bits)"
@@ -245,10 +245,11 @@ def can_config_from_dict(data: Mapping[str, Any], file: str = "<can config>") ->
                           reply_effort=m.reply_effort, reply_dlc=m.reply_dlc) for m in tree.motors]
     check_protocols(motors, [b.name for b in buses], file)      # file order: motors[i] as written
     motors.sort(key=lambda m: m.joint_index)
-    sec = {name: cls(**dataclasses.asdict(getattr(tree, name))) for name, cls in
-           (("safety", SafetyConfig), ("preflight", PreflightConfig), ("timing", TimingConfig))}
+    safety = SafetyConfig(**dataclasses.asdict(tree.safety))
+    preflight = PreflightConfig(**dataclasses.asdict(tree.preflight))
+    timing = TimingConfig(**dataclasses.asdict(tree.timing))
     cfg = CanConfig(rate_hz=tree.rate_hz, master_id=tree.master_id, buses=buses, motors=tuple(motors),
-                    file=file, **sec)
+                    file=file, safety=safety, preflight=preflight, timing=timing)
     check_bus_budgets(cfg)
     return cfg
 
@@ -267,12 +268,12 @@ def check_protocols(motors: list[MotorConfig] | tuple[MotorConfig, ...], bus_nam
             raise ConfigError(file, f"motors[{i}].protocol", str(e.args[0])) from None
         for key, problem in proto.validate(m):
             raise ConfigError(file, f"motors[{i}].{key}", problem)
-        key = (m.bus, m.protocol, proto.key_of(m))
-        if key in seen_key:
+        reply_key = (m.bus, m.protocol, proto.key_of(m))
+        if reply_key in seen_key:
             raise ConfigError(file, f"motors[{i}].id", f"expected replies that tell motors apart: {m.joint} and "
-                              f"{seen_key[key]} on bus {bus_names[m.bus]} both reply with key {key[2]} "
+                              f"{seen_key[reply_key]} on bus {bus_names[m.bus]} both reply with key {reply_key[2]} "
                               f"(protocol {m.protocol})")
-        seen_key[key] = m.joint
+        seen_key[reply_key] = m.joint
 
 
 def check_bus_budgets(cfg: CanConfig) -> None:

@@ -86,7 +86,7 @@ class PaperActuator:
     motor produced (``K_I x`` the current), which is what the firmware reports as torque.
     """
 
-    def __init__(self, robot, joint_idx: Sequence[int], dt_s: float, rng: np.random.Generator):
+    def __init__(self, robot, joint_idx: Sequence[int] | np.ndarray, dt_s: float, rng: np.random.Generator):
         from ...control.inner_loop import InnerLoop, InnerLoopParams
         from ...model.motor_leg import MotorLegParams, MotorLegPlant
 
@@ -121,7 +121,7 @@ class IdealActuator:
     torque applied exactly (no current loop), semi-implicit Euler. For timing studies where the
     paper plant's cost (~35 us per 0.2 ms tick for 12 joints) would dominate the measurement."""
 
-    def __init__(self, robot, joint_idx: Sequence[int], dt_s: float, rng: np.random.Generator):
+    def __init__(self, robot, joint_idx: Sequence[int] | np.ndarray, dt_s: float, rng: np.random.Generator):
         idx = np.asarray(joint_idx, dtype=int)
         m = robot.motor
         J_m = float(m.rotor_inertia_kgm2) * float(m.gear_ratio) ** 2
@@ -151,7 +151,7 @@ class IdealActuator:
         return self._applied
 
 
-ActuatorFactory = Callable[[object, Sequence[int], float, np.random.Generator], Actuator]
+ActuatorFactory = Callable[[object, Sequence[int] | np.ndarray, float, np.random.Generator], Actuator]
 ACTUATORS: dict[str, ActuatorFactory] = {"paper": PaperActuator, "ideal": IdealActuator}
 
 
@@ -171,7 +171,7 @@ class SimulatedMotorNode:
     """
 
     def __init__(self, robot, can_config: CanConfig, buses: Mapping[int, can.BusABC], *,
-                 mode: str = "step_on_receive", q0: Sequence[float] | None = None,
+                 mode: str = "step_on_receive", q0: Sequence[float] | np.ndarray | None = None,
                  load_Nm: Sequence[float] | None = None, seed: int = 0, reply_dlc: int = 6,
                  temperature_C: float = 35.0, watchdog_s: float | None = None, bus_voltage_V: float = 24.0,
                  actuator: str | ActuatorFactory | None = None, max_catchup_steps: int = 25):
@@ -196,7 +196,8 @@ class SimulatedMotorNode:
         self.joint_idx = np.array([m.joint_index for m in motors])
         self._index = {(m.bus, m.can_id): k for k, m in enumerate(motors)}
         self._ranges = [mit.MitRanges.from_mapping(m.ranges) for m in motors]
-        self._i_range = [tuple(m.ranges["i"]) if m.reply_effort == "current" else None for m in motors]
+        self._i_range: list[tuple[float, float] | None] = [
+            (m.ranges["i"][0], m.ranges["i"][1]) if m.reply_effort == "current" else None for m in motors]
         self._dir = np.array([float(m.direction) for m in motors])
         self._gear = np.array([m.gear_ratio for m in motors])
         self._off = np.array([m.zero_offset_rad for m in motors])
@@ -364,7 +365,7 @@ class SimulatedMotorNode:
         if self.reply_dlc == 7:
             vb = m.ranges.get("vb", mit.VB_RANGE_V)
             return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], i_range=self._i_range[k],
-                                  bus_voltage=self.bus_voltage_V, vb_range=tuple(vb))
+                                  bus_voltage=self.bus_voltage_V, vb_range=(vb[0], vb[1]))
         if self.reply_dlc == 8:
             return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], self.temperature_C,
                                   int(self.error_code[k]), i_range=self._i_range[k])

@@ -134,7 +134,7 @@ class MotorProtocol(abc.ABC):
     # ---- frames from the motor ----------------------------------------------------------
     @classmethod
     @abc.abstractmethod
-    def reply_key(cls, arbitration_id: int, data: bytes, master_id: int) -> int | None:
+    def reply_key(cls, arbitration_id: int, data: bytes | bytearray, master_id: int) -> int | None:
         """The motor key a received frame belongs to, or None if it is not a reply of this protocol."""
 
     @property
@@ -213,7 +213,7 @@ class MitProtocol(MotorProtocol):
 
     #: 8-bit bus-voltage scaling of 7-byte replies when ``ranges.vb`` is not configured
     DEFAULT_VB_RANGE = mit.VB_RANGE_V
-    REPLY_LENGTHS = (6, 7, 8)
+    REPLY_LENGTHS: ClassVar[tuple[int, ...]] = (6, 7, 8)
 
     def __init__(self, motor: MotorConfig, master_id: int):
         super().__init__(motor, master_id)
