@@ -276,7 +276,7 @@ def key_metrics(etype: str) -> list[str]:
         return []
 
 
-def print_results_table(results, title="results"):
+def print_results_table(results, title="results") -> None:
     """One table per experiment: metrics as rows, one column per run (fits a terminal)."""
     from rich.table import Table
 

@@ -171,9 +171,9 @@ class LegController:
         self._knee_mask[2::3] = True
         self._reset_mask = np.zeros(N_JOINTS, dtype=bool)
         self._action = Action()
-        self._ref = None
+        self._ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ref_key = np.full((3 * N_LEGS, 3), np.nan)
-        self._ref_key_bytes = None
+        self._ref_key_bytes: bytes | None = None
         self._ref_stack = np.zeros((3 * N_LEGS, 3))
         self._ref_sig = (s["q_ref"], s["dq_ref"], s["alpha_ref"])
         self._zeros43 = np.zeros((N_LEGS, 3))
@@ -186,7 +186,7 @@ class LegController:
         if not np.shares_memory(self._law_tau_flat, self.law.tau):
             self.use_kernel = False
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
-        self._fz_obs = None
+        self._fz_obs: tuple | None = None
 
     #: run the whole tick in :mod:`scitdog_cli._fused` (one numba call, two around a task-force
     #: callback) when available and the configuration is supported; the block-by-block path
@@ -264,6 +264,7 @@ class LegController:
 
     def _step_fused(self, obs: Observation, t_s: float) -> Action:
         fz = self._fz
+        assert fz is not None               # step takes this path only with the fused set-up
         sv = self.sig_vector
         sv.fill(0.0)
         self.traj.evaluate(t_s, self._x_des, self._xd_des, self._xdd_des)
@@ -291,9 +292,11 @@ class LegController:
 
     def _fused_error(self, rc: int) -> None:
         """Raise the owner's error for a fused tick that could not finish."""
+        fz = self._fz
+        assert fz is not None
         if rc == _fused.ERR_WIRE:            # paper eq. (10): K_des >= K_w
-            k = self._fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
-            wire_compensation(k, self._fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
+            k = fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
+            wire_compensation(k, fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
         raise RuntimeError(f"fused outer tick failed with code {rc}")  # pragma: no cover
 
     #: run the end of :meth:`step` (torque sum, clamp, signal copies) in
@@ -341,6 +344,7 @@ class LegController:
             self._ref = (q_ref, dq_ref, alpha_ref)
             np.copyto(self._ref_key, self._ref_stack)
             self._ref_key_bytes = None if np.isnan(self._ref_key).any() else self._ref_key.tobytes()
+        assert self._ref is not None        # _ref_cached is False until the first IK
         q_ref, dq_ref, alpha_ref = self._ref
         sq, sdq, salpha = self._ref_sig
         contact = obs.foot_contact

@@ -58,7 +58,7 @@ class Hooks:
 
     done = False
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.protocol: dict[str, float] = {}
 
     def before(self, t: float, obs) -> None:

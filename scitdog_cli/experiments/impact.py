@@ -483,7 +483,7 @@ class _Landing(ExperimentType):
 
         return [fig_impact([s], out / f"{stem}_impact.png", title=label)] + super().log_figures(s, out, stem, label)
 
-    def print_table(self, result, console):
+    def print_table(self, result, console) -> None:
         """The paper's comparison: average knee load / max COM deviation per controller and peak."""
         from rich.markup import escape
         from rich.table import Table

@@ -55,6 +55,7 @@ from typing import Any
 from .recorder import MemoryRecorder
 from .run import (
     RunResult,
+    RunSetup,
     Terminated,
     build_run,
     close_run,
@@ -113,7 +114,7 @@ class _Robot:
 
     def __init__(self, spec: RobotRun):
         self.spec = spec
-        self.s = None
+        self.s: RunSetup | None = None
         self.out = RobotResult()
         self.n_ticks = 0
         self.t0 = 0.0
@@ -145,6 +146,7 @@ class _Robot:
         """Tick ``k`` of this robot (:func:`~scitdog_cli.runner.run.engine_tick`, as a single
         run ticks); True when the run is over."""
         s = self.s
+        assert s is not None                # built, not finished
         s.obs, self.w_prev = engine_tick(k, k * self.dt, s.obs, s.backend, s.world, s.ctrl, s.hooks, s.rec,
                                          self.record, self.w_prev)
         return s.hooks.done or k + 1 >= self.n_ticks
@@ -153,6 +155,7 @@ class _Robot:
         """The run is over after ``n_done`` ticks: finish its log, compute its metrics, free it."""
         s = self.s
         try:
+            assert s is not None            # built, not finished
             s.rec.finish(n_done, s.n_ticks)
         except Exception as e:
             self.fail(e)
@@ -252,7 +255,8 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
     def sample():
         peak[0] = max(peak[0], rss_bytes())
 
-    stop, why = threading.Event(), []
+    stop = threading.Event()
+    why: list[BaseException] = []
     done = [threading.Event() for _ in chunks]
 
     def work(i, chunk):
@@ -285,7 +289,8 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
     wall = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
     out = [r.out for r in rs]
-    steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out if o.ok and o.timestep_s > 0)
+    steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out
+                if o.ok and o.result is not None and o.timestep_s > 0)
     stats = {"robots": len(rs), "threads": threads, "lockstep": bool(lockstep), "wall_s": wall, "cpu_s": cpu,
              "build_s": t_build, "physics_steps": steps, "failed": sum(1 for o in out if not o.ok),
              "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20, "rss_peak_MB": peak[0] / 2 ** 20}

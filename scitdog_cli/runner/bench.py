@@ -33,6 +33,7 @@ import tempfile
 import time
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ class TickProfiler:
         a = self.ns[: self.n] / 1e3
         if a.shape[0] == 0:
             return {}
-        out = {"ticks": int(a.shape[0])}
+        out: dict[str, Any] = {"ticks": int(a.shape[0])}
         out["mean_us"] = {s: round(float(a[:, i].mean()), 2) for i, s in enumerate(SLOTS)}
         out["median_us"] = {s: round(float(np.median(a[:, i])), 2) for i, s in enumerate(SLOTS)}
         out["physics_us_per_step"] = round(float(a[:, _PHYS].mean()) / n_sub, 2)

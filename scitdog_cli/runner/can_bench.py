@@ -18,6 +18,7 @@ import tempfile
 import time
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -107,7 +108,8 @@ def bench_can_logging(robot, can_cfg, *, seconds: float = 5.0, writer: str = "as
         load = subprocess.Popen([sys.executable, "-c", DISK_LOAD_SCRIPT, str(tmp / "disk-load.bin"),
                                  str(seconds + 5.0)])
         time.sleep(0.5)
-    kw = dict(fsync_every_s=1.0, time_base="host", stall_s=stall_ms / 1e3)
+    kw: dict[str, Any] = dict(fsync_every_s=1.0, time_base="host", stall_s=stall_ms / 1e3)
+    w: StallingRunLogWriter | AsyncRunLogWriter
     if writer == "sync":
         w = StallingRunLogWriter(path, flush_every_s=0.25, **kw)
     else:
@@ -136,7 +138,9 @@ def bench_can_logging(robot, can_cfg, *, seconds: float = 5.0, writer: str = "as
             t1 = pc()
             vec[0] = k
             i = outer.reserve(1)
-            outer.floats[i] = vec
+            rows = outer.floats
+            assert rows is not None         # an all-float64 channel
+            rows[i] = vec
             outer.commit_rows(1, time.time_ns())
             write_frames(chans, frames)        # the same rows a CAN run writes
             t2 = pc()

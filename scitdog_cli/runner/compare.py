@@ -285,7 +285,7 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
     from .executor import DEFAULT_BATCH
     from .study import match_jump, summarize
 
-    bkw = {"batch": DEFAULT_BATCH if batch is None else max(1, int(batch)), "threads": threads}
+    bkw: dict[str, Any] = {"batch": DEFAULT_BATCH if batch is None else max(1, int(batch)), "threads": threads}
 
     names, files = split_args(list(args))
     rows: list[dict] = []
@@ -354,7 +354,7 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
     if figures and rows:
         fig_paths = write_figures(e_type, rows, Path(fig_dir) if fig_dir else
                                   project.data_dir / "reports" / "compare" / Path(exp_name).stem)
-    result = {"experiment": Path(exp_name).stem, "type": e_type, "rows": rows,
+    result: dict[str, Any] = {"experiment": Path(exp_name).stem, "type": e_type, "rows": rows,
               "figures": [str(p) for p in fig_paths],
               "failed_runs": sum(1 for r in rows if r.get("error"))}
     if seeds or matched is not None or len({r.get("seed") for r in rows}) > 1:
@@ -367,9 +367,11 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             name = f"{Path(exp_name).stem}_study" + ("_matched_jump" if matched is not None else "") + ".png"
             et = experiment_type(e_type)
             # the type's own study metrics (unknown ground: knee loads); else the landing's
-            keys = {"keys": tuple((k, f"{title} [{unit}]", sc) for k, title, sc, unit in et.study_table[:2])} \
+            keys: dict[str, Any] = \
+                {"keys": tuple((k, f"{title} [{unit}]", sc) for k, title, sc, unit in et.study_table[:2])} \
                 if et.study_table else {}
             result["figures"].append(str(fig_study(result["study"], d / name, **keys)))
     if matched is not None:
+        assert match_jump_m is not None     # matched is the jump search's
         result["matched_jump"] = {"target_m": float(match_jump_m), "controllers": matched}
     return result

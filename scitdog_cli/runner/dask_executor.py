@@ -15,6 +15,7 @@ reruns all its runs).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from ..errors import ScitdogError
 from .executor import batches, run_batch_tasks, run_task
@@ -44,7 +45,8 @@ class DaskExecutor:
         except OSError as e:
             raise ScitdogError(f"--scheduler {self.scheduler}: cannot connect to a dask scheduler ({e})") from None
         out_dir = Path(out_dir)
-        futures = {}
+        futures: dict[Any, list[int] | int] = {}      # future -> its task's index, or a batch's indices
+        fut: Any                                        # a batch's future or a run's (distributed.Future)
         dest = str(out_dir) if self.shared else None
         try:
             if self.batch > 1:              # one task per batch of runs (the batched engine on the worker)

@@ -18,13 +18,19 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter
+
+if TYPE_CHECKING:
+    from ..experiments.base import LogView
+    from ..logs.live import LiveServer
+    from ..model.kinematics import LegKinematics
+    from .robot_view import RobotView
 
 _UNIT_SUFFIX = re.compile(r"_(A|Nm|N|m|mps|rad|radps|radps2|Npm|Nspm|kgm2)$")
 _UNITS = {"A": "A", "Nm": "Nm", "N": "N", "m": "m", "mps": "m/s", "rad": "rad", "radps": "rad/s",
@@ -337,11 +343,13 @@ class Recorder:
         self.period_ns = int(round(dt_s * 1e9))
         self.sub_ns = self.period_ns // max(1, self.n_sub)
         self.live_port, self.progress = live_port, progress
-        self.writer = None
+        self.writer: RunLogWriter | None = None
         self.ch = None
         self.can_ch = None
-        self.view = self.live = self.timing_ch = None
-        self.kin_true = None
+        self.view: RobotView | None = None
+        self.live: LiveServer | None = None
+        self.timing_ch = None
+        self.kin_true: LegKinematics | None = None
         self.events: list[tuple[float, str, str]] = []
         self.frames: list = []
         self.tblock = np.zeros((TIMING_BLOCK, 4))   # wall time per tick: controller, backend, logging, period
@@ -472,8 +480,8 @@ class MemoryRecorder:
             raise ValueError("the in-memory recorder is for simulation runs (CAN runs write their log as they go)")
         self.path, self.enabled, self.dt, self.n_sub, self.log_inner = Path(path), bool(enabled), float(dt_s), \
             int(n_sub), bool(log_inner)
-        self.ch = None
-        self._arr = None
+        self.ch: dict[str, Any] | None = None
+        self._arr: dict[str, np.ndarray] | None = None
         self.events: list[tuple[float, str, str]] = []
         self.frames: list = []
         self.n_rows = 0
@@ -540,10 +548,12 @@ class MemoryRecorder:
             trow[1:1 + nt] = self._tvec
             self._radial_of_knee(self._q_knee, self._geom, trow[1 + nt:1 + nt + N_LEGS])
         else:
-            self._fill(orow, self.ch["/outer"][0], ctrl.sig)
+            ch = self.ch
+            assert ch is not None           # the arrays exist: so do the channels
+            self._fill(orow, ch["/outer"][0], ctrl.sig)
             self._kin.update(truth["q_load"].reshape(N_LEGS, 3), truth["dq_load"].reshape(N_LEGS, 3))
             vals = {"t_s": t, "r_true": self._kin.r, **{f: truth[name] for f, name in self._tmap}}
-            self._fill(trow, self.ch["/truth"][0], vals)
+            self._fill(trow, ch["/truth"][0], vals)
         inner = a.get("/inner")
         if inner is not None:
             ns = self._n_sub_inner
@@ -553,6 +563,7 @@ class MemoryRecorder:
     def _allocate(self) -> dict:
         """The channels' arrays, made at the first tick (``np.empty``: untouched rows cost no
         memory; robots run one after the other then reuse a finished robot's freed memory)."""
+        assert self.ch is not None          # open() laid out the channels
         self._arr = {topic: np.empty(shape) for topic, (_, _, shape) in self.ch.items()}
         self._n_sub_inner = self.ch["/inner"][1] if "/inner" in self.ch else 0
         return self._arr
@@ -580,7 +591,7 @@ class MemoryRecorder:
         # the log's metadata stores repr(float(v)), read back with float(): the same number
         self.protocol = {k: float(v) for k, v in protocol.items()}
 
-    def view(self):
+    def view(self) -> LogView:
         """The :class:`LogView` of the rows recorded so far (see the class docstring)."""
         from ..experiments.base import LogView
 
@@ -608,4 +619,5 @@ class MemoryRecorder:
         """Bytes of the rows written so far (the channels' touched memory)."""
         if self._arr is None:
             return 0
+        assert self.ch is not None          # the arrays exist: so do the channels
         return sum(self._arr[t][: self.n_rows * per_tick].nbytes for t, (_, per_tick, _) in self.ch.items())

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from ..registry import experiment_type
 
@@ -213,7 +213,7 @@ def _level_check(rows: list[dict]) -> dict:
         x = r["metrics"].get(k)
         return abs(x) if isinstance(x, float) and math.isfinite(x) else math.inf
 
-    out_of = {}
+    out_of: dict[str, int] = {}
     for r in fl:
         bad = v(r, "landing_roll_rad") > 0.05 or v(r, "landing_pitch_rad") > 0.05 or v(r, "touchdown_stagger_s") > 0.02
         if bad:
@@ -292,7 +292,7 @@ def _ramp_rows(part: dict | None) -> dict[tuple[str, int], dict[int, dict]]:
     return out
 
 
-def _finite(v) -> bool:
+def _finite(v) -> TypeGuard[float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -524,6 +524,7 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
                      "apart, so a difference that is the same on every seed has a zero-width interval; the interval "
                      "covers these seeds' sensor noise only, not other model parameters.")
         L.append("")
+        assert ts is not None               # its rows are rr's
         _figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
     if rf:
@@ -542,17 +543,17 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             g = _ramp_group(by_seed)
             off = rr.get((c, b), {})
             base_txt = _range_txt(_ramp_group({s: off[s] for s in by_seed if s in off})) if off else "n/a"
-            d = _ramp_paired(by_seed, off) if off else None
-            diff_txt = _iv(d) if d and d["n"] else "n/a"
+            paired = _ramp_paired(by_seed, off) if off else None
+            diff_txt = _iv(paired) if paired and paired["n"] else "n/a"
             key = f"{c} (balance {'on' if b else 'off'})"
             fkeys.append(key)
-            if d and d["sign"] > 0:
+            if paired and paired["sign"] > 0:
                 fup.append(key)
-            elif d and d["sign"] < 0:
+            elif paired and paired["sign"] < 0:
                 fdown.append(key)
             L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
                      f"{_iv(g['reached'])} | {_f(g['done_median'])} | {base_txt} | {diff_txt} | "
-                     f"{_sign_txt(d) if d else 'n/a'} |")
+                     f"{_sign_txt(paired) if paired else 'n/a'} |")
         L.append("\n(reached speed: mean [95 % interval] over the seeds with a stable stage; differences paired "
                  "over the same seeds, mean [95 % interval], a run without a stable stage counting as 0 m/s)\n")
         L.append(f"Over {nf} seed{'s' if nf != 1 else ''}, foot placement raises the top stable speed with 95 % "
@@ -702,11 +703,11 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                  + " | " + " | ".join(f"change {a * 1e3:g} -> {b * 1e3:g} ms" for a, b in itertools.pairwise(ok_steps)) + " |")
         L.append("|---" * (2 + len(ok_steps) + len(ok_steps) - 1) + "|")
         worst = {a: 0.0 for a in ok_steps[:-1]}
-        for c in IMPACT_CTRLS:
+        for ctrl in IMPACT_CTRLS:
             for key in CONVERGENCE_KEYS:
                 vals = []
                 for dt in ok_steps:
-                    g = _group(conv[dt]["study"], c, "peak 800 N")
+                    g = _group(conv[dt]["study"], ctrl, "peak 800 N")
                     vals.append((g or {}).get("metrics", {}).get(key, {}).get("mean", math.nan))
                 ch = []
                 for (a, va), (_, vb) in itertools.pairwise(zip(ok_steps, vals, strict=True)):
@@ -715,7 +716,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                         worst[a] = max(worst[a], rel)
                     ch.append(f"{100 * rel:.1f} %" if math.isfinite(rel) else "n/a")
                 sc = 1e3 if key.endswith("_m") else 1.0
-                L.append(f"| {c} | {key} | " + " | ".join(_f(v, sc) for v in vals) + " | " + " | ".join(ch) + " |")
+                L.append(f"| {ctrl} | {key} | " + " | ".join(_f(v, sc) for v in vals) + " | " + " | ".join(ch) + " |")
         L.append("")
         default = r.sim.timestep_s
         w = worst.get(default)
@@ -795,8 +796,8 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
         L.append("Every claim above reproduces under this protocol.\n")
     for c in bad:
         L.append(f"- **{c['id']} {c['verdict']}**: {c['simulated']}.")
-    sp_real = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel") for r in res["spring"]["rows"]}
-    sp_ideal = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel")
+    sp_real: dict[str, Any] = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel") for r in res["spring"]["rows"]}
+    sp_ideal: dict[str, Any] = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel")
                 for r in (res.get("spring_ideal") or {}).get("rows", [])}
     both = [k for k in sp_real if k in sp_ideal and isinstance(sp_real[k], float) and isinstance(sp_ideal[k], float)]
     if both:

@@ -90,6 +90,7 @@ def controller_spec(project: Project, exp, controller_name: str | None, override
 
     if not experiment_type(exp.type).needs_controller:
         return None
+    assert controller_name is not None, f"a {exp.type} run needs a controller"
     spec = ControllerSpec.from_config(project.controller(controller_name, list(overrides)))
     if wire_comp is not None:
         spec = ControllerSpec(spec.stiffness, spec.damping, bool(wire_comp), spec.span_damping)

@@ -246,6 +246,7 @@ def pareto_plot(result: dict, path: Path, x: str = DEFAULT_X, y: str = DEFAULT_Y
     names = list(result["grid"])
     fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=120)
     c = [p.params[names[0]] for p in pts]
+    s: list[float] | float
     if len(names) > 1:
         v2 = [p.params[names[1]] for p in pts]
         lo, hi = min(v2), max(v2)
