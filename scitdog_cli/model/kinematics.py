@@ -75,7 +75,7 @@ class LegGeometry:
     l2_m: float
     span_offset_m: float
     hip_pos_m: np.ndarray
-    side: np.ndarray = field(default_factory=lambda: np.array((1.0, -1.0, 1.0, -1.0)))  # FL, FR, RL, RR
+    side: np.ndarray = field(default_factory=_SIDE.copy)  # FL, FR, RL, RR (read-only copy in __post_init__)
 
     def __post_init__(self):
         hip = _readonly(self.hip_pos_m)
