@@ -547,9 +547,9 @@ class RunLogWriter:
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if exc is not None and not self._closed:
+        if exc is not None and exc_type is not None and not self._closed:
             try:
-                self.log_event(self.latest_log_time_ns(), fm.LogLevel.ERROR, f"run aborted: {exc_type.__name__}: {exc}")  # type: ignore[union-attr]
+                self.log_event(self.latest_log_time_ns(), fm.LogLevel.ERROR, f"run aborted: {exc_type.__name__}: {exc}")
             except Exception:  # the file still gets finished below
                 pass
         self.close()
