@@ -21,9 +21,8 @@ Definitions (the metrics' docstrings in ``experiments/impact.py`` refer to these
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -193,7 +192,7 @@ class SettleDetector:
         self._com = np.zeros((self.n + 1, dim))
         self._wmax = np.zeros(self.n + 1)
         self._d = np.zeros(dim)
-        self._abs = None
+        self._abs: np.ndarray | None = None
         self._k = 0
         self.speed_mps = NAN            # the last computed window speed (for messages)
         self.joint_speed_radps = NAN

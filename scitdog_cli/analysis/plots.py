@@ -157,14 +157,14 @@ def fig_study(study: dict, path: Path, title: str = "",
     bar), one panel per metric; conditions without a flight are marked "no flight"."""
     from .tables import unique_in_order
 
-    groups = study["groups"]
+    groups: list[dict[str, Any]] = study["groups"]
     conds = unique_in_order(g["condition"] for g in groups)
     ctrls = unique_in_order(g["controller"] for g in groups)
     fig = _figure(5.0 * len(keys), 4.2)
     axs = fig.subplots(1, len(keys))
     axs = np.atleast_1d(axs)
     width = 0.8 / max(len(ctrls), 1)
-    for ax, (key, label, sc) in zip(axs, keys):
+    for ax, (key, label, sc) in zip(axs, keys, strict=True):
         for i, c in enumerate(ctrls):
             xs, ys, lo, hi = [], [], [], []
             for j, cond in enumerate(conds):
@@ -296,9 +296,9 @@ def fig_signals(s: dict, path: Path, title: str = "") -> Path:
     axs[0].set_ylabel("e_r [mm]")
     axs[0].set_title("radial error e_r = r_des - r (encoders)")
     for leg in range(4):
-        l, = axs[1].plot(to, s["tau_ref_knee"][:, leg], lw=0.9, label=f"{LEG_NAMES[leg]} tau_ref")
+        line, = axs[1].plot(to, s["tau_ref_knee"][:, leg], lw=0.9, label=f"{LEG_NAMES[leg]} tau_ref")
         if s.get("tau_wire") is not None:
-            axs[1].plot(t, s["tau_wire"][:, leg], lw=0.7, ls="--", color=l.get_color())
+            axs[1].plot(t, s["tau_wire"][:, leg], lw=0.7, ls="--", color=line.get_color())
     axs[1].set_ylabel("knee torque [Nm]")
     axs[1].set_title("knee: commanded tau_ref (solid) and wire torque (dashed, truth)")
     axs[2].plot(to, s["k_vs_legs"].mean(axis=1), color="k", lw=1.0, label="K_vs")
@@ -359,14 +359,14 @@ def fig_knee_load_distribution(series: list[dict], path: Path, title: str = "") 
     data = [np.asarray(s["knee_peaks"], float) for s in series]
     data = [d[np.isfinite(d)] if d.size else np.array([np.nan]) for d in data]
     bp = ax.boxplot(data, whis=(5, 95), showfliers=False, patch_artist=True)
-    for i, (patch, s) in enumerate(zip(bp["boxes"], series)):
+    for i, (patch, s) in enumerate(zip(bp["boxes"], series, strict=True)):
         patch.set_facecolor(color_for(s["controller"], i))
         patch.set_alpha(0.35 if s.get("bal") else 0.7)
         patch.set_hatch("//" if s.get("bal") else "")
     labels = [_loco_label(s) for s in series]
-    grounds = [s.get("ground") for s in series]
+    grounds: list[Any] = [s.get("ground") for s in series]       # m, or None (no unknown ground)
     if len(set(grounds)) > 1:           # several unknown-ground conditions: name each box's, split the groups
-        labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds)]
+        labels = [f"{lab}, {1e3 * g:+.0f} mm" for lab, g in zip(labels, grounds, strict=True)]
         for i in range(1, len(grounds)):
             if grounds[i] != grounds[i - 1]:
                 ax.axvline(i + 0.5, color="0.6", lw=0.8, ls="--")

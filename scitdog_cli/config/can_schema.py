@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .. import JOINT_NAMES
 from ..errors import ConfigError
-from .spec import AnyOf, Bool, Int, Interval, List, Map, Num, Obj, POS, Raw, Str
+from .spec import POS, AnyOf, Bool, Int, Interval, List, Map, Num, Obj, Raw, Str
 
 __all__ = [
     "CAN", "BITRATES", "MOTOR_KEYS", "validate_can", "check_can_map", "check_can_margins",
@@ -131,6 +132,7 @@ def _resolve_motor(m, i: int, defaults, bus_protocols: Mapping[str, str | None],
         own, dflt = getattr(m, k), getattr(defaults, k)
         if k == "protocol" and bus_protocols.get(m.bus) is not None:
             dflt = bus_protocols[m.bus]
+        v: Any          # the key's value: a mapping of ranges, a string, a number
         if k == "ranges":
             # motor_defaults' ranges, each range overridden by the motor's own
             v = {**(dflt or {}), **(own or {})} or None
@@ -246,7 +248,7 @@ def check_can_robot(cfg, robot, file: str) -> None:
         jt = JOINT_NAMES.index(m.joint) % 3
         lo, hi = sorted(m.gear_ratio * m.direction * (float(q) - m.zero_offset_rad) for q in (qmin[jt], qmax[jt]))
         margin = abs(cfg.safety.position_fault_margin_rad * m.gear_ratio)
-        p_lo, p_hi = m.ranges["p"] if "p" in m.ranges else (-math.inf, math.inf)
+        p_lo, p_hi = m.ranges.get("p", (-math.inf, math.inf))
         if lo - margin <= p_lo or hi + margin >= p_hi:
             raise ConfigError(file, f"{key}.ranges.p",
                               f"expected the joint limits (+- fault margin) of {m.joint} to map inside "

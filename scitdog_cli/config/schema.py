@@ -16,9 +16,9 @@ from typing import Any
 import yaml
 
 from ..errors import ConfigError
-from .spec import Bool, Int, List, Map, Num, Obj, OneOf, POS, Str, to_plain
+from .spec import POS, Bool, Int, List, Map, Num, Obj, OneOf, Str, to_plain
 
-NONNEG = dict(lo=0.0)
+NONNEG: dict[str, Any] = dict(lo=0.0)
 
 
 def triple(unit: str = "", **kw) -> List:
@@ -351,6 +351,7 @@ def validate_experiment(data: dict, file: str):
         etype = None
     if etype is None:
         raise ConfigError(file, "type", f"expected one of {', '.join(sorted(experiment_types()))}, got {t!r}")
+    assert isinstance(t, str)
     exp = experiment_spec(t).check(data, "", file)
     etype.check(exp, file)
     return exp

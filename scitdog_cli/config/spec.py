@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from ..errors import ConfigError
 
@@ -34,7 +35,7 @@ def _fmt(x: float) -> str:
 
 
 #: ``Num(**POS, ...)``: a number that must be > 0
-POS = dict(lo=0.0, lo_open=True)
+POS: dict[str, Any] = dict(lo=0.0, lo_open=True)
 
 
 @dataclass

@@ -22,11 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import N_JOINTS, N_LEGS, _fused, _kernels
-from ..interfaces import Action, Observation
 from ..config.spec import to_plain
-from ..model.kinematics import LegGeometry, LegKinematics, foot_position, inverse_kinematics
-from ..model.kinematics import joint_acceleration_from_foot, joint_velocity_from_foot  # noqa: F401
-from ..model.kinematics import JointReferences
+from ..interfaces import Action, Observation
+from ..model.kinematics import (
+    JointReferences,
+    LegGeometry,
+    joint_acceleration_from_foot,  # noqa: F401  (re-exported)
+    joint_velocity_from_foot,  # noqa: F401  (re-exported)
+)
 from ..model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque  # noqa: F401
 from ..model.motor_leg import MotorLegParams
 from ..model.transmission import KneeDrive
@@ -92,7 +95,7 @@ class ControllerSpec:
     span_damping: float = -1.0  # N s/m; negative: the damping schedule's midpoint
 
     @classmethod
-    def from_config(cls, c) -> "ControllerSpec":
+    def from_config(cls, c) -> ControllerSpec:
         return cls(to_plain(c.stiffness), to_plain(c.damping), bool(c.wire_compensation), float(c.span_damping))
 
 
@@ -168,9 +171,9 @@ class LegController:
         self._knee_mask[2::3] = True
         self._reset_mask = np.zeros(N_JOINTS, dtype=bool)
         self._action = Action()
-        self._ref = None
+        self._ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ref_key = np.full((3 * N_LEGS, 3), np.nan)
-        self._ref_key_bytes = None
+        self._ref_key_bytes: bytes | None = None
         self._ref_stack = np.zeros((3 * N_LEGS, 3))
         self._ref_sig = (s["q_ref"], s["dq_ref"], s["alpha_ref"])
         self._zeros43 = np.zeros((N_LEGS, 3))
@@ -183,7 +186,7 @@ class LegController:
         if not np.shares_memory(self._law_tau_flat, self.law.tau):
             self.use_kernel = False
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
-        self._fz_obs = None
+        self._fz_obs: tuple | None = None
 
     #: run the whole tick in :mod:`scitdog_cli._fused` (one numba call, two around a task-force
     #: callback) when available and the configuration is supported; the block-by-block path
@@ -261,6 +264,7 @@ class LegController:
 
     def _step_fused(self, obs: Observation, t_s: float) -> Action:
         fz = self._fz
+        assert fz is not None               # step takes this path only with the fused set-up
         sv = self.sig_vector
         sv.fill(0.0)
         self.traj.evaluate(t_s, self._x_des, self._xd_des, self._xdd_des)
@@ -288,9 +292,11 @@ class LegController:
 
     def _fused_error(self, rc: int) -> None:
         """Raise the owner's error for a fused tick that could not finish."""
+        fz = self._fz
+        assert fz is not None
         if rc == _fused.ERR_WIRE:            # paper eq. (10): K_des >= K_w
-            k = self._fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
-            wire_compensation(k, self._fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
+            k = fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
+            wire_compensation(k, fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
         raise RuntimeError(f"fused outer tick failed with code {rc}")  # pragma: no cover
 
     #: run the end of :meth:`step` (torque sum, clamp, signal copies) in
@@ -301,7 +307,9 @@ class LegController:
     def _ref_cached(self) -> bool:
         """True if the foot reference is unchanged since the last IK (holding still)."""
         k = self._ref_stack
-        k[:N_LEGS] = self._x_des; k[N_LEGS:2 * N_LEGS] = self._xd_des; k[2 * N_LEGS:] = self._xdd_des
+        k[:N_LEGS] = self._x_des
+        k[N_LEGS:2 * N_LEGS] = self._xd_des
+        k[2 * N_LEGS:] = self._xdd_des
         if self._ref is None:
             return False
         # the same answer as np.array_equal(k, key): equal bytes and no NaN in the key imply it
@@ -336,6 +344,7 @@ class LegController:
             self._ref = (q_ref, dq_ref, alpha_ref)
             np.copyto(self._ref_key, self._ref_stack)
             self._ref_key_bytes = None if np.isnan(self._ref_key).any() else self._ref_key.tobytes()
+        assert self._ref is not None        # _ref_cached is False until the first IK
         q_ref, dq_ref, alpha_ref = self._ref
         sq, sdq, salpha = self._ref_sig
         contact = obs.foot_contact
@@ -420,12 +429,16 @@ class LegController:
         self._clamp_motors()
 
         # signals for the log (the rest were computed in place)
-        np.copyto(self._x_sig, law.x); np.copyto(self._xd_sig, law.xd)
+        np.copyto(self._x_sig, law.x)
+        np.copyto(self._xd_sig, law.xd)
         np.copyto(s["r"], law.r)
-        np.copyto(s["q_motor"], obs.q_motor); np.copyto(s["dq_motor"], obs.dq_motor)
+        np.copyto(s["q_motor"], obs.q_motor)
+        np.copyto(s["dq_motor"], obs.dq_motor)
         np.copyto(s["dq_load_est"], dq_l)
-        np.copyto(s["contact"], contact); np.copyto(s["stance_start"], start)
-        np.copyto(s["imu_quat"], obs.imu_quat); np.copyto(s["imu_gyro"], obs.imu_gyro)
+        np.copyto(s["contact"], contact)
+        np.copyto(s["stance_start"], start)
+        np.copyto(s["imu_quat"], obs.imu_quat)
+        np.copyto(s["imu_gyro"], obs.imu_gyro)
 
     def _clamp_motors(self) -> None:
         """Coupled knee drive: clamp the motor torques ``T^-T tau`` and map back (``T^T``)."""

@@ -61,8 +61,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import scipy.optimize
@@ -147,7 +148,7 @@ class JointPlant:
         return {"J_m": self.J_m, "B_m": self.B_m, "J_l": self.J_l, "B_l": self.B_l, "K_w": self.K_w}
 
     @classmethod
-    def from_robot(cls, robot, joint: str | int = "knee", wire_damping: bool = False) -> "JointPlant":
+    def from_robot(cls, robot, joint: str | int = "knee", wire_damping: bool = False) -> JointPlant:
         """Build the plant of one joint type from the robot config (configs/robot.yaml).
 
         ``joint`` is ``'span'``, ``'swing'``, ``'knee'`` or 0..2. ``J_m = rotor_inertia_kgm2 *
@@ -368,7 +369,7 @@ def kvs_max_popov(plant: JointPlant, K_d: float, return_q: bool = False):
     K_d = float(K_d)
     g, a, b, c, d = (float(v) for v in _popov_gain_and_coefficients(plant, K_d))
     # critical-case conditions
-    if not (d > 0 and g / d > 0 and (a == 0.0 and b == 0.0 or b * c > a * d)):
+    if not (d > 0 and g / d > 0 and ((a == 0.0 and b == 0.0) or b * c > a * d)):
         return (0.0, math.nan) if return_q else 0.0
     grid = _popov_frequency_grid(a, b, c, d)
     margin = lambda q: _popov_margin(plant, K_d, q, grid)  # noqa: E731
@@ -654,7 +655,8 @@ class StabilityReport:
     def to_dict(self) -> dict:
         """JSON-ready dict (no numpy types, no inf/NaN: ``None`` plus the ``unbounded`` flags)."""
         lists = ("kvs_max", "kvs_max_popov", "kvs_max_hurwitz", "kvs_max_motor_side", "kd_max_discrete")
-        unbounded = {k: [bool(math.isinf(v) and v > 0) for v in getattr(self, k)] for k in lists}
+        unbounded: dict[str, list[bool] | bool] = {k: [bool(math.isinf(v) and v > 0) for v in getattr(self, k)]
+                                                 for k in lists}
         out: dict[str, Any] = {
             "params": {k: _json_num(v) for k, v in self.params.items()},
             "rigid": bool(math.isinf(self.params["K_w"])),
@@ -720,7 +722,7 @@ def analyse(plant: JointPlant, kd_values: Iterable[float], kvs_values: Iterable[
     if any(b < 0 for b in k17):
         msgs.append(f"eq. (17) is positive only for K_d < {kd17:.4g} Nm s/rad"
                     + (" (no K_d >= 0 at all)" if kd17 <= 0 else ""))
-    for k, b17, bp, bh, bm in zip(kd, k17, kpop, khur, kmot):
+    for k, b17, bp, bh, bm in zip(kd, k17, kpop, khur, kmot, strict=True):
         if b17 < 0:
             msgs.append(f"eq. (17) is negative for K_d = {k:.4g} Nm s/rad (K_vs,max = {b17:.4g} Nm/rad): "
                         "no stabilising stiffness under load-side feedback")
@@ -763,7 +765,7 @@ def analyse(plant: JointPlant, kd_values: Iterable[float], kvs_values: Iterable[
                         + ", ".join(f"(K_vs={a:.4g}, K_d={b:.4g})" for a, b in bad)
                         + ": stability of the 1 kHz loop relies on c_w")
     kdd = tuple(kd_max_discrete(plant, ks, T_s, feedback, delay_steps) for ks in kvs)
-    for ks, kmax in zip(kvs, kdd):
+    for ks, kmax in zip(kvs, kdd, strict=True):
         msgs.append(f"K_vs = {ks:.4g} Nm/rad: sampled {feedback}-side loop (T_s = {T_s:g} s, {delay_steps} sample "
                     f"delay) needs K_d < {_fmt(kmax)} Nm s/rad (rule of thumb 2 J/T = {rule:.4g})")
         if max(kd) >= kmax:

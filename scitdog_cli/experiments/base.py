@@ -11,9 +11,10 @@ the figures and the table layout.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ class Hooks:
 
     done = False
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.protocol: dict[str, float] = {}
 
     def before(self, t: float, obs) -> None:

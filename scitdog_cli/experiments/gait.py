@@ -27,11 +27,20 @@ import numpy as np
 
 from .. import N_LEGS
 from ..config.schema import BALANCE, FOOT_PLACEMENT
-from ..config.spec import Bool, Int, List, Num, Obj, POS, Str
+from ..config.spec import POS, Bool, Int, List, Num, Obj, Str
 from ..errors import ConfigError
 from ..registry import register
-from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, nominal_feet,
-                   roll_pitch_yaw, stance_body_forces)
+from .base import (
+    Condition,
+    ExperimentType,
+    Hooks,
+    LogView,
+    gravity_mps2,
+    log_gravity_mps2,
+    nominal_feet,
+    roll_pitch_yaw,
+    stance_body_forces,
+)
 
 NAN = float("nan")
 
@@ -191,7 +200,7 @@ class GaitHooks(Hooks):
         self._imu_moved = world is not None       # with a simulated world the truth watches too
         self.protocol.update(settle_window_s=self.settle.window_s)
         st = getattr(world, "setup", None) if world is not None else None
-        if st is not None and getattr(st, "terrain", ""):
+        if st is not None and getattr(st, "terrain", None):
             self.protocol["terrain_seed"] = float(st.terrain_seed)    # the ground this run saw
 
     def _torque_ramping(self) -> bool:
@@ -355,7 +364,6 @@ def gait_metrics(log: LogView) -> dict[str, float]:
         m["speed_top_mps"], m["speed_cmd_top_mps"], m["stages_completed"] = top, cmd_top, float(k)
         m["speed_cmd_stable_mps"], m["speed_stable_mps"], m["stages_stable"] = cmd_st, v_st, float(n_stable)
     # per contact
-    contact = tr["contact"] > 0.5
     knee = np.abs(tr["tau_wire"])
     feet = tr["foot_pos_world"].reshape(t.size, N_LEGS, 3)
     cs_all = gait_contacts(tr, inp)
@@ -557,7 +565,7 @@ GAIT_KEYS = ("speed_mps", "speed_cmd_mps", "knee_load_peak_median_Nm", "knee_loa
 class Gait(ExperimentType):
     name = "gait"
     inputs = Obj(name="GaitInputs", fields=GAIT_INPUTS)
-    key_metrics = GAIT_KEYS
+    key_metrics: tuple[str, ...] = GAIT_KEYS
 
     def check(self, exp, file):
         i = exp.inputs

@@ -13,11 +13,19 @@ from pathlib import Path
 import numpy as np
 
 from .. import LEGS, N_LEGS
-from ..config.spec import List, Num, Obj, POS, Str
+from ..config.spec import POS, List, Num, Obj, Str
 from ..errors import ConfigError, ScitdogError
 from ..registry import register
-from .base import (Condition, ExperimentType, Hooks, LogView, gravity_mps2, log_gravity_mps2, plain_ns,
-                   stance_body_forces)
+from .base import (
+    Condition,
+    ExperimentType,
+    Hooks,
+    LogView,
+    gravity_mps2,
+    log_gravity_mps2,
+    plain_ns,
+    stance_body_forces,
+)
 
 
 def push_window(log: LogView) -> tuple[float, float]:
@@ -140,8 +148,14 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     K_vs / K_d range and the total vertical GRF peak over ``[all down, + w)`` (simulation only).
     """
     from .. import LEGS
-    from ..analysis.impact import (max_abs_deviation, max_in_interval, per_leg_aligned, roll_pitch,
-                                   settling_time, window_mask)
+    from ..analysis.impact import (
+        max_abs_deviation,
+        max_in_interval,
+        per_leg_aligned,
+        roll_pitch,
+        settling_time,
+        window_mask,
+    )
 
     outer = log.ch("/outer")
     sig = impact_signals(log)
@@ -172,7 +186,8 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     i1 = int(info["i_first_touch"]) if flight else -1
     t_fl = float(info["t_first_touch_s"]) - float(info["t_takeoff_s"]) if flight else nan
     if sig["measured"]:      # no COM in flight: lift-off height + the ballistic rise of the flight time
-        before = np.nonzero((to < float(info["t_takeoff_s"]) - 1e-12) & np.isfinite(h_kin))[0] if flight else []
+        before: np.ndarray | list[int] = (np.nonzero((to < float(info["t_takeoff_s"]) - 1e-12) & np.isfinite(h_kin))[0]
+                                          if flight else [])
         lift = float(h_kin[before[-1]]) - h_stand if len(before) else 0.0
         g = log_gravity_mps2(log.robot)
         jump = lift + g * t_fl ** 2 / 8.0 if flight else nan
@@ -391,7 +406,7 @@ class ImpactHooks(Hooks):
                         raise ScitdogError(f"{self.exp.name}: cannot share the push by static load: a leg carries "
                                            "no load in the settled stand (use inputs.push_shares: equal)")
                     self.task.set_shares(sh)
-                    self.protocol.update({f"push_share_{leg}": float(v) for leg, v in zip(LEGS, sh)})
+                    self.protocol.update({f"push_share_{leg}": float(v) for leg, v in zip(LEGS, sh, strict=True)})
                 self.task.start(t)
             self.protocol.update(t_push_start_s=t, settle_time_s=t, settle_speed_mps=self.settle.speed_mps,
                                  settle_joint_speed_max_radps=self.settle.joint_speed_radps)
@@ -468,7 +483,7 @@ class _Landing(ExperimentType):
 
         return [fig_impact([s], out / f"{stem}_impact.png", title=label)] + super().log_figures(s, out, stem, label)
 
-    def print_table(self, result, console):
+    def print_table(self, result, console) -> None:
         """The paper's comparison: average knee load / max COM deviation per controller and peak."""
         from rich.markup import escape
         from rich.table import Table

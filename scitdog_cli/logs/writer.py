@@ -35,7 +35,7 @@ import threading
 import time
 import weakref
 from collections.abc import Iterable, Mapping, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import FrameType, TracebackType
@@ -356,7 +356,7 @@ class RunLogWriter:
                 "time_base": time_base,
                 "scitdog_version": __version__,
                 "writer": WRITER_IDENTIFIER,
-                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             },
         )
 
@@ -547,9 +547,9 @@ class RunLogWriter:
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if exc is not None and not self._closed:
+        if exc is not None and exc_type is not None and not self._closed:
             try:
-                self.log_event(self.latest_log_time_ns(), fm.LogLevel.ERROR, f"run aborted: {exc_type.__name__}: {exc}")  # type: ignore[union-attr]
+                self.log_event(self.latest_log_time_ns(), fm.LogLevel.ERROR, f"run aborted: {exc_type.__name__}: {exc}")
             except Exception:  # the file still gets finished below
                 pass
         self.close()

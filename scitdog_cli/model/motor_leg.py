@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import scipy.linalg
@@ -94,7 +95,7 @@ class MotorLegParams:
             arrs = np.broadcast_arrays(*[np.atleast_1d(a) for a in arrs])
         except ValueError as exc:
             raise ValueError(f"MotorLegParams fields have incompatible shapes: {exc}") from None
-        for f, a in zip(_ARRAY_FIELDS, arrs):
+        for f, a in zip(_ARRAY_FIELDS, arrs, strict=True):
             a = np.array(a, dtype=float)  # own, contiguous copy
             if a.ndim != 1:
                 raise ValueError(f"MotorLegParams.{f} must be 1-D, got shape {a.shape}")
@@ -111,7 +112,7 @@ class MotorLegParams:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_robot(cls, robot, n_legs: int = N_LEGS) -> "MotorLegParams":
+    def from_robot(cls, robot, n_legs: int = N_LEGS) -> MotorLegParams:
         """Build the 12-joint parameters from the robot config (configs/robot.yaml).
 
         ``J_m = rotor_inertia_kgm2 * gear_ratio**2`` on every joint; the wire (``K_w``,
@@ -150,12 +151,12 @@ class MotorLegParams:
         """Boolean mask of rigid joints (``K_w == inf``)."""
         return np.isinf(self.K_w)
 
-    def select(self, idx) -> "MotorLegParams":
+    def select(self, idx) -> MotorLegParams:
         """Parameters of a subset of joints (int, slice, index array or boolean mask)."""
         kw = {f: np.atleast_1d(getattr(self, f)[idx]) for f in _ARRAY_FIELDS}
         return MotorLegParams(**kw, coulomb_eps_radps=self.coulomb_eps_radps)
 
-    def replace(self, **changes) -> "MotorLegParams":
+    def replace(self, **changes) -> MotorLegParams:
         """``dataclasses.replace`` convenience (e.g. ``p.replace(c_w=0.0)``)."""
         return dataclasses.replace(self, **changes)
 
@@ -192,7 +193,23 @@ def _coulomb_plus_viscous(omega, tau_c, B, eps, out, work):
     return out
 
 
-def motor_friction(omega_m, p: MotorLegParams, out: np.ndarray | None = None,
+class FrictionParams(Protocol):
+    """What :func:`motor_friction` and :func:`load_friction` read: a :class:`MotorLegParams`,
+    or a view of one (the feed-forward's, whose Coulomb eps is an array)."""
+
+    @property
+    def tau_cfm(self) -> np.ndarray: ...
+    @property
+    def tau_cfl(self) -> np.ndarray: ...
+    @property
+    def B_m(self) -> np.ndarray: ...
+    @property
+    def B_l(self) -> np.ndarray: ...
+    @property
+    def coulomb_eps_radps(self) -> float | np.ndarray: ...
+
+
+def motor_friction(omega_m, p: FrictionParams, out: np.ndarray | None = None,
                    work: np.ndarray | None = None) -> np.ndarray:
     """Motor friction, paper eq. (3): ``tau_fm = tau_cfm sign(omega_m) + B_m omega_m``.
 
@@ -201,7 +218,7 @@ def motor_friction(omega_m, p: MotorLegParams, out: np.ndarray | None = None,
     return _coulomb_plus_viscous(omega_m, p.tau_cfm, p.B_m, p.coulomb_eps_radps, out, work)
 
 
-def load_friction(omega_l, p: MotorLegParams, out: np.ndarray | None = None,
+def load_friction(omega_l, p: FrictionParams, out: np.ndarray | None = None,
                   work: np.ndarray | None = None) -> np.ndarray:
     """Load friction, paper eq. (4): ``tau_fl = tau_cfl sign(omega_l) + B_l omega_l``.
 

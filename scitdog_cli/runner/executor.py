@@ -12,9 +12,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .plan import RunRequest
 
@@ -69,7 +70,7 @@ class LogIndex:
     def _cache_path(self) -> Path:
         return self.dir / INDEX_NAME
 
-    def scan(self) -> "LogIndex":
+    def scan(self) -> LogIndex:
         cache: dict[str, dict] = {}
         try:
             cache = json.loads(self._cache_path().read_text()).get("files", {})
@@ -268,7 +269,7 @@ def run_batch_tasks(items: list[tuple[int, dict]], out_dir: str | None = None, t
                                        code_version=t.get("code_version")))
                 keep.append((i, t))
             results, stats = run_batch(robots, threads, lockstep=lockstep)
-            for (i, t), rr in zip(keep, results):
+            for (i, t), rr in zip(keep, results, strict=True):
                 out.append((i, task_result(t, rr.result, rr.timestep_s, out_dir, return_log, bool(t.get("log", True)))
                             if rr.ok else {"ok": False, "error": rr.error}))
         return out, stats
@@ -488,7 +489,7 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     result = []
     for i, r in enumerate(requests):
         o = outcomes.get(i) or outcomes[seen[r.config_hash]]
-        result.append(o if o.request is r else Outcome(r, o.log, True if o.log else False, o.wall_s, o.error,
+        result.append(o if o.request is r else Outcome(r, o.log, bool(o.log), o.wall_s, o.error,
                                                        o.metrics, o.sim_s, o.physics_steps))
     return result
 

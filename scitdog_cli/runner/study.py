@@ -16,7 +16,8 @@ controller lands from the same height (the same impact energy).
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from ..analysis.stats import Interval, mean_ci, paired_difference, verdict_less
 
@@ -148,7 +149,7 @@ def match_jump(run_batch: Callable[[dict[str, float]], dict[str, float]], contro
     peaks are rounded to 1 N so runs are reusable by config hash. Returns ``{controller:
     {"peak_N", "jump_height_m", "converged", "iterations", "trace"}}``.
     """
-    state = {c: {"pts": [], "lo": lo_N, "hi": hi_N, "done": False} for c in controllers}
+    state: dict[str, dict[str, Any]] = {c: {"pts": [], "lo": lo_N, "hi": hi_N, "done": False} for c in controllers}
     nxt = {c: float(start[0]) for c in controllers}
     for _ in range(max_iter):
         todo = {c: p for c, p in nxt.items() if not state[c]["done"]}

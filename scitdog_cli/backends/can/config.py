@@ -20,10 +20,11 @@ Joint <-> motor mapping of one motor (SI units; MIT motors report the output sha
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 from ... import JOINT_NAMES
 from ...config.can_schema import check_can_margins, check_can_robot, validate_can
@@ -155,7 +156,7 @@ class CanConfig:
     def motors_on_bus(self, bus: int) -> tuple[MotorConfig, ...]:
         return tuple(m for m in self.motors if m.bus == bus)
 
-    def with_changes(self, **sections: Mapping[str, Any]) -> "CanConfig":
+    def with_changes(self, **sections: Mapping[str, Any]) -> CanConfig:
         """Copy with fields of ``safety``/``preflight``/``timing`` changed, e.g.
         ``cfg.with_changes(safety={'soft_start_s': 0.0})``."""
         kw = {}
@@ -201,7 +202,7 @@ class BusBudget:
     bitrate: int
 
     def describe(self) -> str:
-        parts = {}
+        parts: dict[tuple[int, int], int] = {}
         for c, r in self.frames:
             parts[(c, r)] = parts.get((c, r), 0) + 1
         txt = " + ".join(f"{n} x ({c}-byte command {frame_bits(c)} bits + {r}-byte reply {frame_bits(r)} bits)"
@@ -209,7 +210,7 @@ class BusBudget:
         return f"{txt} = {self.bits} bits at {self.bitrate / 1e6:g} Mbit/s = {self.wire_time_s * 1e3:.3f} ms"
 
 
-def bus_budget(cfg: "CanConfig", b: int) -> BusBudget:
+def bus_budget(cfg: CanConfig, b: int) -> BusBudget:
     """Bus ``b``'s worst-case wire time per cycle: each motor's command and reply frame with
     worst-case bit stuffing (:func:`frame_bits`), reply lengths as the protocol declares them."""
     from .protocol import get_protocol
@@ -244,10 +245,11 @@ def can_config_from_dict(data: Mapping[str, Any], file: str = "<can config>") ->
                           reply_effort=m.reply_effort, reply_dlc=m.reply_dlc) for m in tree.motors]
     check_protocols(motors, [b.name for b in buses], file)      # file order: motors[i] as written
     motors.sort(key=lambda m: m.joint_index)
-    sec = {name: cls(**dataclasses.asdict(getattr(tree, name))) for name, cls in
-           (("safety", SafetyConfig), ("preflight", PreflightConfig), ("timing", TimingConfig))}
+    safety = SafetyConfig(**dataclasses.asdict(tree.safety))
+    preflight = PreflightConfig(**dataclasses.asdict(tree.preflight))
+    timing = TimingConfig(**dataclasses.asdict(tree.timing))
     cfg = CanConfig(rate_hz=tree.rate_hz, master_id=tree.master_id, buses=buses, motors=tuple(motors),
-                    file=file, **sec)
+                    file=file, safety=safety, preflight=preflight, timing=timing)
     check_bus_budgets(cfg)
     return cfg
 
@@ -266,12 +268,12 @@ def check_protocols(motors: list[MotorConfig] | tuple[MotorConfig, ...], bus_nam
             raise ConfigError(file, f"motors[{i}].protocol", str(e.args[0])) from None
         for key, problem in proto.validate(m):
             raise ConfigError(file, f"motors[{i}].{key}", problem)
-        key = (m.bus, m.protocol, proto.key_of(m))
-        if key in seen_key:
+        reply_key = (m.bus, m.protocol, proto.key_of(m))
+        if reply_key in seen_key:
             raise ConfigError(file, f"motors[{i}].id", f"expected replies that tell motors apart: {m.joint} and "
-                              f"{seen_key[key]} on bus {bus_names[m.bus]} both reply with key {key[2]} "
+                              f"{seen_key[reply_key]} on bus {bus_names[m.bus]} both reply with key {reply_key[2]} "
                               f"(protocol {m.protocol})")
-        seen_key[key] = m.joint
+        seen_key[reply_key] = m.joint
 
 
 def check_bus_budgets(cfg: CanConfig) -> None:
@@ -291,7 +293,7 @@ def check_bus_budgets(cfg: CanConfig) -> None:
 
 def load_can_config(path: str | Path | None = None) -> CanConfig:
     """Read and validate configs/can.yaml (or ``path``). Raises ConfigError."""
-    from ...config.schema import read_yaml   # the project's YAML reader (1e-3 is a float)
+    from ...config.schema import read_yaml  # the project's YAML reader (1e-3 is a float)
 
     p = Path(path) if path is not None else default_can_config_path()
     return can_config_from_dict(read_yaml(p), str(p))

@@ -49,6 +49,7 @@ outer period: :attr:`SimBackend.inner_buf` (``n_sub x sum(counts)``, columns in
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from math import cos, exp, isfinite, pi, sin, sqrt
 
@@ -273,7 +274,7 @@ class SimBackend(Backend):
         # derived columns (q_motor, dq_motor, q_load, dq_load, tau_wire) = raw @ S, one matmul
         d0 = sl["q_motor"].start
         assert sl["tau_wire_Nm"].stop == ncol and all(
-            sl[a].stop == sl[b].start for a, b in zip(_DERIVED[:-1], _DERIVED[1:]))
+            sl[a].stop == sl[b].start for a, b in itertools.pairwise(_DERIVED))
         S = np.zeros((m.nq + m.nv, ncol - d0))
         cc = {f: sl[f].start - d0 for f in _DERIVED}
         knee = np.arange(2, N_JOINTS, 3)
@@ -346,7 +347,7 @@ class SimBackend(Backend):
         self._warn_count = 0
         self._initialized = False
         self._epoch = 0
-        self._truth_at = None
+        self._truth_at: tuple[int, int] | None = None
         self.profiler = profiler
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
 
@@ -363,7 +364,7 @@ class SimBackend(Backend):
 
     def _fused_setup(self) -> dict:
         F = _fused
-        il, se = self.inner_loop, self.robot.sensors
+        il = self.inner_loop
         p = il.params
         B = np.zeros(F.B_SIZE)
         B[F.B_INV_KI], B[F.B_IMAX], B[F.B_DT] = 1.0 / p.K_I_NmPerA, p.i_max_A, il.dt_s
@@ -374,6 +375,7 @@ class SimBackend(Backend):
                                                                         self._inv_dt_fw, self._vel_a)
         if il.rl:
             el = il.elec
+            assert el is not None
             B[F.B_E], B[F.B_F], B[F.B_INV_R], B[F.B_KE] = el.E, el.F, el.inv_R, el.K
             # the winding's current arrays become rows of the backend's state (same values, in place)
             for row, name in ((F.EN_ELI, "i_A"), (F.EN_ELIM, "i_mean_A")):
@@ -528,7 +530,7 @@ class SimBackend(Backend):
         np.copyto(self._theta_prev, self._theta)
         self._vel_f[:] = 0.0
         for k in range(self.n_sub):                      # fill the buffer with the start state
-            for dst, src in zip(self._il_rows[k] + self._raw_rows[k], self._il_arrays + (d.qpos, d.qvel)):
+            for dst, src in zip(self._il_rows[k] + self._raw_rows[k], self._il_arrays + (d.qpos, d.qvel), strict=True):
                 dst[:] = src
         self._tcol[:] = d.time
         np.matmul(self._raw, self._S, out=self._derived_out)
@@ -601,7 +603,7 @@ class SimBackend(Backend):
                     copyto(ctrl, il.advance(omega))
                     step2(m, d)
                     step1(m, d)
-                for dst, src in zip(self._il_rows[k], il_arrays):
+                for dst, src in zip(self._il_rows[k], il_arrays, strict=True):
                     copyto(dst, src)
                 rq, rv = self._raw_rows[k]
                 copyto(rq, qpos)
@@ -628,6 +630,7 @@ class SimBackend(Backend):
             t0 = time.perf_counter_ns()
             t_fw = 0
         fz = self._fz
+        assert fz is not None               # apply_action takes this path only with the fused set-up
         F = _fused
         m, d = self.model, self.data
         tau_ref = action.tau_ref_Nm
@@ -778,10 +781,10 @@ class SimBackend(Backend):
         if self._absv[i] > self._div_limit:
             raise SimulationDiverged(pre + f"|qvel| = {self._absv[i]:.3g} at {self._dof_joint_name[i]} "
                                      f"exceeds sim.divergence_limit = {self._div_limit:g}")
-        names = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids)
-                 if int(self._warn_number[i]) > 0]
+        warned = [nm for nm, i in zip(("bad qpos", "bad qvel", "bad qacc", "bad ctrl"), self._warn_ids, strict=True)
+                  if int(self._warn_number[i]) > 0]
         self._warn_count = self._warnings()
-        raise SimulationDiverged(pre + f"MuJoCo reported {', '.join(names)} (MuJoCo resets the state "
+        raise SimulationDiverged(pre + f"MuJoCo reported {', '.join(warned)} (MuJoCo resets the state "
                                  "when this happens)")
 
     def _quantise(self, x: np.ndarray) -> None:
@@ -836,7 +839,7 @@ class SimBackend(Backend):
             np.take(self._sd, self._grf_idx, out=grf)
         else:
             grf[:] = 0.0
-        if self._s_press is not None:
+        if self._sd_press is not None:                  # set with _s_press
             grf[self.setup.press_leg] += self._sd_press
         np.greater(self._grf_z, self._contact_N, out=mv["contact"])   # true switch, bool -> 0/1 float
 

@@ -190,7 +190,7 @@ def rough_profile(seed: int, nrow: int, ncol: int) -> np.ndarray:
     return (z - z.min()) / (z.max() - z.min())
 
 
-def _terrain_xml(setup: "SimSetup") -> list[str]:
+def _terrain_xml(setup: SimSetup) -> list[str]:
     """World geoms of ``setup.terrain`` (see :class:`SimSetup`), and the height-field asset."""
     geom = 'contype="1" conaffinity="1" rgba="0.6 0.55 0.5 1"'
     far = 20.0                                      # half-size of the levels beyond the step, m
@@ -205,7 +205,7 @@ def _terrain_xml(setup: "SimSetup") -> list[str]:
             f'pos="{_v(x0 + setup.terrain_length_m / 2, 0, 0)}" {geom}/>']
 
 
-def _terrain_asset(setup: "SimSetup") -> list[str]:
+def _terrain_asset(setup: SimSetup) -> list[str]:
     if setup.terrain != "rough":
         return []
     ncol = max(2, int(round(setup.terrain_length_m / setup.terrain_cell_m)) + 1)
@@ -374,7 +374,7 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
 
     w('  <tendon>')
     c_knee = KneeDrive("hip" if hip_drive else "thigh").c
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         # the wire: L = motor end of the wire as a knee angle - knee = rotor - c swing - knee;
         # a spring K_w (the wire torque on the knee is K_w L) with the wire mode's damping
         w(f'    <fixed name="{name}_wire" stiffness="{_v(kw)}" damping="{_v(cw)}" springlength="0">')
@@ -387,11 +387,11 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
     w('  </tendon>')
 
     w('  <equality>')
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         w(f'    <tendon name="{name}_foot_parallel" tendon1="{name}_foot_parallel" '
           f'polycoef="0 0 0 0 0" solref="{fp_solref}"/>')
     if setup.lock_load_joints:
-        for leg, name in enumerate(LEGS):
+        for name in LEGS:
             for j, jn in ((0, "span"), (1, "swing")):
                 w(f'    <joint name="{name}_{jn}_lock" joint1="{name}_{jn}" '
                   f'polycoef="{_v(qstand[j])} 0 0 0 0" solref="{lock_solref}" solimp="{lock_solimp}"/>')
@@ -400,7 +400,7 @@ def build_mjcf(robot, setup: SimSetup = SimSetup()) -> str:
     w('  </equality>')
 
     w('  <actuator>')
-    for leg, name in enumerate(LEGS):
+    for name in LEGS:
         for jn, joint in (("span", "span"), ("swing", "swing"), ("knee", "rotor")):
             w(f'    <motor name="{name}_{jn}_motor" joint="{name}_{joint}" gear="1" '
               f'ctrlrange="{_v(-tau_max, tau_max)}"/>')
