@@ -49,7 +49,11 @@ def test_same_log_as_the_synchronous_writer(tmp_path):
     sync = RunLogWriter(tmp_path / "sync.mcap", t0_epoch_ns=t0, flush_every_s=0.25)
     _fill(sync, 1500, t0)
     sync.close()
-    aw = AsyncRunLogWriter.open(tmp_path / "async.mcap", t0_epoch_ns=t0, flush_every_s=0.05)
+    # _fill makes 1.5 s of rows in a few ms, far faster than real time: with the default 2 s queue the
+    # writer thread, if descheduled (a busy machine), legitimately drops rows of the 4500-frame
+    # /can/tx burst. A queue that holds the whole burst makes "row for row" a property, not a race
+    # (dropping under a stall is tested below).
+    aw = AsyncRunLogWriter.open(tmp_path / "async.mcap", t0_epoch_ns=t0, flush_every_s=0.05, queue_s=10.0)
     _fill(aw, 1500, t0)
     aw.close()
     a, b = read_run(tmp_path / "sync.mcap"), read_run(tmp_path / "async.mcap")

@@ -38,7 +38,7 @@ from scitdog_cli.backends.can.bus import BusSet, decode_error_frame  # noqa: E40
 from scitdog_cli.backends.can.config import can_config_from_dict, load_can_config  # noqa: E402
 from scitdog_cli.backends.can.faults import FaultInjectingBus  # noqa: E402
 from scitdog_cli.backends.can.node import SimulatedMotorNode, StepOnReceiveBus  # noqa: E402
-from scitdog_cli.backends.can.timing import DeadlinePacer, realtime_gc  # noqa: E402
+from scitdog_cli.backends.can.timing import DeadlinePacer, FakeClock, realtime_gc  # noqa: E402
 
 ROBOT = _robot()
 STAND = np.tile(np.asarray(ROBOT.leg.stand_q_rad, float), 4)
@@ -579,21 +579,41 @@ def test_thread_mode_runs_in_real_time():
 
 
 def test_deadline_pacer_skips_instead_of_bursting():
-    p = DeadlinePacer(0.002)
+    clock = FakeClock()
+    p = DeadlinePacer(0.002, clock=clock)
     p.wait()                                                  # starts the grid
+    t_start = clock.now_ns()
     for _ in range(3):
-        p.wait()
-    time.sleep(0.007)                                         # overrun: ~3.5 periods
-    skipped = p.wait()                                        # returns at once, late
-    assert skipped >= 2
-    t0 = time.perf_counter()
-    p.wait()                                                  # next slot boundary (~1 ms), no burst
-    assert time.perf_counter() - t0 > 0.0003
+        p.wait()                                              # sleeps exactly to each slot
+    assert clock.now_ns() - t_start == 3 * 2_000_000
+    clock.advance(0.007)                                      # a 7 ms cycle: 3.5 periods
+    skipped = p.wait()                                        # returns at once, 5 ms past its deadline
+    assert skipped == 2                                       # the two slots after it passed entirely
+    t0 = clock.now_ns()
+    p.wait()                                                  # next slot boundary, 1 ms on: no burst
+    assert clock.now_ns() - t0 == 1_000_000
     st = p.stats()
-    assert st["cycles"] == 6 and st["skipped"] == skipped and st["late"] >= 1
-    assert st["max_us"] >= 2000 and st["p50_us"] >= 0
+    assert st["cycles"] == 6 and st["skipped"] == 2 and st["late"] == 1
+    assert st["max_us"] == 5000.0 and st["p50_us"] == 0.0
+
+
+def test_deadline_pacer_spins_to_the_deadline():
+    """With spin_s, the pacer sleeps to spin_s before the deadline and then yields until it."""
+    clock = FakeClock(yield_ns=10_000)
+    p = DeadlinePacer(0.001, spin_s=0.0002, clock=clock)
+    p.wait()
+    slept = []
+    real_sleep = clock.sleep
+    clock.sleep = lambda s: (slept.append(s), real_sleep(s))[1]
+    p.wait()
+    assert slept[0] == pytest.approx(0.0008) and set(slept[1:]) == {0} and len(slept) == 1 + 20
+    assert p.stats()["max_us"] == 0.0                          # woke exactly at the deadline
+
+
+def test_realtime_gc_freezes_and_restores():
+    import gc
+
     with realtime_gc():
-        import gc
         assert not gc.isenabled()
     assert gc.isenabled()
 

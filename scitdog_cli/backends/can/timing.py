@@ -24,12 +24,50 @@ import contextlib
 import gc
 import time
 from collections.abc import Iterator
+from typing import Protocol
 
 import numpy as np
 
-__all__ = ["TimingRecorder", "DeadlinePacer", "realtime_gc", "RealtimeProcess"]
+__all__ = ["Clock", "MONOTONIC", "FakeClock", "TimingRecorder", "DeadlinePacer", "realtime_gc", "RealtimeProcess"]
 
 _NS = 1_000_000_000
+
+
+class Clock(Protocol):
+    """What a pacer needs of time: a monotonic ``now_ns`` and a ``sleep``."""
+
+    def now_ns(self) -> int: ...
+
+    def sleep(self, seconds: float) -> None: ...
+
+
+class _Monotonic:
+    """The machine's clock: ``time.perf_counter_ns`` and ``time.sleep``."""
+
+    now_ns = staticmethod(time.perf_counter_ns)
+    sleep = staticmethod(time.sleep)
+
+
+MONOTONIC: Clock = _Monotonic()
+
+
+class FakeClock:
+    """A clock that moves only when slept on or advanced: deterministic pacing for tests.
+
+    ``sleep(0)`` (a yield) moves it by ``yield_ns`` so that a polling loop ends."""
+
+    def __init__(self, start_ns: int = 1_000_000_000, yield_ns: int = 1_000):
+        self.t_ns = int(start_ns)
+        self.yield_ns = int(yield_ns)
+
+    def now_ns(self) -> int:
+        return self.t_ns
+
+    def sleep(self, seconds: float) -> None:
+        self.t_ns += max(self.yield_ns, int(round(seconds * _NS)))
+
+    def advance(self, seconds: float) -> None:
+        self.t_ns += int(round(seconds * _NS))
 
 
 class TimingRecorder:
@@ -77,12 +115,14 @@ class DeadlinePacer:
                          (default 20 % of the period)
     ``spin_s``           sleep until this long before the deadline, then poll (0: sleep only)
     ``capacity``         records kept for the percentiles (ring buffer)
+    ``clock``            where time comes from (:data:`MONOTONIC`; :class:`FakeClock` in tests)
     """
 
     def __init__(self, period_s: float, *, late_tolerance_s: float | None = None,
-                 spin_s: float = 0.0, capacity: int = 120_000):
+                 spin_s: float = 0.0, capacity: int = 120_000, clock: Clock = MONOTONIC):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
+        self.clock = clock
         self.period_ns = int(round(period_s * _NS))
         self.late_tolerance_ns = int(round((0.2 * period_s if late_tolerance_s is None
                                             else late_tolerance_s) * _NS))
@@ -99,7 +139,7 @@ class DeadlinePacer:
 
     def start(self) -> None:
         """Start the slot grid now: the first :meth:`wait` returns one period from now."""
-        self._deadline = time.perf_counter_ns() + self.period_ns
+        self._deadline = self.clock.now_ns() + self.period_ns
 
     def reset(self) -> None:
         self._deadline = None
@@ -108,7 +148,7 @@ class DeadlinePacer:
 
     @property
     def deadline_ns(self) -> int | None:
-        """The deadline the next :meth:`wait` aims at (``perf_counter_ns`` units)."""
+        """The deadline the next :meth:`wait` aims at (``clock.now_ns`` units)."""
         return self._deadline
 
     def wait(self) -> int:
@@ -117,7 +157,8 @@ class DeadlinePacer:
         The first call after construction (or :meth:`reset`) starts the grid and returns at
         once.
         """
-        now = time.perf_counter_ns()
+        clock = self.clock
+        now = clock.now_ns()
         if self._deadline is None:
             self._deadline = now + self.period_ns
             self.cycles += 1
@@ -128,11 +169,11 @@ class DeadlinePacer:
         if remaining > 0:
             coarse = remaining - self.spin_ns
             if coarse > 0:
-                time.sleep(coarse / _NS)
-            now = time.perf_counter_ns()
+                clock.sleep(coarse / _NS)
+            now = clock.now_ns()
             while now < deadline:            # spin phase (only if spin_ns > 0 or undersleep)
-                time.sleep(0)
-                now = time.perf_counter_ns()
+                clock.sleep(0)
+                now = clock.now_ns()
         late = now - deadline
         self.lateness.record(late)
         self.cycles += 1
