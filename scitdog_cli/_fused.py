@@ -319,7 +319,8 @@ def outer_pre(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, cont
       :func:`~scitdog_cli.model.leg_dynamics.coriolis_torque`);
     * the feed-forward, paper eq. (7) (:class:`scitdog_cli.control.feedforward.FeedForward`, with
       friction eqs. (3)-(4) of :mod:`scitdog_cli.model.motor_leg` and the knee drive's motor
-      inertia coupling of :class:`scitdog_cli.model.transmission.KneeDrive`);
+      inertia and friction coupling of :class:`scitdog_cli.model.transmission.KneeDrive`: the knee
+      motor's friction at its own velocity, on the knee and the swing);
     * the compliance law, paper eq. (9) with the schedules of eqs. (11)-(12) / Fig. 6 and the
       wire compensation eq. (10) (:class:`scitdog_cli.control.compliance.ComplianceLaw`,
       :mod:`scitdog_cli.control.gains`).
@@ -488,6 +489,8 @@ def outer_pre(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, cont
             j = j0 + jj
             al = sig[off[O_AREF] + j]
             wm = dq_m[j]
+            if coupled and jj == 2:       # the knee rotor turns at knee + swing (T omega)
+                wm = wm + dq_m[j0 + 1]
             wl = dql[j]
             a_ = P[P_JFF + j] * al
             th_m = math.tanh(wm / eps)
@@ -504,6 +507,10 @@ def outer_pre(sig, off, P, W, coef, state, q_m, dq_m, tau_meas, quat, gyro, cont
             sig[off[O_FFM] + j] = m_
             sig[off[O_FFL] + j] = f_
             sig[off[O_TFF] + j] = tot
+        if coupled:         # T^T f_m: the knee motor's friction also acts on the swing carrying it
+            mk = sig[off[O_FFM] + j0 + 2]
+            sig[off[O_FFM] + j0 + 1] = sig[off[O_FFM] + j0 + 1] + mk
+            sig[off[O_TFF] + j0 + 1] = sig[off[O_TFF] + j0 + 1] + mk
         if coupled:         # T^T diag(J_m) T - diag(J_m): the knee motor turns with the swing
             jk = P[P_JK + l]
             a1 = sig[off[O_AREF] + j0 + 1]

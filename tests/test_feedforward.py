@@ -48,6 +48,39 @@ def test_terms_of_eq7(params):
         FeedForward(p.select([0, 1, 2]), n=12)
 
 
+def _hand_motor_friction(p, j, w):
+    """Paper eq. (3) by hand for joint index j of the robot's motor j: tau_cfm tanh(w/eps) + B_m w."""
+    return float(p.tau_cfm[j] * np.tanh(w / p.coulomb_eps_radps) + p.B_m[j] * w)
+
+
+@pytest.mark.parametrize("w_swing, w_knee", [(2.0, 0.0), (0.0, 3.0), (-1.5, 0.7)])
+def test_knee_motor_friction_at_its_own_velocity(params, w_swing, w_knee):
+    """Knee motor on the hip: its rotor turns at knee + swing, its friction acts there and
+    reaches the joints as T^T f_m; mapped back to the motors (T^-T), each motor is asked for
+    exactly its own friction, and a still motor for none."""
+    from scitdog_cli.model.transmission import KneeDrive
+
+    p, drive = params, KneeDrive("hip")
+    ff = FeedForward(p, drive=drive)
+    w = np.zeros(12)
+    w[1::3], w[2::3] = w_swing, w_knee                      # joint space, every leg
+    ff.compute(np.zeros(12), w, np.zeros(12), 0.0, 0.0)
+    rotor = w_knee + w_swing                                  # the knee rotor's own velocity
+    f_sw, f_kn = _hand_motor_friction(p, 1, w_swing), _hand_motor_friction(p, 2, rotor)
+    want = np.tile([0.0, f_sw + f_kn, f_kn], 4)               # T^T f_m, by hand
+    np.testing.assert_allclose(ff.friction_motor_Nm, want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ff.total_Nm, want, rtol=1e-12, atol=1e-15)   # no other term here
+    motors = drive.joint_torque_to_motor(ff.total_Nm)
+    np.testing.assert_allclose(motors[1::3], f_sw, rtol=1e-12, atol=1e-15)   # swing: its own only
+    np.testing.assert_allclose(motors[2::3], f_kn, rtol=1e-12, atol=1e-15)
+    if w_swing == 0.0:
+        assert np.all(motors[1::3] == 0.0)                    # a still swing motor gets no torque
+    # knee motor on the thigh: every motor on its own joint, nothing coupled
+    ff0 = FeedForward(p, drive=KneeDrive("thigh"))
+    ff0.compute(np.zeros(12), w, np.zeros(12), 0.0, 0.0)
+    np.testing.assert_allclose(ff0.friction_motor_Nm[2::3], _hand_motor_friction(p, 2, w_knee), rtol=1e-12)
+
+
 def _track(p, mode, tau_ext=0.0, tau_g=0.0, periods=4):
     """Plant at 5 kHz, feed-forward at the 1 kHz outer-loop rate (held over 5 substeps), open
     loop: tau_out = tau_alpha. Planned joint (load) trajectory theta = A sin(w t)."""

@@ -7,10 +7,19 @@
 The acceleration comes from the planned (CPG) trajectory, never from differentiated encoders
 (paper Sec. 2.B). The friction terms are paper eqs. (3) and (4), evaluated by
 :mod:`scitdog_cli.model.motor_leg` (Coulomb terms with the smooth sign, against the motion):
-the motor friction at the measured motor velocity, the load friction at the estimated load
+the motor friction at each *motor's own* velocity, the load friction at the estimated load
 velocity (paper eq. (8), :class:`scitdog_cli.control.estimator.LoadVelocityEstimator`).
 ``tau_cor`` and ``tau_g`` (Coriolis/centrifugal and gravity torques in joint space) are
 computed by the caller from the leg model and passed in.
+
+Everything here is joint space except the motor friction's argument. With the knee motor on
+the hip (:mod:`scitdog_cli.model.transmission`, ``theta = T q``) the knee rotor turns at
+``omega_knee + omega_swing``, so its friction is evaluated there, ``f_m = tau_fm(T omega)``,
+and enters joint space as ``T^T f_m``: the knee motor's friction on the knee *and* on the
+swing (which carries the knee motor), each hip motor's on its own joint. Evaluating it at the
+joint-space knee velocity instead (as before) compensated the knee motor's friction at the wrong
+velocity and gave the swing motor a spurious relay-like torque of up to ``tau_cfm`` after the
+``T^-T`` map to the motors. ``friction_motor_Nm`` is that joint-space ``T^T f_m``.
 """
 from __future__ import annotations
 
@@ -18,6 +27,7 @@ import numpy as np
 
 from scitdog_cli import _kernels
 from scitdog_cli.model.motor_leg import MotorLegParams, load_friction, motor_friction
+from scitdog_cli.model.transmission import KneeDrive
 
 __all__ = ["FeedForward"]
 
@@ -29,13 +39,18 @@ class FeedForward:
     ``coriolis_Nm``, ``gravity_Nm`` and their sum ``total_Nm`` (all shape (n,)).
     """
 
-    def __init__(self, params: MotorLegParams, n: int | None = None):
-        """``n`` defaults to ``params.n`` (12 for the robot); a mismatch is an error."""
+    def __init__(self, params: MotorLegParams, n: int | None = None, drive: KneeDrive | None = None):
+        """``n`` defaults to ``params.n`` (12 for the robot); a mismatch is an error. ``drive``:
+        the knee drive (joint-space arrays of whole legs, n = 3 k); None: every motor on its joint."""
         n = params.n if n is None else int(n)
         if params.n != n:
             raise ValueError(f"FeedForward: params have {params.n} joints, n={n}")
+        if drive is not None and drive.coupled and n % 3:
+            raise ValueError(f"FeedForward: a coupled knee drive needs whole legs (n = 3 k), n={n}")
         self.params = params
         self.n = int(n)
+        self.drive = drive if drive is not None and drive.coupled else None
+        self._omega_motor = np.zeros(n)     # the motors' own velocities T omega (scratch)
         self._J = np.asarray(params.J_m + params.J_l, float)
         self.inertia_Nm = np.zeros(n)
         self.friction_motor_Nm = np.zeros(n)
@@ -58,9 +73,12 @@ class FeedForward:
         """Feed-forward torque ``tau_alpha`` (n,) of paper eq. (7); returns ``total_Nm``.
 
         alpha_ref [rad/s^2] planned joint acceleration; omega_m [rad/s] measured motor
-        velocity; omega_l_hat [rad/s] estimated load velocity; tau_cor, tau_g [Nm]
-        Coriolis and gravity compensation torques (scalars or (n,); ``None`` means 0).
+        velocity in joint space (the encoders mapped to the joints); omega_l_hat [rad/s] estimated
+        load velocity; tau_cor, tau_g [Nm] Coriolis and gravity compensation torques (scalars
+        or (n,); ``None`` means 0).
         """
+        if self.drive is not None:        # each motor's own velocity: T omega (module docstring)
+            omega_m = self.drive.joint_to_motor(omega_m, out=self._omega_motor)
         if self._kargs is not None and tau_cor is not None and tau_g is not None:
             fp = self._fparams
             th_m, th_l = self._th_m, self._th_l
@@ -75,8 +93,18 @@ class FeedForward:
                                      tau_cor, tau_g, self.inertia_Nm, self.friction_motor_Nm,
                                      self.friction_load_Nm, self.coriolis_Nm, self.gravity_Nm, self.total_Nm,
                                      self._work)
-                return self.total_Nm
-        return self._compute_numpy(alpha_ref, omega_m, omega_l_hat, tau_cor, tau_g)
+                return self._couple_motor_friction()
+        self._compute_numpy(alpha_ref, omega_m, omega_l_hat, tau_cor, tau_g)
+        return self._couple_motor_friction()
+
+    def _couple_motor_friction(self) -> np.ndarray:
+        """``friction_motor_Nm`` (computed per motor) -> joint space ``T^T f_m``: the knee motor's
+        friction also acts on the swing that carries it (added to ``total_Nm`` likewise)."""
+        if self.drive is not None:          # strided views: in place on any 1-D array
+            fm, tot = self.friction_motor_Nm, self.total_Nm
+            fm[1::3] += fm[2::3]
+            tot[1::3] += fm[2::3]
+        return self.total_Nm
 
     #: compute :meth:`compute` in :func:`scitdog_cli._kernels.feedforward` (numba) when available
     #: (the tanh of the smooth Coulomb sign stays in numpy); the numpy code is the reference

@@ -146,7 +146,7 @@ class LegController:
                                  outputs={k: s[k] for k in ("e_r", "edot_r", "r_des", "k_vs", "k_d",
                                                             "tau_spring", "tau_damper")})
         self.est = LoadVelocityEstimator(self.mlp, dt_s=self.dt_s)
-        self.ff = FeedForward(self.mlp, n=N_JOINTS)
+        self.ff = FeedForward(self.mlp, n=N_JOINTS, drive=self.drive)
         ff = self.ff
         ff.inertia_Nm, ff.friction_motor_Nm = s["tau_ff_inertia"], s["tau_ff_friction_motor"]
         ff.friction_load_Nm, ff.coriolis_Nm = s["tau_ff_friction_load"], s["tau_ff_coriolis"]
