@@ -43,15 +43,20 @@ controllers:
     stiffness: {type: sech, k1: 500, k2: 500, kc: 30}
     damping: {type: constant, k: 20}
   # ---- virtual spring characteristic (paper Fig. 6). e_r's unit in 125 (e^|e_r| - 1) is not
-  # stated; in metres that spring stays below 7 N/m over the whole stroke (it could not hold
-  # the leg's own weight), so we read e_r in centimetres (e_unit_m = 0.01).
+  # stated. Fig. 6 presses one leg by hand with each spring over the same stroke (4 cm here):
+  #   e_r in m:  K(4 cm) = 5.1 N/m,  F = 0.20 N  (15x softer than the linear spring's 3 N)
+  #   e_r in dm: K(4 cm) = 61 N/m,   F = 2.5 N   (the linear 75 N/m spring: 3 N; they cross at 4.7 cm)
+  #   e_r in cm: K(4 cm) = 6.7 kN/m, F = 268 N   (a 27 kg press by hand, 90x the linear spring)
+  # Only the decimetre reading puts both springs of the figure at the same scale under the same
+  # hand, so e_unit_m = 0.1 (until session 5 this read centimetres; docs/RESULTS.md says what
+  # each reading gives).
   spring-linear-75:
     description: "virtual spring, linear 75 N/m (Fig. 6a)"
     stiffness: {type: constant, k: 75}
     damping: {type: constant, k: 5}
   spring-exp:
-    description: "virtual spring, exponential 125 (e^|e_r/1cm| - 1) N/m (Fig. 6b)"
-    stiffness: {type: exponential, k: 125, e_unit_m: 0.01}
+    description: "virtual spring, exponential 125 (e^|e_r/1dm| - 1) N/m (Fig. 6b)"
+    stiffness: {type: exponential, k: 125, e_unit_m: 0.1}
     damping: {type: constant, k: 5}
 
 # Groups: a name a user can type that means different controllers per experiment.

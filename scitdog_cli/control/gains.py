@@ -139,10 +139,11 @@ class ExponentialSpring:
     """Exponential virtual spring of paper Fig. 6(b): ``K_vs = k (exp(|e| / e_unit_m) - 1)``.
 
     The paper writes ``125 (e^{|x_des^r - x^r|} - 1) N/m`` without the unit of the error.
-    ``e_unit_m`` makes it explicit; our configs use 0.01 m (the error in centimetres): read in
-    metres, the spring stays below 7 N/m over the whole leg stroke (125 (e^0.05 - 1) = 6.4 N/m
-    at 5 cm) and could not even hold the leg's own weight, so Fig. 6's characteristic could not
-    have been measured. Zero stiffness at zero error. ``e_max_m`` (optional) caps ``|e|`` so
+    ``e_unit_m`` makes it explicit; configs/controllers.yaml uses 0.1 m (the error in
+    decimetres, its comment gives the reasoning): the only reading under which Fig. 6's two
+    springs, pressed by hand over the same stroke, are at the same scale (at 4 cm: 61 N/m and
+    2.5 N against the linear spring's 75 N/m and 3 N; in metres 5 N/m, in centimetres 6.7 kN/m
+    and 268 N). Zero stiffness at zero error. ``e_max_m`` (optional) caps ``|e|`` so
     the gain has a finite upper bound for the stability analysis; without it ``bounds()``
     returns ``hi = inf`` and the argument is clipped at 700 only to avoid overflow.
     """
