@@ -56,7 +56,7 @@ def trans(x, y, z):
 
 #: A short impact run for tests: push once the robot moves slower than 20 mm/s (not the default
 #: 2 mm/s, which takes up to 2 s), end 0.7 s after it: the whole run takes ~1.0-1.2 s.
-QUICK_IMPACT = [("inputs.settle_s", 0.3), ("inputs.settle_com_speed_mps", 0.02),
+QUICK_IMPACT = [("inputs.settle_s", 0.3), ("inputs.settle_com_speed_mps", 0.02), ("inputs.landing_window_s", 0.4),
                 ("inputs.settle_joint_speed_radps", 0.3), ("inputs.after_push_s", 0.7), ("duration_s", 1.6)]
 
 

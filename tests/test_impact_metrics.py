@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from scitdog_cli.analysis.impact import (SettleDetector, find_landing, kinematic_height, max_abs_deviation,
-                                         max_in_interval, per_leg_aligned, roll_pitch, settling_time,
+from scitdog_cli.analysis.impact import (SettleDetector, band_excursions, find_landing, first_trough_after,
+                                         kinematic_height, max_abs_deviation, max_in_interval, peak_in_interval,
+                                         per_leg_aligned, rms_about, roll_pitch, settling_time, touchdown_speed,
                                          window_peak_mean)
 from scitdog_cli.experiments.base import LogView, evaluate_criteria
 from scitdog_cli.experiments.impact import ImpactPush, metrics_impact, static_load_shares
@@ -125,6 +126,7 @@ def test_settle_detector_waits_for_slow_com_and_still_joints():
 def test_impact_push_fixed_shares_not_redistributed():
     class Inputs:
         push_duration_s, peak_N, profile, body_weight_ff = 0.2, 800.0, "rect", 0.0
+        push_peak_per, push_weight_term = "total", False
 
     class Robot:
         class body:
@@ -145,6 +147,30 @@ def test_impact_push_fixed_shares_not_redistributed():
     assert not push(0.31, np.ones(4, bool)).any()    # after 0.1 + 0.2 s
     with pytest.raises(ValueError):
         push.set_shares([1.0, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("per, weight, total_N", [("total", False, 800.0), ("leg", False, 3200.0),
+                                                  ("total", True, 800.0 + 15.0 * 9.81),
+                                                  ("leg", True, 3200.0 + 15.0 * 9.81)])
+def test_impact_push_readings_of_the_peak(per, weight, total_N):
+    """How peak_N is read: the four legs' total or each leg's (x4); with the body weight added."""
+    class Inputs:
+        push_duration_s, peak_N, profile, body_weight_ff = 0.2, 800.0, "half_sine", 0.0
+        push_peak_per, push_weight_term = per, weight
+
+    class Robot:
+        class body:
+            total_mass_kg = 15.0
+
+        class sim:
+            gravity_mps2 = 9.81
+
+    push = ImpactPush(Robot, Inputs)
+    push.start(0.0)
+    # half-sine: at a quarter of the push its shape is sin(pi/4); at the middle it is 1
+    np.testing.assert_allclose(push(0.1, np.ones(4, bool))[:, 2].sum(), -total_N, rtol=1e-12)
+    np.testing.assert_allclose(push(0.05, np.ones(4, bool))[:, 2].sum(), -total_N * math.sin(math.pi / 4),
+                               rtol=1e-12)
 
 
 def test_static_load_shares_from_virtual_springs():
@@ -213,23 +239,21 @@ def test_metrics_impact_known_answers():
     for leg, name in enumerate(("FL", "FR", "RL", "RR")):
         P = 30.0 + leg
         assert m[f"knee_load_peak_{name}_Nm"] == pytest.approx(P)
-        assert m[f"knee_load_mean_{name}_Nm"] == pytest.approx((93 * 5 + 7 * P - 60) / 100)
+        assert m[f"knee_load_time_mean_{name}_Nm"] == pytest.approx((93 * 5 + 7 * P - 60) / 100)
     assert m["knee_load_peak_Nm"] == pytest.approx(33.0)
-    assert m["knee_load_mean_Nm"] == pytest.approx(np.mean([(93 * 5 + 7 * (30 + i) - 60) / 100 for i in range(4)]))
+    assert m["knee_load_time_mean_Nm"] == pytest.approx(np.mean([(93 * 5 + 7 * (30 + i) - 60) / 100 for i in range(4)]))
     # the paper's window [0.915, 1.015) opens after FL's and FR's triangles (apexes 904, 909)
     # and on RL's falling side (apex 914: 27 Nm at 915); RR's apex (33 Nm at 919) is inside
     assert m["knee_load_peak_all4_Nm"] == pytest.approx(33.0)
     # its mean over 100 samples x 4 knees: RR's triangle (7 x 33 - 60 = 171) and RL's tail
     # (27 + 22 + 17 = 66) in place of 5 Nm samples: (400 * 5 - 10 * 5 + 171 + 66) / 400
-    assert m["knee_load_mean_all4_Nm"] == pytest.approx((400 * 5 - 10 * 5 + 171 + 66) / 400)
+    assert m["knee_load_time_mean_all4_Nm"] == pytest.approx((400 * 5 - 10 * 5 + 171 + 66) / 400)
     # wire: the 90 Nm flight spike is the run's largest and the flight maximum; below 100 Nm
     assert m["wire_torque_max_Nm"] == pytest.approx(90.0)
     assert m["wire_torque_max_flight_Nm"] == pytest.approx(90.0)
     assert m["wire_intact"] == 1.0
-    # COM: in [0.915, 1.015) the dip reaches 0.17: deviation 0.03 (true and kinematic)
-    assert m["com_deviation_max_m"] == pytest.approx(0.03, abs=1e-6)
-    assert m["com_deviation_kin_max_m"] == pytest.approx(0.03, abs=1e-6)
-    assert m["com_sag_max_m"] == pytest.approx(0.03, abs=1e-6)
+    # COM: the dip to 0.17 (true) is 0.03 below the stand; the kinematic estimate is 0.01 higher
+    assert m["com_dip_below_stand_m"] == pytest.approx(0.03, abs=1e-6)
     assert m["standing_height_kin_m"] == pytest.approx(0.21)
     assert m["landing_roll_rad"] == 0.0 and m["landing_pitch_rad"] == 0.0
     assert m["upright"] == 1.0
@@ -241,12 +265,184 @@ def test_metrics_impact_wire_break_and_no_flight():
     assert metrics_impact(log)["wire_intact"] == 0.0
     m = metrics_impact(_synthetic_log(flight=False))
     assert m["flight"] == 0.0
-    for k in ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "touchdown_stagger_s",
-              "t_impact_s", "landing_pitch_rad"):
+    for k in ("knee_load_time_mean_Nm", "knee_load_peak_Nm", "knee_load_avg_peak_Nm", "com_drop_from_ref_max_m",
+              "com_dip_below_stand_m", "touchdown_speed_mps", "touchdown_stagger_s", "t_impact_s",
+              "landing_pitch_rad", "knee_load_settle_time_s", "com_settle_time_s", "wire_torque_max_flight_Nm"):
         assert math.isnan(m[k]), k
     assert m["wire_torque_max_Nm"] == pytest.approx(5.0)
-    crit = evaluate_criteria({"com_deviation_kin_max_m": {"min": -math.inf, "max": 0.15, "requires": "flight"},
+    crit = evaluate_criteria({"com_drop_from_ref_max_m": {"min": -math.inf, "max": 0.15, "requires": "flight"},
                               "upright": {"min": 1.0, "max": math.inf}}, m)
-    assert crit["com_deviation_kin_max_m"] == {"value": m["com_deviation_kin_max_m"], "min": -math.inf,
+    assert crit["com_drop_from_ref_max_m"] == {"value": m["com_drop_from_ref_max_m"], "min": -math.inf,
                                                "max": 0.15, "pass": True, "claim": "", "applies": False}
     assert crit["upright"]["pass"]
+
+
+# ------------------------------------------------------------ mitigation building blocks
+def test_mitigation_building_blocks_known_answers():
+    t = np.arange(10) * 0.1                        # 0.0 .. 0.9 s
+    x = np.array([0, 5, 9, 2, 1, 3, 6, 3, 0.5, 4], float)
+    # largest in [0.1, 0.6): 9 at 0.2; the first of equal maxima wins
+    assert peak_in_interval(t, x, 0.1, 0.6) == (9.0, pytest.approx(0.2))
+    assert peak_in_interval(t, np.array([1, 3, 3, 1.0, 0, 0, 0, 0, 0, 0]), 0.0, 1.0) == (3.0, pytest.approx(0.1))
+    assert all(math.isnan(v) for v in peak_in_interval(t, x, math.nan, 0.5))
+    # first trough at or after 0.2 s: 9, 2, 1, 3: the descent stops at 1 (0.4 s); from 0.6 s: 6,
+    # 3, 0.5, 4: at 0.5 (0.8 s); a signal falling to the window's end has none
+    assert first_trough_after(t, x, 0.2) == pytest.approx(0.4)
+    assert first_trough_after(t, x, 0.6) == pytest.approx(0.8)
+    assert math.isnan(first_trough_after(t, x, 0.6, 0.8))
+    assert first_trough_after(t, np.array([5, 4, 4, 6, 1, 0, 0, 0, 0, 0.0]), 0.0) == pytest.approx(0.1)  # flat
+    # RMS about 3 over [0.3, 0.7): samples 2, 1, 3, 6 -> deviations -1, -2, 0, 3: sqrt(14 / 4)
+    assert rms_about(t, x, 3.0, 0.3, 0.7) == pytest.approx(math.sqrt(14 / 4))
+    # excursions above 3 + 1 = 4 after a sample below 3: 5 (armed at t=0 by x=0), then 9 is the
+    # same excursion, 2 re-arms, 6 counts, 3 and 0.5 re-arm, 4 is not above 4: 2 oscillations
+    assert band_excursions(t, x, 3.0, 1.0, 0.0, 1.0) == 2
+    # starting above the band counts only after falling below the reference: from 0.2 s: 9 (not
+    # armed), 2 arms, 6 counts -> 1
+    assert band_excursions(t, x, 3.0, 1.0, 0.2, 1.0) == 1
+    # a capped settling time: outside 4 +- 1.5 in [0, 0.5): 0 (0.0), 9 (0.2), 1 (0.4) -> 0.4 s
+    assert settling_time(t, x, 0.0, 1.5, 4.0, t1=0.5) == pytest.approx(0.4)
+    assert settling_time(t, x, 0.0, 1.5, 4.0) == pytest.approx(0.8)         # uncapped: 0.5 at 0.8 s
+
+
+def test_touchdown_speed_is_exact_for_a_parabola():
+    # free fall from rest at 0.0 s, touch at sample 300 (0.300 s): speed g * 0.3 = 2.943 m/s
+    t = np.arange(400) * 1e-3
+    z = 0.5 - 0.5 * 9.81 * t ** 2
+    assert touchdown_speed(t, z, 300, 9.81) == pytest.approx(9.81 * 0.300, rel=1e-12)
+    # rising through the touch sample (an upward landing is not a fall): negative
+    z_up = 0.2 + 1.0 * t - 0.5 * 9.81 * t ** 2                # v(t) = 1 - g t: +0.019 m/s at 0.1 s
+    assert touchdown_speed(t, z_up, 100, 9.81) == pytest.approx(-(1.0 - 9.81 * 0.1), rel=1e-9)
+    assert math.isnan(touchdown_speed(t, z, 3, 9.81))         # too few samples before the touch
+
+
+def _landing_log(final_z=0.198, endstop=True, strength=50.0):
+    """A 1 kHz log of a jump whose numbers are known by hand (see test_landing_metrics_known_answers):
+    stand until the push at 0.5 s (COM 0.20 m, every knee 4 Nm); all feet off 0.700-0.899 s,
+    ballistic apex 0.25 m at 0.8 s; all four feet touch at 0.900 s. Knee load of every leg after
+    the touch: a triangle spike (10, 20, 30, 40, 30, 20, 10 Nm at 0.900-0.906), 2 Nm for 3 ms,
+    a hump 4 + 4 sin over 100 ms (8 Nm at 0.960), a lobe 4 - sin (100 ms), a lobe 4 + 0.8 sin
+    (100 ms), then 4 Nm; a 20 Nm spike in the push (0.600 s), 90 Nm on RR in flight (0.800 s).
+    COM after the touch: 0.20 - 0.03 sin over 200 ms (0.17 at 1.000), then 0.20 + 0.008 sin over
+    100 ms, then ``final_z``. Kinematic height = COM + 0.01; commanded feet 0.25 m below the hips."""
+    n = 2000
+    t = np.arange(n) * DT
+    k = np.arange(n)
+    contact = np.ones((n, 4), bool)
+    contact[700:900] = False
+    L = np.full(n, 4.0)
+    L[700:900] = 0.0
+    L[600] = 20.0
+    L[900:907] = [10, 20, 30, 40, 30, 20, 10]
+    L[907:910] = 2.0
+    j = np.arange(100)
+    L[910:1010] = 4.0 + 4.0 * np.sin(np.pi * j / 100)
+    L[1010:1110] = 4.0 - 1.0 * np.sin(np.pi * j / 100)
+    L[1110:1210] = 4.0 + 0.8 * np.sin(np.pi * j / 100)
+    knee = np.tile(L[:, None], (1, 4))
+    knee[800, 3] = 90.0
+    com_z = np.full(n, 0.20)
+    fl = (k >= 700) & (k < 900)
+    com_z[fl] = 0.25 - 0.5 * 9.81 * (t[fl] - 0.8) ** 2
+    jj = np.arange(200)
+    com_z[900:1100] = 0.20 - 0.03 * np.sin(np.pi * jj / 200)
+    com_z[1100:1200] = 0.20 + 0.008 * np.sin(np.pi * j / 100)
+    com_z[1200:] = final_z
+    quat = np.tile([1.0, 0, 0, 0], (n, 1))
+    x = np.zeros((n, 4, 3))
+    x[:, :, 2] = -(com_z + 0.01)[:, None]
+    x_des = np.zeros((n, 4, 3))
+    x_des[:, :, 2] = -0.25
+    q_load = np.zeros((n, 12))
+    q_load[:, 2::3] = -1.45
+    if endstop:
+        q_load[800, 5] = -0.255                  # FR knee within 0.01 rad of its -0.25 limit in flight
+    truth = {"t_s": t[:, None], "contact": contact.astype(float), "tau_wire": -knee,
+             "com": np.stack([np.zeros(n), np.zeros(n), com_z], axis=1), "trunk_quat_wxyz": quat,
+             "grf": np.zeros((n, 12)), "q_load": q_load}
+    outer = {"t_s": t[:, None], "x": x.reshape(n, 12), "x_des": x_des.reshape(n, 12), "imu_quat": quat,
+             "contact": contact.astype(float), "k_vs": np.full((n, 4), 700.0), "k_d": np.full((n, 4), 80.0)}
+    exp = {"type": "impact", "inputs": {"settle_s": 0.2, "push_duration_s": 0.2, "impact_window_s": 0.1,
+                                        "landing_window_s": 1.0, "knee_settle_band_rel": 0.1,
+                                        "com_settle_band_m": 0.005}}
+    robot = {"wire": {"strength_Nm": strength}, "sim": {"gravity_mps2": 9.81},
+             "leg": {"q_min_rad": [-0.6, -1.2, -2.7], "q_max_rad": [0.6, 2.2, -0.25]}}
+    return LogView({"/truth": truth, "/outer": outer}, exp, None, robot,
+                   protocol={"t_push_start_s": 0.5, "settle_time_s": 0.5, "settle_window_s": 0.05})
+
+
+def test_landing_metrics_known_answers():
+    m = metrics_impact(_landing_log())
+    assert m["flight"] == 1.0 and m["t_first_touch_s"] == pytest.approx(0.900)
+    assert m["com_height_at_touch_m"] == pytest.approx(0.20)          # the dip curve starts at the touch sample
+    # ballistic from the 0.25 m apex at 0.8 s: g * (0.9 - 0.8) at the touch
+    assert m["touchdown_speed_mps"] == pytest.approx(0.981, rel=1e-9)
+    # the paper's (a) curve, the four-knee average (every leg alike here, RR's flight spike aside)
+    assert m["knee_load_static_Nm"] == pytest.approx(4.0)
+    assert m["knee_load_avg_peak_Nm"] == pytest.approx(40.0)
+    assert m["knee_load_avg_peak_ratio"] == pytest.approx(10.0)
+    assert m["knee_load_avg_peak_compliant_Nm"] == pytest.approx(8.0)       # the hump, after 2 Nm at 0.907
+    # RMS about 4 Nm from 0.907 s to the window's end (1.900 s, 993 samples): 3 x 2^2 + 16 x 50 +
+    # 1 x 50 + 0.64 x 50 (a half-sine's squares over 100 samples sum to 50)
+    assert m["knee_load_fluct_rms_Nm"] == pytest.approx(math.sqrt((12 + 800 + 50 + 32) / 993))
+    # above 4.4 Nm after dipping below 4: the hump and the 0.8 Nm lobe (the 1 Nm dip re-arms)
+    assert m["knee_load_osc_count"] == 2.0
+    # last outside 4 +- 0.4 Nm: the 0.8 lobe's sin > 0.5 ends at j = 83 (sample 1193)
+    assert m["knee_load_settle_time_s"] == pytest.approx(0.293)
+    # the COM: stand 0.20, dip to 0.17; final 0.198: settle band 5 mm about 0.198 is left last at
+    # the 0.008 lobe's 0.002 + 0.008 sin > 0.005 <=> sin > 0.375, j <= 87 (sample 1187)
+    assert m["standing_com_height_m"] == pytest.approx(0.20)
+    assert m["com_dip_below_stand_m"] == pytest.approx(0.03, abs=1e-12)
+    assert m["com_settle_time_s"] == pytest.approx(0.287)
+    assert m["com_steady_offset_m"] == pytest.approx(-0.002)                 # final 0.198 - stand 0.20
+    assert m["landing_settle_time_s"] == pytest.approx(0.293)
+    # the paper's (b) curve: commanded feet 0.25 m below the hips -> reference 0.25; the estimate
+    # stands at 0.21 (sag 0.04) and dips to 0.18 (0.07 below the reference)
+    assert m["com_ref_height_m"] == pytest.approx(0.25)
+    assert m["com_static_sag_m"] == pytest.approx(0.04)
+    assert m["com_drop_from_ref_max_m"] == pytest.approx(0.07, abs=1e-12)
+    # wire by phase, strength 50 Nm: push 20 (the 0.600 s spike), flight 90 (RR), landing 40
+    assert m["wire_torque_max_push_Nm"] == pytest.approx(20.0)
+    assert m["wire_torque_max_flight_Nm"] == pytest.approx(90.0)
+    assert m["wire_torque_max_landing_Nm"] == pytest.approx(40.0)
+    assert m["wire_torque_max_Nm"] == pytest.approx(90.0)
+    assert (m["wire_intact_push"], m["wire_intact_flight"], m["wire_intact_landing"], m["wire_intact"]) == \
+        (1.0, 0.0, 1.0, 0.0)
+    assert m["knee_endstop_flight"] == 1.0
+    assert metrics_impact(_landing_log(endstop=False))["knee_endstop_flight"] == 0.0
+    # gains and posture over the landing window
+    assert (m["k_vs_min_Npm"], m["k_vs_max_Npm"], m["k_d_min_Nspm"], m["k_d_max_Nspm"]) == (700.0, 700.0, 80.0, 80.0)
+    assert m["upright"] == 1.0 and m["roll_max_rad"] == 0.0 and m["pitch_max_rad"] == 0.0
+
+
+def test_landing_metrics_move_with_what_they_measure():
+    """Each headline metric moves with its cause: a higher fall, a deeper dip, a later settle."""
+    base = metrics_impact(_landing_log())
+    # a 5 mm lower dip: only the COM metrics move, by exactly 5 mm
+    log = _landing_log()
+    com = log.channels["/truth"]["com"]
+    x = log.channels["/outer"]["x"]
+    com[1000, 2] -= 0.005
+    x[1000, 2::3] += 0.005
+    m = metrics_impact(log)
+    assert m["com_dip_below_stand_m"] == pytest.approx(base["com_dip_below_stand_m"] + 0.005)
+    assert m["com_drop_from_ref_max_m"] == pytest.approx(base["com_drop_from_ref_max_m"] + 0.005)
+    assert m["knee_load_avg_peak_Nm"] == base["knee_load_avg_peak_Nm"]
+    # a late knee wobble outside the band (5 Nm at 1.5 s): the knee settles then, and the osc count rises
+    log = _landing_log()
+    log.channels["/truth"]["tau_wire"][1495, :] = -3.0            # below 4: re-arms
+    log.channels["/truth"]["tau_wire"][1500, :] = -5.0
+    m = metrics_impact(log)
+    assert m["knee_load_settle_time_s"] == pytest.approx(0.600)
+    assert m["knee_load_osc_count"] == 3.0
+
+
+def test_landing_metrics_defaults_for_logs_without_the_landing_inputs():
+    """A log of an older run (no landing_window_s, bands) gets the documented defaults: 1.0 s,
+    10 %, 5 mm, the same numbers as the fixture that states them."""
+    log = _landing_log()
+    for k in ("landing_window_s", "knee_settle_band_rel", "com_settle_band_m"):
+        del log.experiment["inputs"][k]
+    m = metrics_impact(log)
+    assert m["knee_load_settle_time_s"] == pytest.approx(0.293)
+    assert m["com_settle_time_s"] == pytest.approx(0.287)
+    assert m["knee_load_fluct_rms_Nm"] == pytest.approx(math.sqrt((12 + 800 + 50 + 32) / 993))

@@ -21,6 +21,7 @@ Definitions (the metrics' docstrings in ``experiments/impact.py`` refer to these
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -164,14 +165,100 @@ def kinematic_height(foot_body_m: np.ndarray, imu_quat_wxyz: np.ndarray, contact
     return h
 
 
-def settling_time(t: np.ndarray, x: np.ndarray, t0: float, band: float, x_final: float) -> float:
-    """Time from ``t0`` to the last sample after ``t0`` outside ``x_final +- band`` (0 if none)."""
+def settling_time(t: np.ndarray, x: np.ndarray, t0: float, band: float, x_final: float,
+                  t1: float = math.inf) -> float:
+    """Time from ``t0`` to the last sample in ``[t0, t1)`` outside ``x_final +- band`` (0 if none).
+
+    A signal still outside the band at ``t1`` has settling time ``t_last - t0`` (at most ``t1 -
+    t0``: "not settled within the window" reads as the window's length)."""
     t = np.asarray(t, float).ravel()
     x = np.asarray(x, float).ravel()
     if not (np.isfinite(t0) and np.isfinite(x_final)):
         return NAN
-    out = np.nonzero((t >= t0 - 1e-12) & (np.abs(x - x_final) > band))[0]
+    out = np.nonzero((t >= t0 - 1e-12) & (t < t1 - 1e-12) & (np.abs(x - x_final) > band))[0]
     return float(t[out[-1]] - t0) if out.size else 0.0
+
+
+# ------------------------------------------------------------------ landing mitigation
+def peak_in_interval(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> tuple[float, float]:
+    """``(value, time)`` of the largest sample of ``x`` (1-D) in ``[t0, t1)`` (NaN, NaN if empty);
+    the first of equal maxima."""
+    t = np.asarray(t, float).ravel()
+    x = np.asarray(x, float).ravel()
+    if not (np.isfinite(t0) and np.isfinite(t1)):
+        return NAN, NAN
+    idx = np.nonzero((t >= t0 - 1e-12) & (t < t1 - 1e-12) & np.isfinite(x))[0]
+    if not idx.size:
+        return NAN, NAN
+    k = int(idx[np.argmax(x[idx])])
+    return float(x[k]), float(t[k])
+
+
+def first_trough_after(t: np.ndarray, x: np.ndarray, t0: float, t1: float = math.inf) -> float:
+    """Time of the first local minimum of ``x`` at or after ``t0`` (and before ``t1``): the first
+    sample ``k`` whose successor is not lower (``x[k+1] >= x[k]``); NaN if ``x`` falls to the end.
+
+    The impact metrics use it for the end of the first, inertial load spike: the trough between
+    it and what follows (ringing, the compliance phase's hump)."""
+    t = np.asarray(t, float).ravel()
+    x = np.asarray(x, float).ravel()
+    if not np.isfinite(t0):
+        return NAN
+    idx = np.nonzero((t >= t0 - 1e-12) & (t < t1 - 1e-12))[0]
+    for a, b in itertools.pairwise(idx):
+        if x[b] >= x[a]:
+            return float(t[a])
+    return NAN
+
+
+def rms_about(t: np.ndarray, x: np.ndarray, ref: float, t0: float, t1: float) -> float:
+    """Root mean square of ``x - ref`` over the samples in ``[t0, t1)`` (NaN if none)."""
+    t = np.asarray(t, float).ravel()
+    x = np.asarray(x, float).ravel()
+    if not (np.isfinite(t0) and np.isfinite(t1) and np.isfinite(ref)):
+        return NAN
+    m = (t >= t0 - 1e-12) & (t < t1 - 1e-12) & np.isfinite(x)
+    if not m.any():
+        return NAN
+    d = x[m] - ref
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def band_excursions(t: np.ndarray, x: np.ndarray, ref: float, band: float, t0: float, t1: float) -> int:
+    """Oscillations of ``x`` above ``ref + band`` in ``[t0, t1)``: the number of upward crossings of
+    ``ref + band`` that follow a sample below ``ref`` (hysteresis: a wiggle inside the band, or
+    noise around its edge, is not an oscillation). A signal that starts above the band counts
+    only once it has fallen below ``ref`` and risen again."""
+    t = np.asarray(t, float).ravel()
+    x = np.asarray(x, float).ravel()
+    if not (np.isfinite(t0) and np.isfinite(t1) and np.isfinite(ref)):
+        return 0
+    xs = x[(t >= t0 - 1e-12) & (t < t1 - 1e-12)]
+    n, armed = 0, False
+    for v in xs:
+        if v < ref:
+            armed = True
+        elif armed and v > ref + band:
+            n += 1
+            armed = False
+    return n
+
+
+def touchdown_speed(t: np.ndarray, z: np.ndarray, i_touch: int, g_mps2: float, n_before: int = 5) -> float:
+    """Downward vertical COM speed at the first touch (m/s, > 0 when falling), from the free flight
+    before it: over the ``n_before`` samples ending at ``k = i_touch - 1`` (the last sample in
+    the air) the COM moves ballistically, so its speed at ``t_k`` is the mean speed over the
+    interval minus ``g dt / 2`` (exact for a parabola), carried ballistically on to the touch
+    sample's time ``t[i_touch]``. NaN if there are too few samples."""
+    t = np.asarray(t, float).ravel()
+    z = np.asarray(z, float).ravel()
+    k = int(i_touch) - 1
+    j = k - int(n_before)
+    if i_touch < 0 or j < 0 or i_touch >= t.size or not (np.isfinite(z[j]) and np.isfinite(z[k])):
+        return NAN
+    dt = float(t[k] - t[j])
+    v_k = float(z[k] - z[j]) / dt - g_mps2 * dt / 2.0        # upward positive, at t_k
+    return -(v_k - g_mps2 * float(t[i_touch] - t[k]))
 
 
 class SettleDetector:

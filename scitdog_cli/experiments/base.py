@@ -83,9 +83,13 @@ class ExperimentType:
     key_metrics: tuple[str, ...] = ()
     #: whether a comparison over seeds summarises this type as a study (intervals, paired)
     study = False
-    #: the study tables of a comparison over seeds: (metric, title, scale, unit); () = the
-    #: landing tables of the impact protocol for a landing type, else the first metrics
+    #: a study keeps every seed's figure series (its figures draw bands over the seeds), not one
+    series_over_seeds = False
+    #: the study tables of a comparison over seeds: (metric, title, scale, unit), the first three
+    #: also in the paired table; () = the first metrics
     study_table: tuple = ()
+    #: a landing type: a study cell of runs without a flight phase reads "no flight"
+    landing = False
     #: plan order: every controller at one condition, then the next (False: per controller,
     #: its conditions together, e.g. a spring with and without wire compensation)
     conditions_first = True

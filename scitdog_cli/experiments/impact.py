@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import LEGS, N_LEGS
-from ..config.spec import POS, List, Num, Obj, Str
+from ..config.spec import POS, Bool, List, Num, Obj, Str
 from ..errors import ConfigError, ScitdogError
 from ..registry import register
 from .base import (
@@ -106,54 +106,99 @@ def _standing_window(t: np.ndarray, t_push0: float, drop: bool, width_s: float) 
     return (t >= t_push0 - width_s - 1e-12) & (t < t_push0 - 1e-12)
 
 
+def _mean_over(x: np.ndarray, mask: np.ndarray) -> float:
+    m = mask & np.isfinite(x)
+    return float(np.mean(x[m])) if m.any() else float("nan")
+
+
 def metrics_impact(log: LogView) -> dict[str, float]:
     """Impact metrics of one jump (or drop) and landing, from the log (paper Figs. 9-11).
 
+    The paper defines mitigation as "the impact peak of the load should be small, also the change
+    of the robot's COM caused by the impact should be small" (Sec. 3); its (a) panels plot the
+    average of the four knee loads over time, its (b) panels the vertical COM deviation against
+    a reference common to every controller. The headline metrics below measure exactly that; the
+    older readings (a time mean of the load, deviations from each controller's own stand) are
+    kept under names that say what they are.
+
     Event definitions are those of :mod:`scitdog_cli.analysis.impact` (take-off, per-leg
-    touchdown, first touch, all down = the paper's impact start). ``w`` is
-    ``inputs.impact_window_s``. The signals are the simulator's truth, or on a hardware log
-    (no ``/truth``) what the robot measures (:func:`impact_signals`; then ``measured_signals``
-    is 1 and "true COM" means the kinematic estimate).
+    touchdown, first touch, all down). The signals are the simulator's truth, or on a hardware log
+    (no ``/truth``) what the robot measures (:func:`impact_signals`; then ``measured_signals`` is
+    1 and "true COM" means the kinematic estimate). ``L(t)`` is the four-knee average of the knee
+    load (|wire torque|), ``L_s`` its static value in the stand (the settled stand before the
+    push; a drop: the last 0.2 s of the run).
+
+    The landing window runs from the first touch ``t1`` until the load and the COM have settled
+    (``landing_settle_time_s``), at most ``inputs.landing_window_s`` and the end of the run; every
+    peak and dip below lies inside it by definition of settling, so they are taken over the capped
+    window ``[t1, t1 + landing_window_s)``.
 
     Landing
       ``flight``: 1 if all four feet left the ground after the push start, else 0 (then the
       landing metrics are NaN: the run is "no flight", not a landing).
       ``t_takeoff_s``, ``t_first_touch_s``, ``t_impact_s`` (all down), ``touchdown_stagger_s``
       (latest minus earliest touchdown), ``landing_roll_rad`` / ``landing_pitch_rad`` (trunk
-      attitude at the first touch), ``jump_height_m`` (highest COM after the push start minus
-      the standing height; hardware: the kinematic height at lift-off above the stand plus the
-      ballistic rise ``g T^2 / 8`` of the flight time T from take-off to first touch),
-      ``flight_time_s``.
-    Knee load
-      ``knee_load_peak_<leg>_Nm`` / ``knee_load_mean_<leg>_Nm``: peak / time mean of that knee's
-      load over ``[its own touchdown, + w)``; ``knee_load_peak_Nm``: the largest of the four
-      peaks; ``knee_load_mean_Nm``: the mean of the four means (the headline "average knee
-      load"). ``knee_load_peak_all4_Nm`` / ``knee_load_mean_all4_Nm``: the paper's window
-      ``[all down, + w)``, peak and mean over the four knees.
-    Wire
-      ``wire_torque_max_Nm``: the largest knee load anywhere in the run, flight included;
-      ``wire_torque_max_flight_Nm``: between take-off and first touch; ``wire_intact``: 1 if
-      ``wire_torque_max_Nm`` stays below ``robot.wire.strength_Nm`` (the wire is the designed
-      weak link: it breaks to protect the leg), else 0.
-    COM (deviations from the controller's own settled equilibrium)
-      ``standing_com_height_m``: mean true COM height over the settle window before the push
-      (a drop: the last 0.2 s); ``com_deviation_kin_max_m``: max |h_kin - h_kin,stand| over
-      ``[all down, + w)`` with h_kin the trunk height above the stance feet from the motor
-      encoders and the IMU (the paper's estimate, the headline); ``com_deviation_max_m``: the
-      same for the true COM; ``com_sag_max_m``: the largest drop of the true COM below the stand
-      in that window; ``com_steady_offset_m``: true COM in the last 0.2 s minus the stand;
-      ``settling_time_s``: from all down to the last time the true COM is outside +-5 mm of its
-      final value.
+      attitude at the first touch: reported, not bounded: the knee rotors' momentum in flight
+      tilts the robot), ``flight_time_s``, ``jump_height_m`` (highest COM after the push start
+      minus the standing height; hardware: the kinematic height at lift-off above the stand plus
+      the ballistic rise ``g T^2 / 8`` of the flight time T).
+      ``touchdown_speed_mps``: the downward vertical COM speed at the first touch (every landing
+      metric depends on it; :func:`~scitdog_cli.analysis.impact.touchdown_speed`, exact for the
+      ballistic flight; hardware: ``g T / 2 + (h_off - h_touch) / T`` from the flight time T and
+      the kinematic heights at lift-off and at the touch, NaN for a drop);
+      ``com_height_at_touch_m``: the COM height at that sample.
+    Knee load, the paper's (a) curve
+      ``knee_load_static_Nm``: ``L_s``. ``knee_load_avg_peak_Nm``: the largest ``L`` in the
+      landing window; ``knee_load_avg_peak_ratio``: that over ``L_s``.
+      ``knee_load_avg_peak_compliant_Nm``: the largest ``L`` after the first, inertial spike (from
+      the trough that ends it, the first local minimum of ``L`` after the peak): the peak of the
+      phase the compliance law shapes. ``knee_load_fluct_rms_Nm``: RMS of ``L - L_s`` from that time to the
+      window's end (the load "falls back and fluctuates, and eventually stabilizes at the gravity
+      load"); ``knee_load_osc_count``: oscillations above ``L_s (1 + b)`` in that interval
+      (:func:`~scitdog_cli.analysis.impact.band_excursions`, ``b`` = ``inputs.knee_settle_band_rel``);
+      ``knee_load_settle_time_s``: from ``t1`` to the last time ``L`` is outside ``L_s (1 +- b)``.
+    Knee load, other readings
+      ``knee_load_peak_<leg>_Nm`` / ``knee_load_time_mean_<leg>_Nm``: peak / time mean of that
+      knee's load over ``[its own touchdown, + w)``, ``w`` = ``inputs.impact_window_s``;
+      ``knee_load_peak_Nm``: the largest single knee's peak; ``knee_load_time_mean_Nm``: the mean of
+      the four means (a time mean over a fixed window is momentum bookkeeping: impulse =
+      ``m dv + m g w``, set by the touchdown speed; never the headline);
+      ``knee_load_peak_all4_Nm`` / ``knee_load_time_mean_all4_Nm``: the window ``[all down, + w)``.
+    Wire, by phase (push: push start to take-off; flight: take-off to first touch; landing: first
+    touch to the end of the run)
+      ``wire_torque_max_Nm`` (the whole run), ``wire_torque_max_push_Nm``,
+      ``wire_torque_max_flight_Nm``, ``wire_torque_max_landing_Nm``; ``wire_intact_<phase>``: 1 if
+      that phase's maximum stays below ``robot.wire.strength_Nm`` (the wire is the designed weak
+      link), ``wire_intact``: all phases; ``knee_endstop_flight``: 1 if a knee reached its joint
+      limit (within 0.01 rad, ``/truth q_load``) in flight: a wire peak in flight is then an
+      end-stop strike of the extending leg, not a landing load (NaN on hardware).
+    COM, the paper's (b) curve (the kinematic estimate of the trunk height above the stance feet,
+    encoders and IMU, as the paper estimates the COM; its reference is common to every controller)
+      ``com_ref_height_m``: the height the commanded foot positions ``x_des`` give (the same stand
+      command for every controller); ``com_static_sag_m``: that minus the estimated stand
+      (gravity's steady-state error: "a higher stiffness reduces the steady-state error");
+      ``com_drop_from_ref_max_m``: the largest ``h_ref - h_kin`` in the landing window (sag plus
+      dynamic dip).
+    COM, the dynamic part (true COM; hardware: the kinematic estimate)
+      ``standing_com_height_m``: the stand; ``com_dip_below_stand_m``: the largest drop below it in
+      the landing window (0 if it never goes below); ``com_settle_time_s``: from ``t1`` to the last
+      time the COM is outside its final value +- ``inputs.com_settle_band_m``;
+      ``com_steady_offset_m``: final (last 0.2 s) minus the stand; ``landing_settle_time_s``: the
+      larger of the two settle times (the window's settled end, capped).
     Posture and gains: ``upright``, ``roll_max_rad``, ``pitch_max_rad`` (after the push start);
-    K_vs / K_d range and the total vertical GRF peak over ``[all down, + w)`` (simulation only).
+    K_vs / K_d range over the landing window and the total vertical GRF peak in it (simulation only).
     """
     from .. import LEGS
     from ..analysis.impact import (
-        max_abs_deviation,
+        band_excursions,
+        first_trough_after,
         max_in_interval,
+        peak_in_interval,
         per_leg_aligned,
+        rms_about,
         roll_pitch,
         settling_time,
+        touchdown_speed,
         window_mask,
     )
 
@@ -163,18 +208,26 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     inp = log.experiment["inputs"]
     drop = "drop_height_m" in inp
     win = float(inp["impact_window_s"])
+    cap = float(inp.get("landing_window_s", 1.0))
+    band_rel = float(inp.get("knee_settle_band_rel", 0.1))
+    com_band = float(inp.get("com_settle_band_m", 0.005))
+    g = log_gravity_mps2(log.robot)
     t_push0, _ = push_window(log)
     t_all, _, info = impact_window(log, sig)
     flight = bool(info["flight"])
     nan = float("nan")
     knee = sig["knee"]                               # (N, 4)
+    L = knee.mean(axis=1)                            # the four-knee average, the paper's (a) curve
     to, h_kin = sig["t_outer"], sig["h_kin"]
     stand_w = float(log.protocol.get("settle_window_s", 0.1))
-    swo = _standing_window(to, t_push0, drop, stand_w) & np.isfinite(h_kin)
-    h_stand = float(np.mean(h_kin[swo])) if swo.any() else nan
+    swo = _standing_window(to, t_push0, drop, stand_w)
+    h_stand = _mean_over(h_kin, swo)
     com_z = sig["com_z"] if sig["com_z"] is not None else h_kin
-    sw = _standing_window(t, t_push0, drop, stand_w) & np.isfinite(com_z)
-    z_stand = float(np.mean(com_z[sw])) if sw.any() else float(com_z[0])
+    sw = _standing_window(t, t_push0, drop, stand_w)
+    z_stand = _mean_over(com_z, sw)
+    if not math.isfinite(z_stand):
+        z_stand = float(com_z[0])
+    L_s = _mean_over(L, sw)
     roll, pitch = roll_pitch(sig["quat"])
     after = t >= t_push0 - 1e-12
     m: dict[str, float] = {"flight": float(flight), "t_push_start_s": t_push0,
@@ -184,60 +237,124 @@ def metrics_impact(log: LogView) -> dict[str, float]:
     if not flight:           # no landing: nothing below is a landing metric
         t_all = nan
     i1 = int(info["i_first_touch"]) if flight else -1
-    t_fl = float(info["t_first_touch_s"]) - float(info["t_takeoff_s"]) if flight else nan
+    t1 = float(info["t_first_touch_s"]) if flight else nan
+    t_off = float(info["t_takeoff_s"])
+    t_fl = t1 - t_off if flight else nan
     if sig["measured"]:      # no COM in flight: lift-off height + the ballistic rise of the flight time
-        before: np.ndarray | list[int] = (np.nonzero((to < float(info["t_takeoff_s"]) - 1e-12) & np.isfinite(h_kin))[0]
+        before: np.ndarray | list[int] = (np.nonzero((to < t_off - 1e-12) & np.isfinite(h_kin))[0]
                                           if flight else [])
         lift = float(h_kin[before[-1]]) - h_stand if len(before) else 0.0
-        g = log_gravity_mps2(log.robot)
         jump = lift + g * t_fl ** 2 / 8.0 if flight else nan
+        # ballistic between the estimated heights at lift-off and at the touch, T apart:
+        # v_td = g T / 2 + (h_off - h_touch) / T
+        at: np.ndarray | list[int] = np.nonzero((to >= t1 - 1e-12) & np.isfinite(h_kin))[0] if flight else []
+        if flight and not drop and len(before) and len(at):
+            v_td = g * t_fl / 2.0 + (float(h_kin[before[-1]]) - float(h_kin[at[0]])) / t_fl
+        else:
+            v_td = nan
     else:
         jump = float(np.max(com_z[after]) - z_stand) if after.any() else nan
+        v_td = touchdown_speed(t, com_z, i1, g) if flight else nan
     m.update({
-        "t_takeoff_s": float(info["t_takeoff_s"]), "t_first_touch_s": float(info["t_first_touch_s"]),
+        "t_takeoff_s": t_off, "t_first_touch_s": float(info["t_first_touch_s"]),
         "t_impact_s": t_all, "touchdown_stagger_s": float(info["stagger_s"]) if flight else nan,
-        "flight_time_s": t_fl,
+        "flight_time_s": t_fl, "touchdown_speed_mps": v_td,
+        "com_height_at_touch_m": float(com_z[i1]) if i1 >= 0 else nan,
         "landing_roll_rad": float(roll[i1]) if i1 >= 0 else nan,
         "landing_pitch_rad": float(pitch[i1]) if i1 >= 0 else nan,
         "jump_height_m": jump,
     })
-    td = np.asarray(info["t_touchdown_s"], float) if flight else np.full(4, nan)
-    peak, mean = per_leg_aligned(t, knee, td, win)
-    for i, leg in enumerate(LEGS):
-        m[f"knee_load_peak_{leg}_Nm"] = float(peak[i])
-        m[f"knee_load_mean_{leg}_Nm"] = float(mean[i])
-    m["knee_load_peak_Nm"] = float(np.max(peak)) if np.all(np.isfinite(peak)) else nan
-    m["knee_load_mean_Nm"] = float(np.mean(mean)) if np.all(np.isfinite(mean)) else nan
-    w = window_mask(t, t_all, win)
-    m["knee_load_peak_all4_Nm"] = float(knee[w].max()) if w.any() else nan
-    m["knee_load_mean_all4_Nm"] = float(knee[w].mean()) if w.any() else nan
-    m["wire_torque_max_Nm"] = float(knee.max()) if knee.size else nan
-    m["wire_torque_max_flight_Nm"] = max_in_interval(t, knee, float(info["t_takeoff_s"]),
-                                                     float(info["t_first_touch_s"])) if flight else nan
-    strength = float(log.robot.get("wire", {}).get("strength_Nm", float("inf")))
-    m["wire_intact"] = float(m["wire_torque_max_Nm"] < strength)
-    # COM: the robot's own estimate (encoders + IMU leg kinematics) and the simulator's truth
-    m["standing_height_kin_m"] = h_stand
-    m["com_deviation_kin_max_m"] = max_abs_deviation(to, h_kin, h_stand, t_all, win)
-    m["com_deviation_max_m"] = max_abs_deviation(t, com_z, z_stand, t_all, win)
-    wz = w & np.isfinite(com_z)
-    m["com_sag_max_m"] = float(max(0.0, z_stand - np.min(com_z[wz]))) if wz.any() else nan
+    # ---- the landing window and the settle times that end it
+    t_end = min(t1 + cap, float(t[-1]) + 1e-9) if flight else nan
     tail = (t >= t[-1] - 0.2 + 1e-12) & np.isfinite(com_z)
     z_final = float(np.mean(com_z[tail])) if tail.any() else nan
+    knee_settle = (settling_time(t, L, t1, band_rel * L_s, L_s, t_end)
+                   if flight and math.isfinite(L_s) else nan)
+    com_settle = (settling_time(t, np.nan_to_num(com_z, nan=z_final), t1, com_band, z_final, t_end)
+                  if flight else nan)
+    # ---- knee load: the paper's (a) curve
+    peak, t_peak = peak_in_interval(t, L, t1, t_end)
+    t_rung = first_trough_after(t, L, t_peak, t_end)            # the trough after the inertial spike
+    m["knee_load_static_Nm"] = L_s
+    m["knee_load_avg_peak_Nm"] = peak
+    m["knee_load_avg_peak_ratio"] = peak / L_s if L_s > 0 else nan
+    m["knee_load_avg_peak_compliant_Nm"] = peak_in_interval(t, L, t_rung, t_end)[0]
+    m["knee_load_fluct_rms_Nm"] = rms_about(t, L, L_s, t_rung, t_end)
+    m["knee_load_osc_count"] = (float(band_excursions(t, L, L_s, band_rel * L_s, t_rung, t_end))
+                                if math.isfinite(t_rung) else nan)
+    m["knee_load_settle_time_s"] = knee_settle
+    # ---- knee load: the other readings
+    td = np.asarray(info["t_touchdown_s"], float) if flight else np.full(4, nan)
+    peaks, means = per_leg_aligned(t, knee, td, win)
+    for i, leg in enumerate(LEGS):
+        m[f"knee_load_peak_{leg}_Nm"] = float(peaks[i])
+        m[f"knee_load_time_mean_{leg}_Nm"] = float(means[i])
+    m["knee_load_peak_Nm"] = float(np.max(peaks)) if np.all(np.isfinite(peaks)) else nan
+    m["knee_load_time_mean_Nm"] = float(np.mean(means)) if np.all(np.isfinite(means)) else nan
+    w = window_mask(t, t_all, win)
+    m["knee_load_peak_all4_Nm"] = float(knee[w].max()) if w.any() else nan
+    m["knee_load_time_mean_all4_Nm"] = float(knee[w].mean()) if w.any() else nan
+    # ---- wire, by phase
+    strength = float(log.robot.get("wire", {}).get("strength_Nm", float("inf")))
+    m["wire_torque_max_Nm"] = float(knee.max()) if knee.size else nan
+    t_stop = float(t[-1]) + 1.0
+    phases = {"push": (t_push0, t_off if flight else t_stop), "flight": (t_off, t1), "landing": (t1, t_stop)}
+    for ph, (a, b) in phases.items():
+        v = max_in_interval(t, knee, a, b) if (flight or ph == "push") else nan
+        m[f"wire_torque_max_{ph}_Nm"] = v
+        m[f"wire_intact_{ph}"] = float(not v >= strength)       # NaN (no such phase) is intact
+    m["wire_intact"] = float(m["wire_torque_max_Nm"] < strength)
+    m["knee_endstop_flight"] = _endstop_in(log, t_off, t1) if flight else nan
+    # ---- COM: the paper's (b) curve against the common reference
+    x_des = outer.get("x_des")
+    if x_des is not None:
+        from ..analysis.impact import kinematic_height
+
+        h_ref_t = kinematic_height(x_des, outer["imu_quat"], np.ones((len(to), 4), bool))
+        h_ref = _mean_over(h_ref_t, swo)
+    else:
+        h_ref = nan
+    m["com_ref_height_m"] = h_ref
+    m["com_static_sag_m"] = h_ref - h_stand
+    wo_land = (to >= t1 - 1e-12) & (to < t_end - 1e-12) & np.isfinite(h_kin) if flight else np.zeros(len(to), bool)
+    m["com_drop_from_ref_max_m"] = float(np.max(h_ref - h_kin[wo_land])) if wo_land.any() else nan
+    # ---- COM: the dynamic part
+    wl = (t >= t1 - 1e-12) & (t < t_end - 1e-12) & np.isfinite(com_z) if flight else np.zeros(len(t), bool)
+    m["com_dip_below_stand_m"] = float(max(0.0, z_stand - np.min(com_z[wl]))) if wl.any() else nan
+    m["com_settle_time_s"] = com_settle
     m["com_steady_offset_m"] = z_final - z_stand
-    m["settling_time_s"] = settling_time(t, np.nan_to_num(com_z, nan=z_final), t_all, 0.005, z_final) if flight else nan
+    m["landing_settle_time_s"] = max(knee_settle, com_settle) if flight else nan
+    m["standing_height_kin_m"] = h_stand
+    # ---- posture, gains, GRF
     m["upright"] = float(bool(np.max(np.abs(roll[after]), initial=0.0) < 0.5
                               and np.max(np.abs(pitch[after]), initial=0.0) < 0.5))
     m["roll_max_rad"] = float(np.max(np.abs(roll[after]), initial=0.0))
     m["pitch_max_rad"] = float(np.max(np.abs(pitch[after]), initial=0.0))
-    wo = window_mask(to, t_all, win)
+    wo = (to >= t1 - 1e-12) & (to < t_end - 1e-12) if flight else np.zeros(len(to), bool)
     for key, unit in (("k_vs", "Npm"), ("k_d", "Nspm")):
         v = outer[key][wo]
         m[f"{key}_min_{unit}"] = float(v.min()) if v.size else nan
         m[f"{key}_max_{unit}"] = float(v.max()) if v.size else nan
     gz = sig["grf_z"]
-    m["grf_peak_N"] = float(np.max(gz[w])) if (gz is not None and w.any()) else nan
+    m["grf_peak_N"] = float(np.max(gz[wl])) if (gz is not None and wl.any()) else nan
     return m
+
+
+def _endstop_in(log: LogView, t0: float, t1: float, tol_rad: float = 0.01) -> float:
+    """1 if a knee's true angle came within ``tol_rad`` of its joint limit in ``[t0, t1)``, 0 if
+    not, NaN without ``/truth q_load`` (a hardware log) or the limits."""
+    tr = log.channels.get("/truth") or {}
+    q = tr.get("q_load")
+    leg = log.robot.get("leg", {})
+    if q is None or "q_min_rad" not in leg or not (math.isfinite(t0) and math.isfinite(t1)):
+        return float("nan")
+    t = tr["t_s"].ravel()
+    sel = (t >= t0 - 1e-12) & (t < t1 - 1e-12)
+    if not sel.any():
+        return 0.0
+    qk = np.asarray(q, float)[sel][:, 2::3]
+    lo, hi = float(leg["q_min_rad"][2]), float(leg["q_max_rad"][2])
+    return float(bool(np.any(qk <= lo + tol_rad) or np.any(qk >= hi - tol_rad)))
 
 
 def half_sine(t: float, t0: float, T: float, peak: float, profile: str) -> float:
@@ -254,6 +371,16 @@ class ImpactPush:
     same share of ``body_weight_ff`` x the body weight) while its own foot is in contact; a leg
     that leaves the ground stops pushing and nothing is redistributed to the others.
 
+    How ``peak_N`` is read (the paper says only "a vertical impulse of 200, 500 or 800 N peak";
+    ``inputs.push_peak_per`` and ``inputs.push_weight_term``):
+
+    * ``push_peak_per: total`` - the four legs together push ``F(t)`` with peak ``peak_N``;
+      ``leg`` - each leg pushes a profile of peak ``peak_N`` (``4 F(t)`` in all);
+    * ``push_weight_term: true`` - the push also carries the body weight: ``F(t) + W s(t)``
+      with ``s`` the profile's shape (0..1), so ``peak_N`` is the push *net of the weight* the
+      springs were carrying (as the springs unload while the legs extend, without it the push's
+      first ``W`` only takes over the weight).
+
     Shares (``inputs.push_shares``): ``equal`` gives every leg 1/4; ``static_load`` (default)
     gives each leg the fraction of the weight it carries in the settled stand, so the push's
     resultant passes where the weight's does (through the COM) and pitches nothing: the
@@ -269,9 +396,11 @@ class ImpactPush:
     def __init__(self, robot, inputs):
         self.t0 = math.inf
         self.T = float(inputs.push_duration_s)
-        self.peak = float(inputs.peak_N)
+        self.peak = float(inputs.peak_N) * (N_LEGS if inputs.push_peak_per == "leg" else 1)
         self.profile = inputs.profile
-        self.w_body = float(inputs.body_weight_ff) * float(robot.body.total_mass_kg) * gravity_mps2(robot)
+        weight = float(robot.body.total_mass_kg) * gravity_mps2(robot)
+        self.w_body = float(inputs.body_weight_ff) * weight
+        self.w_push = weight if bool(inputs.push_weight_term) else 0.0    # added with the profile's shape
         self.f = np.zeros((N_LEGS, 3))
         self.F_now = 0.0
         self.shares = np.full(N_LEGS, 1.0 / N_LEGS)
@@ -303,7 +432,10 @@ class ImpactPush:
 
     def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
         self.f.fill(0.0)
-        F = half_sine(t_s, self.t0, self.T, self.peak, self.profile) if self.started else 0.0
+        F = 0.0
+        if self.started:
+            shape = half_sine(t_s, self.t0, self.T, 1.0, self.profile)
+            F = shape * (self.peak + self.w_push)
         self.F_now = F
         if not contact.any():
             return self.f
@@ -350,6 +482,9 @@ class ImpactHooks(Hooks):
         self.t_push0 = math.inf
         self.push_logged = [False, False]
         self.impact_seen = self.airborne = False
+        self.t_touch = math.inf          # first touch after the flight (the controller's contact)
+        # the run ends the landing window (+ 0.2 s for the final stand) after the first touch
+        self.after_touch_s = float(getattr(exp.inputs, "landing_window_s", 1.0)) + 0.25
 
     def before(self, t, obs):
         i = self.exp.inputs
@@ -371,8 +506,11 @@ class ImpactHooks(Hooks):
         i = self.exp.inputs
         if not math.isfinite(self.t_push0):
             return
-        if t + self.dt >= self.t_push0 + float(i.after_push_s) - 1e-9:
+        if (t + self.dt >= self.t_push0 + float(i.after_push_s) - 1e-9
+                or t + self.dt >= self.t_touch + self.after_touch_s - 1e-9):
             self.done = True
+        if self.airborne and not math.isfinite(self.t_touch) and obs.foot_contact.any():
+            self.t_touch = t
         if not self.impact_seen:
             if t > self.t_push0 and not obs.foot_contact.any():
                 if not self.airborne:
@@ -435,47 +573,90 @@ class DropHooks(Hooks):
 
 
 # -------------------------------------------------------------------------------- types
-IMPACT_KEYS = ("flight", "knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
-               "wire_torque_max_Nm", "jump_height_m", "standing_com_height_m", "landing_pitch_rad",
-               "touchdown_stagger_s", "t_push_start_s", "upright")
+IMPACT_KEYS = ("flight", "touchdown_speed_mps", "knee_load_avg_peak_Nm", "knee_load_avg_peak_ratio",
+               "knee_load_fluct_rms_Nm", "knee_load_settle_time_s", "com_drop_from_ref_max_m", "com_dip_below_stand_m",
+               "com_settle_time_s", "wire_torque_max_landing_Nm", "wire_torque_max_flight_Nm", "jump_height_m",
+               "landing_pitch_rad", "t_push_start_s", "upright")
 
 
 class _Landing(ExperimentType):
     """What impact and drop share: metrics, series, figures, tables, study."""
 
     study = True
+    series_over_seeds = True                       # the landing figures draw a band over the seeds
+    #: the study tables (metric, title, scale, unit); the first three are the paired table's
+    study_table = (("knee_load_avg_peak_Nm", "peak of the four-knee average load (the paper's (a) curve)", 1.0, "Nm"),
+                   ("com_drop_from_ref_max_m", "largest COM drop below the commanded standing height (the paper's "
+                                               "(b) curve, leg kinematics)", 1e3, "mm"),
+                   ("com_dip_below_stand_m", "dynamic COM dip below the controller's own stand (true COM)", 1e3, "mm"),
+                   ("touchdown_speed_mps", "touchdown speed (every landing metric depends on it)", 1.0, "m/s"),
+                   ("knee_load_avg_peak_ratio", "knee load peak over the static load", 1.0, "-"),
+                   ("knee_load_avg_peak_compliant_Nm", "knee load peak after the inertial spike", 1.0, "Nm"),
+                   ("knee_load_fluct_rms_Nm", "knee load fluctuation after the spike (RMS about the static load)",
+                    1.0, "Nm"),
+                   ("knee_load_settle_time_s", "knee load settling time from the first touch", 1e3, "ms"),
+                   ("com_settle_time_s", "COM settling time from the first touch", 1e3, "ms"),
+                   ("com_static_sag_m", "static sag below the commanded height (gravity)", 1e3, "mm"),
+                   ("knee_load_time_mean_Nm", "time mean of the knee load over 300 ms (momentum bookkeeping)", 1.0,
+                    "Nm"),
+                   ("wire_torque_max_landing_Nm", "largest wire torque in the landing", 1.0, "Nm"),
+                   ("wire_torque_max_flight_Nm", "largest wire torque in flight (knee end-stop strikes)", 1.0, "Nm"),
+                   ("jump_height_m", "jump height", 1e3, "mm"),
+                   ("standing_com_height_m", "standing COM height (settled)", 1e3, "mm"),
+                   ("landing_pitch_rad", "pitch at first touch", 1e3, "mrad"),
+                   ("touchdown_stagger_s", "touchdown stagger", 1e3, "ms"))
+    #: a run without a flight phase is "no flight" in a study table, never a landing
+    landing = True
     metrics_channels = ("/outer", "/truth")        # metrics_impact reads no /inner
 
     def metrics(self, log):
         return metrics_impact(log)
 
     def series(self, view, metrics, label, controller):
+        from ..analysis.impact import kinematic_height
+
         s = super().series(view, metrics, label, controller)
         outer, truth = view.channels["/outer"], view.channels["/truth"]
         inp = view.experiment["inputs"]
         z_stand = metrics.get("standing_com_height_m", float(truth["com"][0, 2]))
+        h_kin = kinematic_height(outer["x"], outer["imu_quat"], outer["contact"] > 0.5)
         s.update(knee_avg=np.abs(truth["tau_wire"]).mean(axis=1), com_dev=truth["com"][:, 2] - z_stand,
+                 # the paper's (b) curve: the kinematic height against the common commanded one
+                 com_dev_ref=h_kin - float(metrics.get("com_ref_height_m", np.nan)),
                  k_vs=outer["k_vs"].mean(axis=1), k_d=outer["k_d"].mean(axis=1),
-                 t_impact=float(metrics.get("t_impact_s", np.nan)), window=float(inp["impact_window_s"]),
+                 t_impact=float(metrics.get("t_impact_s", np.nan)),
+                 t_first_touch=float(metrics.get("t_first_touch_s", np.nan)),
+                 window=float(inp["impact_window_s"]), landing_window=float(inp.get("landing_window_s", 1.0)),
                  t_push=push_window(view), peak=float(inp.get("peak_N", 0.0)))
         return s
 
     def figures(self, rows, fig_dir: Path, prefix: str):
+        """Per push peak and per drop height: the paper's Figs. 9-11 over the seeds
+        (:func:`~scitdog_cli.analysis.plots.fig_landing`), and the summary over the peaks."""
         from ..analysis import plots
 
         out: list[Path] = []
+
+        def groups(sel) -> dict[str, list[dict]]:
+            g: dict[str, list[dict]] = {}
+            for r in rows:
+                if sel(r) and r.get("_series"):
+                    g.setdefault(r["controller"], []).append(r["_series"])
+            return g
+
         peaks = sorted({r["params"].get("peak") for r in rows if "peak" in r["params"]})
         for p in peaks:
-            ss = [r["_series"] for r in rows if r["params"].get("peak") == p]
             fig_no = {200.0: "Fig. 9", 500.0: "Fig. 10", 800.0: "Fig. 11"}.get(p, "Figs. 9-11")
-            out.append(plots.fig_impact(ss, fig_dir / f"{prefix}_peak{p:g}.png",
-                                        title=f"impact, {p:g} N peak push ({fig_no} of the paper)"))
+            out.append(plots.fig_landing(groups(lambda r, p=p: r["params"].get("peak") == p),
+                                         fig_dir / f"{prefix}_peak{p:g}.png",
+                                         title=f"impact, {p:g} N peak push ({fig_no} of the paper), aligned on the "
+                                               "first touch"))
         if len(peaks) > 1:
             out.append(plots.fig_impact_summary(rows, fig_dir / f"{prefix}_summary.png"))
         for h in sorted({r["params"]["drop"] for r in rows if "drop" in r["params"]}):
-            ss = [r["_series"] for r in rows if r["params"].get("drop") == h]
-            out.append(plots.fig_impact(ss, fig_dir / f"{prefix}_drop{h:g}.png",
-                                        title=f"drop from {1e3 * h:g} mm: the same landing for every controller"))
+            out.append(plots.fig_landing(groups(lambda r, h=h: r["params"].get("drop") == h),
+                                         fig_dir / f"{prefix}_drop{h:g}.png",
+                                         title=f"drop from {1e3 * h:g} mm: the same landing for every controller"))
         return out
 
     def log_figures(self, s, out, stem, label):
@@ -484,7 +665,8 @@ class _Landing(ExperimentType):
         return [fig_impact([s], out / f"{stem}_impact.png", title=label)] + super().log_figures(s, out, stem, label)
 
     def print_table(self, result, console) -> None:
-        """The paper's comparison: average knee load / max COM deviation per controller and peak."""
+        """The paper's comparison per controller and condition: the peak of the four-knee average
+        load, the largest COM drop below the commanded height, and the touchdown speed they depend on."""
         from rich.markup import escape
         from rich.table import Table
 
@@ -497,19 +679,21 @@ class _Landing(ExperimentType):
         for r in rows:
             if r["controller"] not in ctrls:
                 ctrls.append(r["controller"])
-        t = Table(title=escape("impact mitigation: average knee load [Nm] / max COM deviation, leg kinematics [mm] "
-                               "(lower is better; best per column in bold)"))
+        t = Table(title=escape("impact mitigation: knee = peak of the 4-knee average load [Nm], COM = largest drop "
+                               "below the commanded height [mm] (lower is better; best per column in bold), "
+                               "v_td = touchdown speed [m/s]"))
         t.add_column("controller", no_wrap=True)
         t.add_column(escape("K_vs [N/m]"))
         t.add_column(escape("K_d [N s/m]"))
         cell = {(r["controller"], r["params"].get(key_p)): r for r in rows}
-        keys = (("knee_load_mean_Nm", 1.0), ("com_deviation_kin_max_m", 1e3))
+        keys = (("knee_load_avg_peak_Nm", 1.0), ("com_drop_from_ref_max_m", 1e3), ("touchdown_speed_mps", 1.0))
         best = {}
         unit = "N" if key_p == "peak" else "m"
         for c in conds:
             t.add_column(f"{c:g} {unit} knee", justify="right")
             t.add_column(f"{c:g} {unit} COM", justify="right")
-            for key, _ in keys:
+            t.add_column(f"{c:g} {unit} v_td", justify="right")
+            for key, _ in keys[:2]:
                 vals = [cell[(n, c)]["metrics"].get(key) for n in ctrls if (n, c) in cell]
                 vals = [v for v in vals if isinstance(v, float) and math.isfinite(v)]
                 if vals:
@@ -548,12 +732,22 @@ class Impact(_Landing):
         "settle_window_s": Num(**POS, default=0.05, hi=1.0, unit="s"),
         "settle_com_speed_mps": Num(**POS, default=0.002, unit="m/s"),
         "settle_joint_speed_radps": Num(**POS, default=0.05, unit="rad/s"),
-        "after_push_s": Num(**POS, default=1.2, unit="s", doc="run length after the push start"),
+        "after_push_s": Num(**POS, default=2.5, unit="s", doc="longest run after the push start (it ends "
+                            "landing_window_s + 0.25 s after the first touch)"),
         # each leg's share of the push: its static load in the settled stand (through the COM),
         # or a quarter each
         "push_shares": Str(choices=("static_load", "equal"), default="static_load"),
         "body_weight_ff": Num(lo=0.0, hi=1.0, default=0.0),
+        # how peak_N is read (ImpactPush): the four legs' total or each leg's; with or without the
+        # body weight added to the push (peak_N then net of the weight)
+        "push_peak_per": Str(choices=("total", "leg"), default="total"),
+        "push_weight_term": Bool(default=False),
         "impact_window_s": Num(**POS, default=0.3, unit="s"),
+        # the landing window: from the first touch until the load and the COM settled, at most
+        # landing_window_s (metrics_impact); the settle bands
+        "landing_window_s": Num(**POS, default=1.0, hi=10.0, unit="s"),
+        "knee_settle_band_rel": Num(**POS, default=0.1, hi=1.0, doc="knee load band, fraction of the static load"),
+        "com_settle_band_m": Num(**POS, default=0.005, hi=0.1, unit="m"),
         "mode": Str(choices=("feedforward", "external"), default="feedforward"),
         # the push peaks `scitdog compare` runs every controller at (paper: 200, 500, 800 N)
         "compare_peaks_N": List(item=Num(**POS, hi=5000.0, unit="N"), min_length=1, default=[200.0, 500.0, 800.0]),
@@ -562,10 +756,11 @@ class Impact(_Landing):
 
     def check(self, exp, file):
         i = exp.inputs
-        need_after = i.push_duration_s + i.impact_window_s
+        need_after = i.push_duration_s + max(i.impact_window_s, i.landing_window_s)
         if i.after_push_s < need_after:
-            raise ConfigError(file, "inputs.after_push_s", f"expected >= push_duration_s + impact_window_s = "
-                                                           f"{need_after:g} s, got {i.after_push_s:g}")
+            raise ConfigError(file, "inputs.after_push_s", f"expected >= push_duration_s + max(impact_window_s, "
+                                                           f"landing_window_s) = {need_after:g} s, got "
+                                                           f"{i.after_push_s:g}")
         if i.settle_timeout_s < i.settle_s + i.settle_window_s:
             raise ConfigError(file, "inputs.settle_timeout_s", f"expected >= settle_s + settle_window_s = "
                                                                f"{i.settle_s + i.settle_window_s:g} s, got {i.settle_timeout_s:g}")
@@ -601,11 +796,18 @@ class Drop(_Landing):
     inputs = Obj(name="DropInputs", fields={
         "drop_height_m": Num(**POS, hi=1.0, unit="m"),
         "impact_window_s": Num(**POS, default=0.3, unit="s"),
+        # the landing window: from the first touch until the load and the COM settled, at most
+        # landing_window_s (metrics_impact); the settle bands
+        "landing_window_s": Num(**POS, default=1.0, hi=10.0, unit="s"),
+        "knee_settle_band_rel": Num(**POS, default=0.1, hi=1.0, doc="knee load band, fraction of the static load"),
+        "com_settle_band_m": Num(**POS, default=0.005, hi=0.1, unit="m"),
+
         # the heights `scitdog compare -e drop` runs every controller at (equal-energy landings)
         "compare_heights_m": List(item=Num(**POS, hi=1.0, unit="m"), min_length=1, default=[]),
     })
-    key_metrics = ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
-                   "wire_torque_max_Nm", "touchdown_stagger_s", "settling_time_s", "upright")
+    key_metrics = ("touchdown_speed_mps", "knee_load_avg_peak_Nm", "knee_load_avg_peak_ratio", "knee_load_fluct_rms_Nm",
+                   "knee_load_settle_time_s", "com_drop_from_ref_max_m", "com_dip_below_stand_m", "com_settle_time_s",
+                   "wire_torque_max_landing_Nm", "touchdown_stagger_s", "upright")
 
     def setup(self, exp, robot, seed=None):
         from ..backends.sim.mjcf import standing_height_m
