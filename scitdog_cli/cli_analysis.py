@@ -289,15 +289,18 @@ def _split_peaks(args, peaks):
 @click.option("--seeds", type=click.IntRange(1, 1000), metavar="N",
               help="a study: every run with N consecutive seeds; mean and 95 %% interval per metric, paired "
                    "differences (reference minus each controller, same seed) with intervals")
+@click.option("--match-touchdown-speed", "match_vtd", type=float, metavar="V",
+              help="impact: find each controller's push peak that makes it land at V m/s (within 2 %%), then "
+                   "compare at those peaks (the same landing for all: the primary comparison)")
 @click.option("--match-jump", "match_jump", type=float, metavar="H",
               help="impact: find each controller's push peak that gives jump height H m (within 5 mm), then "
-                   "compare at those peaks (the same landing energy for all)")
+                   "compare at those peaks")
 @click.option("--reference", metavar="NAME", help="controller the paired differences start from (default nonlinear)")
 @executor_options
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, seeds, match_jump,
-                reference, executor, scheduler, batch, threads, no_progress, as_json):
+def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, seeds, match_vtd,
+                match_jump, reference, executor, scheduler, batch, threads, no_progress, as_json):
     """Compare controllers (names or groups) or run logs (.mcap files) side by side.
 
     `scitdog compare linear nonlinear` compares, for the impact experiment, the four linear
@@ -306,31 +309,36 @@ def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fre
     resolved config hash in the runs directory is reused (--fresh to run again). Prints a table
     like the paper's and writes the paper's comparison figures. With --json: `experiment`,
     `rows` (one per controller and parameters: metrics, log path), `figures`, and with
-    --seeds / --match-jump `study` (`groups`: intervals per controller and condition;
-    `paired`: differences with intervals and verdicts) and `matched_jump`.
+    --seeds / --match-touchdown-speed / --match-jump `study` (`groups`: intervals per controller
+    and condition; `paired`: differences with intervals and verdicts) and `matched`.
 
     \b
     Examples:
       scitdog compare linear nonlinear --seeds 10          # the paper's comparison as a study
       scitdog compare linear nonlinear -e drop --seeds 5   # equal-energy drops, 4/8/15 cm
+      scitdog compare linear nonlinear --match-touchdown-speed 1.5 --seeds 5   # all land at 1.5 m/s
       scitdog compare linear nonlinear --match-jump 0.08   # every controller jumps 8 cm
     """
     from .runner.compare import compare, print_tables, public_row
 
     names, peak_list = _split_peaks(args, peaks)
+    if match_vtd is not None and match_jump is not None:
+        raise click.UsageError("--match-touchdown-speed and --match-jump: choose one")
+    match = ("touchdown_speed", match_vtd) if match_vtd is not None else \
+        (("jump", match_jump) if match_jump is not None else None)
     ov = parse_overrides(sets)
     project = load_project(ov)
     result = compare(project, names, experiment=experiment, peaks=peak_list or None, overrides=ov,
                      out_dir=Path(out_dir).resolve() if out_dir else project.data_dir / "runs",
                      fig_dir=Path(fig_dir).resolve() if fig_dir else None, figures=not no_figures,
                      reuse=not fresh, jobs=jobs, ci=ci, seed=seed, progress=not no_progress,
-                     quiet=as_json, note=_note(as_json), seeds=seeds, match_jump_m=match_jump, reference=reference,
+                     quiet=as_json, note=_note(as_json), seeds=seeds, match=match, reference=reference,
                      executor=executor, scheduler=scheduler, batch=batch, threads=threads)
     if as_json:
         out = {"experiment": result["experiment"], "type": result["type"],
                "rows": [public_row(r) for r in result["rows"]], "figures": result["figures"],
                "failed_runs": result["failed_runs"]}
-        for k in ("study", "matched_jump"):
+        for k in ("study", "matched"):
             if k in result:
                 out[k] = result[k]
         emit_json(out)

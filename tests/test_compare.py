@@ -89,7 +89,8 @@ def test_compare_runs_in_two_workers_then_reuses(tmp_path, monkeypatch):
         ("linear-hs-ld", {"peak": 500.0}), ("nonlinear", {"peak": 500.0})]
     for row in out["rows"]:
         assert row["reused"] is False and Path(row["log"]).parent == tmp_path / "runs"
-        assert row["metrics"]["knee_load_mean_Nm"] > 0 and "com_deviation_max_m" in row["metrics"]
+        assert row["metrics"]["knee_load_avg_peak_Nm"] > row["metrics"]["knee_load_static_Nm"] > 0
+        assert "com_drop_from_ref_max_m" in row["metrics"] and "touchdown_speed_mps" in row["metrics"]
         assert row["duration_s"] == 1.6 and row["seed"] == 0
     figs = [Path(f) for f in out["figures"]]
     assert [f.name for f in figs] == ["impact_peak500.png"]
@@ -150,7 +151,7 @@ def _rows(nl_knee, nl_com, hi=(5.0, 0.02), lo=(4.0, 0.05), seeds=3, nl_noise=0.0
             for c, (k, d) in {**lin, "nonlinear": (nl_knee, nl_com)}.items():
                 e = nl_noise * (-1) ** s if c == "nonlinear" else 0.0
                 imp.append({"controller": c, "params": {"peak": p}, "label": c, "seed": s,
-                            "metrics": {"knee_load_mean_Nm": k * f + e, "com_deviation_kin_max_m": d * f + e * 0.01,
+                            "metrics": {"knee_load_avg_peak_Nm": k * f + e, "com_drop_from_ref_max_m": d * f + e * 0.01,
                                         "flight": 1.0}})
     crit = {"torque_gain": {"value": 1.0, "min": 0.9, "max": 1.1, "pass": True}}
     return {
@@ -174,6 +175,7 @@ def test_claim_rules_pass_fail_inconclusive():
     c = {x["id"]: x for x in evaluate_claims(_rows(3.0, 0.03))}
     assert c["C4"]["verdict"] == "FAIL" and c["C4"]["pass"] is False
     assert "linear-hs-hd: knee" in " ".join(c["C4"]["details"]) and "+10 [" in " ".join(c["C4"]["details"])
+    assert "+50 %" in " ".join(c["C4"]["details"])        # 30 vs 20 mm: relative to the other's mean
     # nonlinear's knee load 4.0 +- 0.5 alternating against linear-ls-ld's 4.0: the interval holds 0
     c = {x["id"]: x for x in evaluate_claims(_rows(4.0, 0.01, nl_noise=0.5))}
     assert c["C4"]["verdict"] == "INCONCLUSIVE" and c["C4"]["pass"] == "inconclusive"
@@ -198,6 +200,12 @@ def test_claim_rules_pass_fail_inconclusive():
             r["metrics"]["flight"] = 0.0
     c = {x["id"]: x for x in evaluate_claims(rows)}
     assert c["C4"]["verdict"] == "INCONCLUSIVE" and "200 N: INCONCLUSIVE" in c["C4"]["simulated"]
+    # a difference that is certain but smaller than the practical threshold is no PASS: nonlinear's
+    # knee load 1 % below linear-ls-ld's (3.96 vs 4.0) on every seed: FAIL (within 5 %)
+    c = {x["id"]: x for x in evaluate_claims(_rows(3.96, 0.01))}
+    assert c["C4"]["verdict"] == "FAIL" and "no difference beyond 5 %" in " ".join(c["C4"]["details"])
+    # 6 % below (3.76): PASS again
+    assert {x["id"]: x for x in evaluate_claims(_rows(3.76, 0.01))}["C4"]["verdict"] == "PASS"
 
 
 def test_report_markdown_marks_failures(project, tmp_path):

@@ -7,7 +7,7 @@ import pytest
 from scitdog_cli.analysis.impact import SettleDetector
 from scitdog_cli.analysis.stats import (FAIL, INCONCLUSIVE, PASS, combine_all, mean_ci, paired_difference,
                                         verdict_less)
-from scitdog_cli.runner.study import condition_of, fmt_interval, match_jump, summarize
+from scitdog_cli.runner.study import condition_of, fmt_interval, match_push_peak, summarize
 
 
 def test_mean_ci_matches_t_table():
@@ -45,43 +45,66 @@ def test_summarize_groups_and_pairs():
     rows = []
     for seed in range(3):
         rows.append({"controller": "nonlinear", "params": {"peak": 800.0}, "seed": seed,
-                     "metrics": {"knee_load_mean_Nm": 5.0 + 0.1 * seed, "flight": 1.0}})
+                     "metrics": {"knee_load_avg_peak_Nm": 5.0 + 0.1 * seed, "flight": 1.0}})
         rows.append({"controller": "lin", "params": {"peak": 800.0}, "seed": seed,
-                     "metrics": {"knee_load_mean_Nm": 6.0 + 0.1 * seed + (0.05 if seed == 1 else 0.0), "flight": 1.0}})
+                     "metrics": {"knee_load_avg_peak_Nm": 6.0 + 0.1 * seed + (0.05 if seed == 1 else 0.0), "flight": 1.0}})
     rows.append({"controller": "lin", "params": {"peak": 200.0}, "seed": 0, "metrics": {"flight": 0.0,
-                                                                                     "knee_load_mean_Nm": float("nan")}})
+                                                                                     "knee_load_avg_peak_Nm": float("nan")}})
     rows.append({"controller": "lin", "params": {"peak": 200.0}, "seed": 1, "error": "boom", "metrics": {}})
     st = summarize(rows)
     g = {(x["controller"], x["condition"]): x for x in st["groups"]}
-    assert g[("nonlinear", "peak 800 N")]["metrics"]["knee_load_mean_Nm"]["mean"] == pytest.approx(5.1)
+    assert g[("nonlinear", "peak 800 N")]["metrics"]["knee_load_avg_peak_Nm"]["mean"] == pytest.approx(5.1)
     assert g[("lin", "peak 200 N")]["runs"] == 1 and g[("lin", "peak 200 N")]["failed"] == 1
     assert g[("lin", "peak 200 N")]["flights"] == 0
-    assert g[("lin", "peak 200 N")]["metrics"]["knee_load_mean_Nm"]["n"] == 0
+    assert g[("lin", "peak 200 N")]["metrics"]["knee_load_avg_peak_Nm"]["n"] == 0
     assert st["reference"] == "nonlinear"
     (p,) = [p for p in st["paired"] if p["condition"] == "peak 800 N"]
-    d = p["metrics"]["knee_load_mean_Nm"]
+    d = p["metrics"]["knee_load_avg_peak_Nm"]
     # differences -1, -1.05, -1: mean -1.01667, clearly below 0
     assert d["mean"] == pytest.approx(-3.05 / 3) and d["verdict_smaller"] == PASS
+    # relative to lin's mean (6.0, 6.15, 6.2: 6.11667) and the practical verdict: -16.6 %, PASS
+    assert d["rel"] == pytest.approx((-3.05 / 3) / (18.35 / 3)) and d["verdict"] == PASS
     assert condition_of({"params": {"drop": 0.08}}) == "drop 0.08 m"
+    assert condition_of({"params": {"peak": 150.0, "vtd": 1.253}}) == "v_td 1.253 m/s"
     assert condition_of({"params": {"peak": 612.0, "jump": 0.1}}) == "jump 0.1 m"
     assert fmt_interval({"mean": 0.01, "lo": 0.009, "hi": 0.011, "n": 4, "sd": 0.001}, 1e3) == "10 [9, 11]"
 
 
-def test_match_jump_on_a_known_curve():
-    # jump height h(p) = 0.1 * (p - 300) / 500 for p > 300 N, no flight (NaN) below: the peak
-    # for 0.08 m is 700 N, for 0.02 m 400 N
+def test_match_push_peak_on_a_known_curve():
+    # a landing metric h(p) = 0.1 * (p - 300) / 500 for p > 300 N, no flight (NaN) below: the peak
+    # for 0.08 is 700 N, for 0.02 400 N
     calls = []
 
     def run_batch(todo):
         calls.append(dict(todo))
         return {c: (0.1 * (p - 300.0) / 500.0 if p > 300.0 else float("nan")) for c, p in todo.items()}
 
-    res = match_jump(run_batch, ["a"], 0.08, start=(200.0, 500.0))
-    assert res["a"]["converged"] and abs(res["a"]["jump_height_m"] - 0.08) <= 0.005
-    assert abs(res["a"]["peak_N"] - 700.0) <= 25.0      # 5 mm of jump = 25 N of push
+    res = match_push_peak(run_batch, ["a"], 0.08, tol=0.005, start=(200.0, 500.0))
+    assert res["a"]["converged"] and abs(res["a"]["value"] - 0.08) <= 0.005
+    assert abs(res["a"]["peak_N"] - 700.0) <= 25.0      # 0.005 of the metric = 25 N of push
     assert len(calls) <= 5
-    res = match_jump(run_batch, ["b"], 0.02, start=(200.0, 250.0))   # both starts without flight
+    res = match_push_peak(run_batch, ["b"], 0.02, tol=0.005, start=(200.0, 250.0))   # both starts without flight
     assert res["b"]["converged"] and abs(res["b"]["peak_N"] - 400.0) <= 25.0
+    # a touchdown speed rising as sqrt(p): 1.5 m/s within 2 % (the --match-touchdown-speed case)
+    speed = {"c": lambda p: 0.1 * p ** 0.5}
+    res = match_push_peak(lambda todo: {c: speed[c](p) for c, p in todo.items()}, ["c"], 1.5, tol=0.03)
+    assert res["c"]["converged"] and abs(res["c"]["value"] - 1.5) <= 0.03 and abs(res["c"]["peak_N"] - 225.0) <= 10
+
+
+def test_verdict_smaller_by_practical_threshold():
+    from scitdog_cli.analysis.stats import FAIL, INCONCLUSIVE, PASS, Interval, verdict_smaller_by
+
+    ref = 10.0                                                   # delta = 5 % of 10 = 0.5
+    iv = lambda m, lo, hi: Interval(m, lo, hi, 5, 0.1)          # noqa: E731
+    assert verdict_smaller_by(iv(-1.0, -1.2, -0.8), ref) == (PASS, "smaller by more than 5 %")
+    assert verdict_smaller_by(iv(-0.5, -0.7, -0.3), ref)[0] == PASS        # mean exactly -delta
+    assert verdict_smaller_by(iv(-0.4, -0.6, -0.2), ref) == (INCONCLUSIVE, "smaller, but by less than 5 %")
+    assert verdict_smaller_by(iv(-0.2, -0.3, -0.1), ref) == (FAIL, "no difference beyond 5 %")
+    assert verdict_smaller_by(iv(0.2, 0.1, 0.3), ref) == (FAIL, "larger")
+    assert verdict_smaller_by(iv(-0.3, -0.9, 0.3), ref) == (INCONCLUSIVE, "the interval holds 0")
+    assert verdict_smaller_by(Interval(-1.0, -math.inf, math.inf, 1, math.nan), ref)[0] == INCONCLUSIVE
+    # the threshold scales with the other's mean (its sign does not matter)
+    assert verdict_smaller_by(iv(-1.0, -1.2, -0.8), -40.0)[0] == FAIL                 # delta 2: within it
 
 
 def test_settle_detector_minimum_time():

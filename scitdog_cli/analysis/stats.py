@@ -79,6 +79,38 @@ def verdict_less(diff: Interval) -> str:
     return INCONCLUSIVE
 
 
+#: the smallest relative difference that counts as a practical one in a verdict (5 %)
+PRACTICAL_REL = 0.05
+
+
+def verdict_smaller_by(diff: Interval, ref_mean: float, rel: float = PRACTICAL_REL) -> tuple[str, str]:
+    """Is the first quantity smaller by a difference that matters? ``diff`` is the paired
+    difference (first - second), ``ref_mean`` the second's mean, ``rel`` the practical threshold
+    as a fraction of ``|ref_mean|`` (``delta = rel |ref_mean|``):
+
+    * PASS: the interval lies below 0 *and* the mean difference is at most ``-delta``;
+    * FAIL: the interval lies above 0 (larger), or inside ``(-delta, delta)`` (no difference that
+      matters, with confidence);
+    * INCONCLUSIVE otherwise (the interval holds 0 without excluding a practical difference, a
+      significant difference smaller than ``delta`` whose interval reaches past it, or fewer than
+      2 samples).
+
+    Returns ``(verdict, reason)``; the reason says which case decided."""
+    if diff.n < 2 or not (math.isfinite(diff.lo) and math.isfinite(diff.hi) and math.isfinite(ref_mean)):
+        return INCONCLUSIVE, "fewer than 2 paired samples"
+    delta = rel * abs(ref_mean)
+    pct = f"{100 * rel:g} %"
+    if diff.hi < 0.0 and diff.mean <= -delta:
+        return PASS, f"smaller by more than {pct}"
+    if diff.lo > 0.0:
+        return FAIL, "larger"
+    if -delta < diff.lo and diff.hi < delta:
+        return FAIL, f"no difference beyond {pct}"
+    if diff.hi < 0.0:
+        return INCONCLUSIVE, f"smaller, but by less than {pct}"
+    return INCONCLUSIVE, "the interval holds 0"
+
+
 def combine_all(verdicts: Iterable[str]) -> str:
     """A claim that must hold against every competitor: FAIL if any fails, PASS if all pass."""
     v = list(verdicts)

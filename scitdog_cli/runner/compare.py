@@ -137,21 +137,6 @@ def print_tables(result: dict, console=None) -> None:
         con.print(f"  figure: {f}", style="dim")
 
 
-#: (metric, title, scale, unit) of the study tables
-STUDY_TABLE = (("knee_load_mean_Nm", "average knee load, own-touchdown windows", 1.0, "Nm"),
-               ("knee_load_mean_all4_Nm", "average knee load, paper's all-four-down window", 1.0, "Nm"),
-               ("knee_load_peak_Nm", "peak knee load", 1.0, "Nm"),
-               ("com_deviation_kin_max_m", "max COM deviation (leg kinematics, the paper's estimate)", 1e3, "mm"),
-               ("com_deviation_max_m", "max COM deviation (true COM)", 1e3, "mm"),
-               ("wire_torque_max_Nm", "largest wire torque of the run (flight included)", 1.0, "Nm"),
-               ("jump_height_m", "jump height", 1e3, "mm"),
-               ("standing_com_height_m", "standing COM height (settled)", 1e3, "mm"),
-               ("landing_pitch_rad", "pitch at first touch", 1e3, "mrad"),
-               ("touchdown_stagger_s", "touchdown stagger", 1e3, "ms"))
-PAIRED_KEYS = (("knee_load_mean_Nm", 1.0, "Nm"), ("com_deviation_kin_max_m", 1e3, "mm"),
-               ("knee_load_peak_Nm", 1.0, "Nm"), ("wire_torque_max_Nm", 1.0, "Nm"))
-
-
 def print_study(result: dict, con) -> None:
     """Study tables: mean [95 % interval] per controller and condition, then paired differences."""
     from rich.markup import escape
@@ -170,20 +155,19 @@ def print_study(result: dict, con) -> None:
         et = experiment_type(result["type"])
     except KeyError:
         et = None
-    landing = result["type"] in ("impact", "drop")
+    landing = bool(et is not None and et.landing)
     if et is not None and et.study_table:
         keys = [k for k in et.study_table if any(k[0] in g["metrics"] for g in groups)]
-    elif landing:
-        keys = [k for k in STUDY_TABLE if any(k[0] in g["metrics"] for g in groups)]
     else:
         keys = [(k, k, 1.0, "") for k in sorted({k for g in groups for k in g["metrics"]})[:6]]
-    mj = result.get("matched_jump")
+    mj = result.get("matched")
     if mj:
-        t = Table(title=escape(f"matched jump {1e3 * mj['target_m']:g} mm: the push peak found per controller"))
-        for col in ("controller", "peak [N]", "jump [mm]", "within 5 mm", "runs"):
+        t = Table(title=escape(f"matched {mj['metric']} = {mj['target']:g} {mj['unit']}: the push peak found per "
+                               "controller (first seed)"))
+        for col in ("controller", "peak [N]", f"{mj['metric']} [{mj['unit']}]", f"within {mj['tolerance']}", "runs"):
             t.add_column(col)
         for c, v in mj["controllers"].items():
-            t.add_row(c, f"{v['peak_N']:g}", f"{1e3 * v['jump_height_m']:.1f}", "yes" if v["converged"] else "[red]no[/]",
+            t.add_row(c, f"{v['peak_N']:g}", f"{v['value']:.4g}", "yes" if v["converged"] else "[red]no[/]",
                       str(v["iterations"]))
         con.print(t)
     for key, title, sc, unit in keys:
@@ -212,14 +196,14 @@ def print_study(result: dict, con) -> None:
         con.print(t)
     if st["paired"]:
         ref = st["reference"]
-        t = Table(title=escape(f"paired differences, {ref} minus each controller, same seed: mean [95 % interval]; "
-                               "PASS = smaller with 95 % confidence"))
+        t = Table(title=escape(f"paired differences, {ref} minus each controller, same seed: mean [95 % interval] "
+                               "(relative to the other's mean); PASS = smaller with 95 % confidence by more than "
+                               "5 %, FAIL = larger or within 5 % (intervals over noise seeds only)"))
         t.add_column("metric")
         t.add_column(f"{ref} minus", no_wrap=True)
         for c in conds:
             t.add_column(c, justify="right")
-        pkeys = [(k, sc, unit) for k, _, sc, unit in et.study_table[:3]] if (et is not None and et.study_table) \
-            else PAIRED_KEYS
+        pkeys = [(k, sc, unit) for k, _, sc, unit in keys[:3]]
         for key, sc, unit in pkeys:
             others = [p["b"] for p in st["paired"] if p["condition"] == conds[0]] or \
                      sorted({p["b"] for p in st["paired"]})
@@ -231,9 +215,11 @@ def print_study(result: dict, con) -> None:
                     if not d or not d.get("n"):
                         vals.append("-")
                         continue
-                    v = d.get("verdict_smaller", "")
+                    v = d.get("verdict", d.get("verdict_smaller", ""))
                     colour = {"PASS": "green", "FAIL": "red"}.get(v, "yellow")
-                    vals.append(escape(fmt_interval(d, sc)) + f" [{colour}]{v}[/]")
+                    rel = d.get("rel", math.nan)
+                    rtxt = f" ({100 * rel:+.0f} %)" if isinstance(rel, float) and math.isfinite(rel) else ""
+                    vals.append(escape(fmt_interval(d, sc) + rtxt) + f" [{colour}]{v}[/]")
                 t.add_row(f"{key} [{unit}]", b, *vals)
         con.print(t)
     failed = [r for r in result["rows"] if r.get("error")]
@@ -272,18 +258,20 @@ def split_args(args: list[str]) -> tuple[list[str], list[Path]]:
 def compare(project, args: list[str], *, experiment: str | None = None, peaks=None, overrides=(),
             out_dir: Path | None = None, fig_dir: Path | None = None, figures: bool = True, reuse: bool = True,
             jobs: int = 2, ci: bool = False, seed: int | None = None, progress: bool = True, quiet: bool = False,
-            seeds: int | None = None, match_jump_m: float | None = None, reference: str | None = None,
+            seeds: int | None = None, match: tuple[str, float] | None = None, reference: str | None = None,
             executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int = 1,
             note: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Plan, run (or reuse) and tabulate a comparison; with ``seeds`` a study with intervals.
 
-    ``match_jump_m``: impact only; first find each controller's push peak for that jump height
-    (seed-0 runs, :func:`study.match_jump`), then compare at those peaks. ``batch``, ``threads``:
+    ``match``: impact only, ``(kind, target)`` with a kind of :data:`study.MATCH_TARGETS`
+    (``touchdown_speed`` m/s, ``jump`` m): first find each controller's push peak for that
+    touchdown speed or jump height (first-seed runs, :func:`study.match_push_peak`), then compare
+    at those peaks. ``batch``, ``threads``:
     the executor's batched engine (default :data:`.executor.DEFAULT_BATCH` robots per process;
     1 = one process per run).
     """
     from .executor import DEFAULT_BATCH
-    from .study import match_jump, summarize
+    from .study import MATCH_TARGETS, match_push_peak, summarize
 
     bkw: dict[str, Any] = {"batch": DEFAULT_BATCH if batch is None else max(1, int(batch)), "threads": threads}
 
@@ -301,12 +289,16 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
     runs_dir = Path(out_dir) if out_dir else project.data_dir / "runs"
     outcomes: list[Outcome] = []
     matched = None
-    if match_jump_m is not None:
+    if match is not None:
+        kind, target = match[0], float(match[1])
+        metric, pkey, unit, tol, relative = MATCH_TARGETS[kind]
+        flag = "--match-" + kind.replace("_", "-")
         exp, _ = project.experiment(exp_name, list(overrides))
         if exp.type != "impact":
-            raise ScitdogError(f"--match-jump needs the impact experiment (a push to tune), not {exp.name} ({exp.type})")
-        if not (0.0 < match_jump_m < 1.0):
-            raise ScitdogError(f"--match-jump: expected a jump height in (0, 1) m, got {match_jump_m:g}")
+            raise ScitdogError(f"{flag} needs the impact experiment (a push to tune), not {exp.name} ({exp.type})")
+        hi = 1.0 if kind == "jump" else 10.0
+        if not (0.0 < target < hi):
+            raise ScitdogError(f"{flag}: expected a value in (0, {hi:g}) {unit}, got {target:g}")
         ctrls = project.resolve_controllers(list(names) if names else list(exp.controllers), exp.type)
         base = [ov for ov in overrides if ov[0] != "inputs.peak_N"]
         s0 = seed_list(exp, seed, seeds)[0]
@@ -319,19 +311,23 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             res = {}
             for c, o in zip(peaks_by, outs, strict=True):
                 if o.log is not None:
-                    res[c] = row_from_log(o.log, want_series=False)["metrics"].get("jump_height_m", math.nan)
+                    res[c] = row_from_log(o.log, want_series=False)["metrics"].get(metric, math.nan)
             return res
 
+        tol_abs = tol * target if relative else tol
+        tol_txt = f"{100 * tol:g} %" if relative else f"{tol * 1e3:g} mm"
         if note:
-            note(f"matching the jump height {match_jump_m:g} m: searching each controller's push peak")
-        matched = match_jump(run_batch, ctrls, float(match_jump_m))
+            note(f"matching {metric} = {target:g} {unit}: searching each controller's push peak")
+        found = match_push_peak(run_batch, ctrls, target, tol=tol_abs)
         if note:
-            note("matched peaks: " + ", ".join(f"{c} {v['peak_N']:g} N (jump {1e3 * v['jump_height_m']:.1f} mm"
-                                                + ("" if v["converged"] else ", NOT within 5 mm") + ")"
-                                                for c, v in matched.items()))
+            note("matched peaks: " + ", ".join(f"{c} {v['peak_N']:g} N ({metric} {v['value']:.4g}"
+                                                + ("" if v["converged"] else f", NOT within {tol_txt}") + ")"
+                                                for c, v in found.items()))
+        matched = {"kind": kind, "metric": metric, "target": target, "unit": unit, "tolerance": tol_txt,
+                   "controllers": found}
         reqs = plan(project, exp_name, ctrls, base, ci=ci, seed=seed, seeds=seeds,
-                    peak_by_controller={c: v["peak_N"] for c, v in matched.items()},
-                    extra_params={"jump": float(match_jump_m)})
+                    peak_by_controller={c: v["peak_N"] for c, v in found.items()},
+                    extra_params={pkey: target})
         outcomes = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet, note=note,
                            executor=executor, scheduler=scheduler, **bkw)
     elif names or not file_rows:
@@ -340,11 +336,13 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
         outcomes = execute(project, reqs, runs_dir, reuse=reuse, jobs=jobs, progress=progress, quiet=quiet, note=note,
                            executor=executor, scheduler=scheduler, **bkw)
     first_seed = min((o.request.seed for o in outcomes if o.request.seed is not None), default=None)
+    all_seeds = bool(getattr(experiment_type(project.experiment(exp_name)[0].type), "series_over_seeds", False))
     for o in outcomes:
         if o.log is None:
             rows.append(error_row(o))
         else:
-            series = not seeds or o.request.seed == first_seed     # figures show one seed
+            # figures show one seed, or a band over the seeds (the landing types)
+            series = not seeds or all_seeds or o.request.seed == first_seed
             rows.append(row_from_log(o.log, reused=o.reused, request=o.request, wall_s=o.wall_s, want_series=series))
     rows = file_rows + rows
     e_type = rows[0]["type"] if rows else ""
@@ -364,7 +362,8 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             from ..analysis.plots import fig_study
 
             d = Path(fig_dir) if fig_dir else project.data_dir / "reports" / "compare" / Path(exp_name).stem
-            name = f"{Path(exp_name).stem}_study" + ("_matched_jump" if matched is not None else "") + ".png"
+            name = f"{Path(exp_name).stem}_study" + (f"_matched_{matched['kind']}" if matched is not None else "") \
+                + ".png"
             et = experiment_type(e_type)
             # the type's own study metrics (unknown ground: knee loads); else the landing's
             keys: dict[str, Any] = \
@@ -372,6 +371,5 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
                 if et.study_table else {}
             result["figures"].append(str(fig_study(result["study"], d / name, **keys)))
     if matched is not None:
-        assert match_jump_m is not None     # matched is the jump search's
-        result["matched_jump"] = {"target_m": float(match_jump_m), "controllers": matched}
+        result["matched"] = matched
     return result

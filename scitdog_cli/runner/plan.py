@@ -105,7 +105,8 @@ def plan(project, exp_name: str, names, overrides=(), *, compare: bool = False, 
     exp, _ = project.experiment(exp_name, list(overrides))
     etype = experiment_type(exp.type)
     if peak_by_controller is not None and exp.type != "impact":
-        raise ScitdogError(f"--match-jump applies to the impact experiment's push, not {exp.name} ({exp.type})")
+        raise ScitdogError(f"a matched comparison (--match-touchdown-speed, --match-jump) tunes the impact "
+                           f"experiment's push, not {exp.name} ({exp.type})")
     try:
         conds = etype.conditions(exp, list(overrides), compare=compare, given=list(given) if given else None)
     except ValueError:

@@ -10,8 +10,9 @@ height, a matched jump height). :func:`summarize` turns them into
   controller, seed by seed, with its interval (the same noise seed means the same sensor noise,
   so the pairing removes what both runs share).
 
-:func:`match_jump` finds, per controller, the push peak that gives a wanted jump height, so every
-controller lands from the same height (the same impact energy).
+:func:`match_push_peak` finds, per controller, the push peak that gives a wanted value of a landing
+metric: a touchdown speed (``--match-touchdown-speed``: every controller lands at the same speed,
+the equal landing the impact metrics need) or a jump height (``--match-jump``).
 """
 from __future__ import annotations
 
@@ -19,15 +20,14 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from ..analysis.stats import Interval, mean_ci, paired_difference, verdict_less
+from ..analysis.stats import Interval, mean_ci, paired_difference, verdict_less, verdict_smaller_by
 
-#: the impact metrics a study summarises and prints (all numeric metrics get intervals in JSON)
-IMPACT_KEYS = ("knee_load_mean_Nm", "knee_load_peak_Nm", "knee_load_mean_all4_Nm", "com_deviation_kin_max_m",
-               "com_deviation_max_m", "wire_torque_max_Nm", "jump_height_m", "standing_com_height_m",
-               "landing_roll_rad", "landing_pitch_rad", "touchdown_stagger_s")
 #: metrics where smaller is better, for the paired verdicts
-LOWER_IS_BETTER = ("knee_load_mean_Nm", "knee_load_peak_Nm", "knee_load_mean_all4_Nm", "com_deviation_kin_max_m",
-                   "com_deviation_max_m", "wire_torque_max_Nm",
+LOWER_IS_BETTER = ("knee_load_avg_peak_Nm", "knee_load_avg_peak_ratio", "knee_load_avg_peak_compliant_Nm",
+                   "knee_load_fluct_rms_Nm", "knee_load_settle_time_s", "knee_load_time_mean_Nm",
+                   "knee_load_time_mean_all4_Nm", "knee_load_peak_Nm", "com_drop_from_ref_max_m",
+                   "com_dip_below_stand_m", "com_settle_time_s", "com_static_sag_m", "wire_torque_max_Nm",
+                   "wire_torque_max_landing_Nm",
                    # unknown ground (experiments/gait.py, type terrain)
                    "knee_load_unplanned_Nm", "knee_load_terrain_max_Nm", "height_dev_max_m", "pitch_dev_max_rad",
                    "recovery_time_s")
@@ -35,13 +35,15 @@ LOWER_IS_BETTER = ("knee_load_mean_Nm", "knee_load_peak_Nm", "knee_load_mean_all
 
 def condition_of(row_or_params: dict) -> str:
     """The condition a run belongs to, beside its controller: ``peak 800 N``, ``drop 0.15 m``,
-    ``jump 0.1 m`` (matched jump), or ``-``; a gait's balance / foot placement (``bal``, ``fp``,
-    experiments/gait.py) is part of it (`` + balance``)."""
+    ``jump 0.1 m`` (matched jump), ``v_td 1.5 m/s`` (matched touchdown speed), or ``-``; a gait's
+    balance / foot placement (``bal``, ``fp``, experiments/gait.py) is part of it (`` + balance``)."""
     p = row_or_params.get("params", row_or_params)
     extra = "".join(s for k, s in (("bal", " + balance"), ("fp", " + foot placement")) if p.get(k))
     if extra:
         base = condition_of({k: v for k, v in p.items() if k not in ("bal", "fp")})
         return ("gait" if base == "-" else base) + extra
+    if "vtd" in p:
+        return f"v_td {p['vtd']:g} m/s"
     if "jump" in p:
         return f"jump {p['jump']:g} m"
     if "peak" in p:
@@ -114,8 +116,11 @@ def summarize(rows: list[dict], reference: str | None = None, level: float = 0.9
                     iv = paired_difference({s: m.get(k, math.nan) for s, m in a["_by_seed"].items()},
                                            {s: m.get(k, math.nan) for s, m in b["_by_seed"].items()}, level)
                     d = iv.to_dict()
+                    ref_mean = mean_ci(m.get(k, math.nan) for m in b["_by_seed"].values()).mean
+                    d["rel"] = iv.mean / abs(ref_mean) if ref_mean and math.isfinite(ref_mean) else math.nan
                     if k in LOWER_IS_BETTER:
                         d["verdict_smaller"] = verdict_less(iv)
+                        d["verdict"], d["verdict_reason"] = verdict_smaller_by(iv, ref_mean)
                     diffs[k] = d
                 paired.append({"condition": cond, "a": ref, "b": c, "metrics": diffs})
     for g in out_groups:
@@ -138,17 +143,25 @@ def fmt_interval(d: dict | None, scale: float = 1.0, nd: int = 3) -> str:
 
 
 # ------------------------------------------------------------------------ matched jumps
-def match_jump(run_batch: Callable[[dict[str, float]], dict[str, float]], controllers: list[str], target_m: float,
-               *, tol_m: float = 0.005, lo_N: float = 150.0, hi_N: float = 2000.0, start=(500.0, 800.0),
-               max_iter: int = 10) -> dict[str, dict]:
-    """Per controller, the push peak whose jump height is ``target_m`` within ``tol_m``.
+#: what a matched comparison can match: option name -> (metric, its params key, unit, tolerance,
+#: relative?). A touchdown speed within 2 %, a jump height within 5 mm.
+MATCH_TARGETS = {"touchdown_speed": ("touchdown_speed_mps", "vtd", "m/s", 0.02, True),
+                 "jump": ("jump_height_m", "jump", "m", 0.005, False)}
 
-    ``run_batch({controller: peak_N}) -> {controller: jump_height_m}`` runs one batch (all the
-    controllers still searching, in parallel). The search is a secant on the (monotone) jump
-    height vs peak curve, safeguarded by a bracket (bisection when the secant step leaves it);
-    peaks are rounded to 1 N so runs are reusable by config hash. Returns ``{controller:
-    {"peak_N", "jump_height_m", "converged", "iterations", "trace"}}``.
+
+def match_push_peak(run_batch: Callable[[dict[str, float]], dict[str, float]], controllers: list[str], target: float,
+                    *, tol: float, lo_N: float = 20.0, hi_N: float = 2000.0, start=(150.0, 300.0),
+                    max_iter: int = 12) -> dict[str, dict]:
+    """Per controller, the push peak whose landing metric (rising with the peak: touchdown speed,
+    jump height) is ``target`` within ``tol`` (absolute).
+
+    ``run_batch({controller: peak_N}) -> {controller: value}`` runs one batch (all the
+    controllers still searching, in parallel); NaN (no flight) counts as too low. The search is a
+    secant on the monotone value vs peak curve, safeguarded by a bracket (bisection when the
+    secant step leaves it); peaks are rounded to 1 N so runs are reusable by config hash.
+    Returns ``{controller: {"peak_N", "value", "converged", "iterations", "trace"}}``.
     """
+    target_m, tol_m = target, tol
     state: dict[str, dict[str, Any]] = {c: {"pts": [], "lo": lo_N, "hi": hi_N, "done": False} for c in controllers}
     nxt = {c: float(start[0]) for c in controllers}
     for _ in range(max_iter):
@@ -186,7 +199,7 @@ def match_jump(run_batch: Callable[[dict[str, float]], dict[str, float]], contro
     out = {}
     for c, s in state.items():
         best = min(s["pts"], key=lambda ph: abs(ph[1] - target_m) if math.isfinite(ph[1]) else math.inf)
-        out[c] = {"peak_N": best[0], "jump_height_m": best[1],
+        out[c] = {"peak_N": best[0], "value": best[1],
                   "converged": math.isfinite(best[1]) and abs(best[1] - target_m) <= tol_m,
                   "iterations": len(s["pts"]), "trace": [list(ph) for ph in s["pts"]]}
     return out
