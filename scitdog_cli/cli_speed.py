@@ -160,7 +160,7 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
                     progress=say)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     plot = pareto_plot(res, Path(res["out_root"]) / f"{stamp}_{experiment}_pareto.png")
-    keys = [DEFAULT_X, DEFAULT_Y, "knee_load_peak_Nm", "settling_time_s", "upright"]
+    keys = [DEFAULT_X, DEFAULT_Y, "touchdown_speed_mps", "com_dip_below_stand_m", "landing_settle_time_s", "upright"]
     if as_json:
         emit_json({"experiment": res["experiment"], "base": res["base"], "ci": res["ci"], "workers": res["workers"],
                    "executor": res["executor"], "batch": res["batch"], "threads": res["threads"],

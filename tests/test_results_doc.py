@@ -10,19 +10,31 @@ from scitdog_cli.runner.study import summarize
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _impact_rows(knee_nl, peaks=(200.0, 500.0, 800.0), seeds=3, dt_factor=1.0):
-    base = {"nonlinear": knee_nl, "linear-hs-ld": 7.0, "linear-hs-hd": 5.0, "linear-ls-ld": 7.5, "linear-ls-hd": 4.8}
+def _landing(k, d, fl=True, v=1.25):
+    nan = math.nan
+    return {"flight": 1.0 if fl else 0.0, "knee_load_avg_peak_Nm": k if fl else nan,
+            "com_drop_from_ref_max_m": d if fl else nan, "com_dip_below_stand_m": d / 2 if fl else nan,
+            "touchdown_speed_mps": v if fl else nan, "knee_load_time_mean_Nm": 5.0 + v if fl else nan,
+            "jump_height_m": 0.1 if fl else nan, "standing_com_height_m": 0.22, "landing_pitch_rad": 0.01,
+            "landing_roll_rad": -0.01, "touchdown_stagger_s": 0.005, "wire_torque_max_landing_Nm": 40.0,
+            "wire_torque_max_flight_Nm": 120.0 if fl else nan, "knee_endstop_flight": 1.0 if fl else nan,
+            "k_vs_min_Npm": 575.0, "k_vs_max_Npm": 1000.0, "k_d_min_Nspm": 50.0, "k_d_max_Nspm": 125.0}
+
+
+def _impact_rows(knee_nl, conds=(("peak", 200.0), ("peak", 500.0), ("peak", 800.0)), seeds=3, dt_factor=1.0,
+                 no_flight_at=200.0, grow=0.0):
+    """Rows of a landing study: per controller a knee load peak and a COM drop (+1 % per seed);
+    ``grow`` adds that much per condition (growth with the drop height)."""
+    base = {"nonlinear": (knee_nl, 0.05), "linear-hs-ld": (7.0, 0.04), "linear-hs-hd": (5.0, 0.035),
+            "linear-ls-ld": (7.5, 0.08), "linear-ls-hd": (4.8, 0.07)}
     rows = []
-    for p in peaks:
+    for j, (kind, val) in enumerate(conds):
         for s in range(seeds):
-            for c, k in base.items():
-                fl = 0.0 if p == 200.0 else 1.0
-                m = {"flight": fl, "knee_load_mean_Nm": (k + 0.01 * s) * dt_factor if fl else math.nan,
-                     "com_deviation_kin_max_m": 0.05 + 0.001 * s if fl else math.nan,
-                     "jump_height_m": 0.1 if fl else math.nan, "standing_com_height_m": 0.22,
-                     "landing_pitch_rad": 0.01, "landing_roll_rad": -0.01, "touchdown_stagger_s": 0.005,
-                     "wire_torque_max_Nm": 40.0, "wire_intact": 1.0, "knee_load_peak_Nm": 40.0}
-                rows.append({"controller": c, "label": c, "params": {"peak": p}, "seed": s, "metrics": m})
+            for c, (k, d) in base.items():
+                fl = not (kind == "peak" and val == no_flight_at)
+                f = (1.0 + 0.01 * s) * dt_factor * (1.0 + grow * j)
+                rows.append({"controller": c, "label": c, "params": {kind: val}, "seed": s,
+                             "metrics": _landing(k * f, d * f, fl)})
     return rows
 
 
@@ -30,30 +42,49 @@ def _part(rows):
     return {"rows": rows, "study": {**summarize(rows), "seeds": sorted({r["seed"] for r in rows})}, "figures": []}
 
 
+DROPS = (("drop", 0.04), ("drop", 0.08), ("drop", 0.15))
+
+
 def test_render_states_verdicts_no_flight_and_convergence():
     p = Project.load(ROOT)
     imp = _part(_impact_rows(4.0))
-    drop_rows = [{**r, "params": {"drop": 0.08}} for r in _impact_rows(6.0, peaks=(500.0,))]
-    conv = {dt: _part(_impact_rows(4.0, peaks=(800.0,), dt_factor=1.0 + 0.02 * k)) for k, dt in enumerate(TIMESTEPS_S)}
+    drop = _part(_impact_rows(4.0, conds=DROPS, grow=0.2))
+    conv = {dt: _part(_impact_rows(4.0, conds=(("drop", 0.15),), dt_factor=1.0 + 0.02 * k))
+            for k, dt in enumerate(TIMESTEPS_S)}
+    readings = {("total", False): _part(_impact_rows(4.0, conds=(("peak", 200.0),))),
+                ("leg", False): _part(_impact_rows(4.0, conds=(("peak", 200.0),), no_flight_at=-1.0))}
     res = {
         "pi_torque": {"rows": [{"controller": "none", "label": "none", "params": {}, "metrics": {"torque_gain": 1.0},
                                 "criteria": {}}]},
         "tracking": {"rows": []}, "spring": {"rows": []}, "trot": {"rows": []},
-        "impact": imp, "drop": _part(drop_rows), "jump": {"rows": [], "study": {"groups": [], "paired": [],
-                                                                                "reference": None}},
+        "impact": imp, "drop": drop, "push_readings": readings,
         "convergence": conv,
-        "ablations": {"default": conv[TIMESTEPS_S[0]], ABLATIONS[0].name: {"error": "ConfigError: no such key"}},
+        "ablations": {"default": {"drop": conv[TIMESTEPS_S[0]], "impact": imp},
+                      ABLATIONS[0].name: {"drop": {"error": "ConfigError: no such key"}, "impact": imp}},
         "n_runs": 99, "failed": [],
     }
     md = render(p, res, wall_s=60.0, code="scitdog test", seeds=3, command="scitdog results")
     assert md.startswith("# Simulated results") and "`scitdog results`" in md
-    # nonlinear (4.0 Nm) below every linear controller at 500 and 800 N; 200 N: no flight
+    # nonlinear (4.0 Nm) below every linear controller (>= 4.8 Nm) by more than 5 %, but its COM
+    # drop (50 mm) above linear-hs-ld's 40 and linear-hs-hd's 35: C4 FAILs on the COM half; 200 N:
+    # no flight for anyone
     assert "| nonlinear | no flight |" in md
-    assert "-3 [" in md and "PASS" in md          # nonlinear minus linear-hs-ld: 4.0 - 7.0
+    # knee: (4.0 - 7.0) x 1.01 on average over the seeds (+1 % per seed) = -3.03, -3 / 7 = -43 %
+    assert "-3.03 [-3.1, -2.96] (-43 %) PASS" in md
+    assert "larger" in md and "FAIL" in md
+    # the drops grow with the height for every controller (the generator's check)
+    assert "The knee load peak grows with the drop height (drop 0.04 m, drop 0.08 m, drop 0.15 m) for every " \
+           "controller" in md
+    # the push's readings: only "per leg" makes every controller fly at 200 N
+    assert "| total | no | 0 of 15 |" in md and "| leg | no | 15 of 15 |" in md         # 5 controllers x 3 seeds
+    assert "every controller flies at 200 N, as the paper's robot does: per leg." in md
+    # the claims per protocol: drops first, then the equal push
+    assert "C4 | Nonlinear compliance: smaller knee load peak AND smaller COM change than every linear controller " \
+           "(drops)" in md and "(equal push)" in md
     # convergence: the means change by 2 % per halving -> within the 5 % criterion
     assert "change 0.2 -> 0.1 ms" in md and "2.0 %" in md and "within the 5 % criterion" in md
     assert "not available: ConfigError: no such key" in md
-    assert "What does not reproduce" in md
+    assert "What does not reproduce" in md and "Side by side with the paper" in md
 
 
 def _ramp_row(c, bal, seed, top, reached, knee_p95, tilt, fell=1.0, fp=0):
@@ -188,9 +219,13 @@ def test_terrain_study_table_and_sentence_by_hand():
     # nonlinear at -0.02: mean 31, [31 - 2.484, 31 + 2.484]; height 20 mm, a single value's interval [20, 20]
     assert "| ground -0.02 m | nonlinear | 31 [28.5, 33.5] | n/a | 20 [20, 20] |" in md
     assert "| ground -0.06 m | linear-ls-ld | 41 [38.5, 43.5] |" in md and md.count(" | 1/3 |") == 1
-    # paired: -9 on every seed (PASS), 2 [-0.484, 4.48] (unresolved), +5 (FAIL), -2 (unresolved)
-    assert "| linear-hs-ld | knee_load_unplanned_Nm [Nm] | -9 [-9, -9] PASS | -10 [-10, -10] PASS |" in md
-    assert "| linear-hs-hd | knee_load_unplanned_Nm [Nm] | 2 [-0.484, 4.48] INCONCLUSIVE |" in md
+    # paired: -9 on every seed (PASS), 2 [-0.484, 4.48] (unresolved), +5 (FAIL), -2 (unresolved);
+    # relative to the other's mean: linear-hs-ld 39, 40, 41 -> 40 (-9 / 40 = -22.5 %, shown -22 %:
+    # half to even) and at -0.06 m 40, 41, 42 -> 41 (-24 %); linear-hs-hd 29 every seed (+7 %),
+    # whose interval reaches past the 5 % threshold (1.45) on both sides: INCONCLUSIVE
+    assert "| linear-hs-ld | knee_load_unplanned_Nm [Nm] | -9 [-9, -9] (-22 %) PASS | -10 [-10, -10] (-24 %) PASS |" \
+        in md
+    assert "| linear-hs-hd | knee_load_unplanned_Nm [Nm] | 2 [-0.484, 4.48] (+7 %) INCONCLUSIVE |" in md
     assert ("ground -0.02 m: smaller than 1, larger than 1, unresolved against 2 of 4; "
             "ground -0.06 m: smaller than 4, larger than 0, unresolved against 0 of 4.") in md
 

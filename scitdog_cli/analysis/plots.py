@@ -4,8 +4,11 @@ Figures are drawn from small per-run *series* (dicts of arrays that each experim
 out of its logs), so a comparison of many runs does not keep whole logs in memory. The figure
 functions follow the paper:
 
-* :func:`fig_impact` - Figs. 9-11 for one peak force: (a) average knee load, (b) vertical COM
-  deviation, (c) K_vs and (d) K_d time series, one colour per controller (paper's colours);
+* :func:`fig_landing` - Figs. 9-11 for one peak force or drop height over seeds: (a) the
+  four-knee average load, (b) the vertical COM deviation from the common commanded height, (c)
+  K_vs and (d) K_d, aligned on the first touch, one line (mean) and band (min-max over the
+  seeds) per controller in the paper's colours;
+* :func:`fig_impact` - the same for single runs (``scitdog replay --plot``);
 * :func:`fig_impact_summary` - average knee load and COM deviation against the peak force;
 * :func:`fig_tracking` - Fig. 8: desired vs actual radial foot position per controller, and the
   deviation;
@@ -75,6 +78,84 @@ def signal_series(channels: dict) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------ impact
+def aligned_band(series: list[dict], tkey: str, ykey: str, grid: np.ndarray,
+                 scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Mean, min and max over runs of ``series[i][ykey]`` (sampled at ``series[i][tkey]``) on
+    ``grid``, time measured from each run's first touch (``t_first_touch``); samples outside a
+    run's span are left out. None if no run has the signal and a first touch."""
+    rows = []
+    for s in series:
+        t1 = float(s.get("t_first_touch", np.nan))
+        y = s.get(ykey)
+        if y is None or not np.isfinite(t1):
+            continue
+        t = np.asarray(s[tkey], float) - t1
+        yv = np.asarray(y, float) * scale
+        r = np.interp(grid, t, yv, left=np.nan, right=np.nan)
+        rows.append(r)
+    if not rows:
+        return None
+    a = np.vstack(rows)
+    ok = np.isfinite(a).any(axis=0)
+    mean, lo, hi = np.full(grid.size, np.nan), np.full(grid.size, np.nan), np.full(grid.size, np.nan)
+    mean[ok], lo[ok], hi[ok] = np.nanmean(a[:, ok], axis=0), np.nanmin(a[:, ok], axis=0), np.nanmax(a[:, ok], axis=0)
+    return mean, lo, hi
+
+
+def fig_landing(groups: dict[str, list[dict]], path: Path, title: str = "", t_before_s: float = 0.05,
+                t_after_s: float | None = None) -> Path:
+    """Paper Figs. 9-11 over seeds: (a) four-knee average load, (b) vertical COM deviation from
+    the commanded standing height (leg kinematics + IMU, the same reference for every
+    controller), (c) K_vs, (d) K_d, aligned on the first touch (t = 0). ``groups``: controller ->
+    its runs' series (one per seed); each controller is a line (mean over the seeds) and a band
+    (min to max over the seeds) in the paper's colours. The x range is ``[-t_before_s,
+    t_after_s]`` (default: the landing window)."""
+    fig = _figure(11, 7.5)
+    axs = fig.subplots(2, 2, sharex=True)
+    (a, b), (c, d) = axs
+    first = next((ss[0] for ss in groups.values() if ss), {})
+    t_after = float(t_after_s if t_after_s is not None else first.get("landing_window", 1.0))
+    grid = np.arange(-t_before_s, t_after + 1e-9, 1e-3)
+    y_hi = 0.0
+    for i, (name, ss) in enumerate(groups.items()):
+        col = color_for(name, i)
+        n = sum(1 for s in ss if np.isfinite(float(s.get("t_first_touch", np.nan))))
+        label = f"{name} ({n} run{'s' if n != 1 else ''})"
+        for ax, tkey, ykey, sc in ((a, "t", "knee_avg", 1.0), (b, "t_outer", "com_dev_ref", 1e3),
+                                   (c, "t_outer", "k_vs", 1.0), (d, "t_outer", "k_d", 1.0)):
+            band = aligned_band(ss, tkey, ykey, grid, sc)
+            if band is None:
+                continue
+            mean, lo, hi = band
+            # constant gains of different controllers coincide: earlier ones wider so all show
+            lw = max(3.2 - 0.5 * i, 1.2) if ax in (c, d) else 1.3
+            ax.plot(grid, mean, color=col, lw=lw, label=label)
+            if n > 1:
+                ax.fill_between(grid, lo, hi, color=col, alpha=0.18, lw=0)
+            if ax is a:
+                y_hi = max(y_hi, float(np.nanmax(hi)) if np.isfinite(hi).any() else 0.0)
+    for ax in (a, b, c, d):
+        ax.axvline(0.0, color="0.4", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+        ax.set_xlim(grid[0], grid[-1])
+    if y_hi > 0:
+        a.set_ylim(0.0, 1.05 * y_hi)
+    b.axhline(0.0, color="0.4", lw=0.8)
+    a.set_title("(a) knee load, average of the 4 knees (|wire torque|)")
+    a.set_ylabel("knee load [Nm]")
+    b.set_title("(b) COM height minus the commanded standing height")
+    b.set_ylabel("COM deviation [mm]")
+    c.set_title("(c) K_vs, mean of 4 legs")
+    c.set_ylabel("K_vs [N/m]")
+    d.set_title("(d) K_d, mean of 4 legs")
+    d.set_ylabel("K_d [N s/m]")
+    for ax in (c, d):
+        ax.set_xlabel("time since the first touch [s]")
+    a.legend(fontsize=7, loc="upper right")
+    fig.suptitle(title or "landing: knee load, COM deviation and gains (line: mean over seeds; band: min-max)")
+    return _save(fig, path)
+
+
 def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
     """Paper Figs. 9-11 for one peak: knee load, COM deviation, K_vs, K_d around the landing."""
     fig = _figure(11, 7.5)
@@ -91,9 +172,9 @@ def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
         t_hi = min(t_hi, float(x[-1]))
         m = s["metrics"]
         a.plot(x, s["knee_avg"], color=col, lw=1.2,
-               label=f"{s['label']}  (mean {m.get('knee_load_mean_Nm', np.nan):.2f} Nm)")
+               label=f"{s['label']}  (peak {m.get('knee_load_avg_peak_Nm', np.nan):.1f} Nm)")
         b.plot(x, 1e3 * s["com_dev"], color=col, lw=1.2,
-               label=f"{s['label']}  (max |dev| {1e3 * m.get('com_deviation_max_m', np.nan):.1f} mm)")
+               label=f"{s['label']}  (dip {1e3 * m.get('com_dip_below_stand_m', np.nan):.1f} mm)")
         # constant gains of different controllers coincide: draw earlier ones wider so all show
         lw = max(3.2 - 0.5 * i, 1.2)
         c.plot(xo, s["k_vs"], color=col, lw=lw, label=s["label"])
@@ -129,8 +210,8 @@ def fig_impact_summary(rows: list[dict], path: Path, title: str = "") -> Path:
         m = r.get("metrics") or {}
         if "peak" not in r.get("params", {}):
             continue
-        by.setdefault(r["controller"], []).append((r["params"]["peak"], m.get("knee_load_mean_Nm", np.nan),
-                                                   m.get("com_deviation_max_m", np.nan)))
+        by.setdefault(r["controller"], []).append((r["params"]["peak"], m.get("knee_load_avg_peak_Nm", np.nan),
+                                                   m.get("com_drop_from_ref_max_m", np.nan)))
     for i, (name, pts) in enumerate(by.items()):
         pts.sort()
         p = np.array(pts, float)
@@ -138,11 +219,11 @@ def fig_impact_summary(rows: list[dict], path: Path, title: str = "") -> Path:
         a.plot(p[:, 0], p[:, 1], "o-", color=col, label=name)
         b.plot(p[:, 0], 1e3 * p[:, 2], "o-", color=col, label=name)
     a.set_xlabel("peak push force [N]")
-    a.set_ylabel("average knee load in window [Nm]")
+    a.set_ylabel("peak of the four-knee average load [Nm]")
     b.set_xlabel("peak push force [N]")
-    b.set_ylabel("max vertical COM deviation [mm]")
-    a.set_title("average knee load")
-    b.set_title("vertical COM deviation")
+    b.set_ylabel("largest COM drop below the commanded height [mm]")
+    a.set_title("knee load peak")
+    b.set_title("COM drop from the common reference")
     for ax in (a, b):
         ax.grid(alpha=0.3)
     a.legend(fontsize=8)
@@ -151,8 +232,8 @@ def fig_impact_summary(rows: list[dict], path: Path, title: str = "") -> Path:
 
 
 def fig_study(study: dict, path: Path, title: str = "",
-              keys=(("knee_load_mean_Nm", "average knee load [Nm]", 1.0),
-                    ("com_deviation_kin_max_m", "max COM deviation, leg kinematics [mm]", 1e3))) -> Path:
+              keys=(("knee_load_avg_peak_Nm", "peak of the 4-knee average load [Nm]", 1.0),
+                    ("com_drop_from_ref_max_m", "COM drop below the commanded height [mm]", 1e3))) -> Path:
     """A study over seeds: per condition, each controller's mean with its 95 % interval (error
     bar), one panel per metric; conditions without a flight are marked "no flight"."""
     from .tables import unique_in_order

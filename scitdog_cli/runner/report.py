@@ -13,13 +13,16 @@ C2 tracking (Fig. 8): the nonlinear 500+500 controller's max radial error is sma
    linear 750 N/m one's (paper: +-3.6 mm vs +-4.4 mm).
 C3 virtual spring (Fig. 6): with wire compensation, every spring's force error relative to the
    desired characteristic is within the experiment's ``spring_force_err_rel`` bound.
-C4 impact (Figs. 9-11): at every peak, the nonlinear controller's average knee load AND its max
-   COM deviation (leg-kinematics estimate) are smaller than those of every linear controller,
-   decided from paired differences over the seeds (same seed) with 95 % intervals: PASS if
-   every interval is below 0, FAIL if one is above 0, INCONCLUSIVE otherwise (:func:`impact_claims`).
-C5 impact trend: at every peak, high linear gains (K_vs 1000, K_d 150) give a larger average knee
-   load than low ones (500, 50), and the low ones a larger COM deviation than the high ones (paired,
-   likewise).
+C4 impact (Figs. 9-11): in every condition (push peak, drop height, matched touchdown speed), the
+   nonlinear controller's knee load peak (the four-knee average, ``knee_load_avg_peak_Nm``) AND
+   its COM drop below the commanded standing height (``com_drop_from_ref_max_m``) are smaller than
+   those of every linear controller, decided from paired differences over the seeds (same seed)
+   with 95 % intervals and a practical threshold: PASS if every interval is below 0 and every
+   difference larger than 5 %, FAIL if one is above 0 or within 5 %, INCONCLUSIVE otherwise
+   (:func:`impact_claims`).
+C5 impact trend: in every condition, high linear gains (K_vs 1000, K_d 150) give a larger knee
+   load peak than low ones (500, 50), and the low ones a larger COM drop than the high ones
+   (paired, likewise).
 """
 from __future__ import annotations
 
@@ -118,84 +121,107 @@ def evaluate_claims(rows: dict[str, list[dict]]) -> list[dict]:
     return claims
 
 
-KNEE, COM = "knee_load_mean_Nm", "com_deviation_kin_max_m"
+#: the headline metrics C4 and C5 are decided on (metrics_impact): the paper's (a) and (b) curves
+KNEE, COM = "knee_load_avg_peak_Nm", "com_drop_from_ref_max_m"
 
 
-def _by_seed(rows: list[dict], controller: str, peak: float, key: str) -> dict[int, float]:
-    """``{seed: metric}`` of one controller at one peak, landings only (no-flight runs are left out)."""
+def _cond_rows(rows: list[dict], controller: str, cond: str, key: str) -> dict[int, float]:
+    """``{seed: metric}`` of one controller in one condition (``condition_of``), landings only
+    (no-flight runs are left out)."""
+    from .study import condition_of
+
     out = {}
     for r in rows:
         m = r.get("metrics") or {}
-        if r.get("controller") == controller and r["params"].get("peak") == peak and m.get("flight") == 1.0:
+        if r.get("controller") == controller and condition_of(r) == cond and m.get("flight") == 1.0:
             v = m.get(key)
             if isinstance(v, (int, float)) and math.isfinite(v):
                 out[int(r.get("seed", 0))] = float(v)
     return out
 
 
-def _iv_text(iv, scale=1.0, unit="") -> str:
+def _iv_text(iv, scale=1.0, unit="", ref_mean=math.nan) -> str:
     if iv.n == 0:
         return "n/a"
     if iv.n < 2:
         return f"{iv.mean * scale:.3g}{unit} (1 seed)"
-    return f"{iv.mean * scale:+.3g} [{iv.lo * scale:+.3g}, {iv.hi * scale:+.3g}]{unit}"
+    rel = f", {100 * iv.mean / abs(ref_mean):+.0f} %" if math.isfinite(ref_mean) and ref_mean else ""
+    return f"{iv.mean * scale:+.3g} [{iv.lo * scale:+.3g}, {iv.hi * scale:+.3g}]{unit}{rel}"
 
 
-def impact_claims(rows: list[dict]) -> list[dict]:
-    """C4 and C5 decided from paired differences over seeds with 95 % intervals.
+def _smaller(rows, a: str, b: str, cond: str, key: str, scale: float, unit: str) -> tuple[str, str]:
+    """Verdict and text of "a's metric is smaller than b's" in one condition (paired over seeds,
+    with the practical threshold of :func:`analysis.stats.verdict_smaller_by`)."""
+    from ..analysis.stats import mean_ci, paired_difference, verdict_smaller_by
 
-    C4, per peak and linear controller L: d = nonlinear - L (same seed) of the average knee load
-    and of the COM deviation (leg-kinematics estimate); PASS at that peak if both intervals lie
-    below 0 for every L, FAIL if any lies above 0, else INCONCLUSIVE (a run without a flight
-    phase is no landing: such a controller leaves the claim INCONCLUSIVE at that peak). Over the
-    peaks: FAIL if any fails, PASS if all pass.
-    C5, per peak: knee load of linear-ls-ld minus linear-hs-hd below 0 (high gains load the knee
-    more) and COM deviation of linear-hs-hd minus linear-ls-ld below 0 (low gains move the COM
-    more).
+    xa, xb = _cond_rows(rows, a, cond, key), _cond_rows(rows, b, cond, key)
+    d = paired_difference(xa, xb)
+    ref = mean_ci(xb.values()).mean
+    v, why = verdict_smaller_by(d, ref)
+    return v, f"{_iv_text(d, scale, unit, ref)} {v} ({why})"
+
+
+def impact_claims(rows: list[dict], protocol: str = "equal push") -> list[dict]:
+    """C4 and C5, decided per condition (push peak, drop height or matched touchdown speed: every
+    condition the rows hold) on the headline metrics: the peak of the four-knee average load
+    (``knee_load_avg_peak_Nm``, the paper's (a) curve) and the largest COM drop below the
+    commanded standing height (``com_drop_from_ref_max_m``, its (b) curve), from paired differences
+    over the noise seeds with 95 % intervals and a practical threshold of 5 % of the other
+    controller's mean (:func:`~scitdog_cli.analysis.stats.verdict_smaller_by`: PASS only if the
+    interval excludes 0 *and* the difference is larger than 5 %).
+
+    C4, per condition and linear controller L: nonlinear - L (same seed) smaller for the knee AND
+    the COM metric; PASS in a condition if it passes against every L, FAIL if one fails. Over the
+    conditions: FAIL if any fails, PASS if all pass. A controller without a landing in a condition
+    leaves it INCONCLUSIVE there. C5, per condition: knee load of linear-ls-ld minus linear-hs-hd
+    smaller (high gains load the knee more) and COM of linear-hs-hd minus linear-ls-ld smaller
+    (low gains move the COM more). The intervals cover sensor-noise seeds only, not the model's
+    unknown parameters.
     """
-    from ..analysis.stats import FAIL, INCONCLUSIVE, PASS, combine_all, paired_difference, verdict_less
+    from ..analysis.stats import FAIL, INCONCLUSIVE, PASS, combine_all
+    from .study import condition_of
 
-    peaks = sorted({float(r["params"]["peak"]) for r in rows if "peak" in r.get("params", {})})
+    conds: list[str] = []
+    for r in rows:
+        c = condition_of(r)
+        if c != "-" and c not in conds:
+            conds.append(c)
     seeds = sorted({int(r.get("seed", 0)) for r in rows})
     d4, d5, s4, s5, v4, v5 = [], [], [], [], [], []
-    for p in peaks:
-        per = []
-        texts = []
+    for cond in conds:
+        per, texts = [], []
         for lin in LINEAR_IMPACT:
-            dk = paired_difference(_by_seed(rows, "nonlinear", p, KNEE), _by_seed(rows, lin, p, KNEE))
-            dc = paired_difference(_by_seed(rows, "nonlinear", p, COM), _by_seed(rows, lin, p, COM))
-            vk, vc = verdict_less(dk), verdict_less(dc)
+            vk, tk = _smaller(rows, "nonlinear", lin, cond, KNEE, 1.0, " Nm")
+            vc, tc = _smaller(rows, "nonlinear", lin, cond, COM, 1e3, " mm")
             per.append(combine_all([vk, vc]))
-            texts.append(f"{lin}: knee {_iv_text(dk, 1, ' Nm')} {vk}, COM {_iv_text(dc, 1e3, ' mm')} {vc}")
+            texts.append(f"{lin}: knee {tk}; COM {tc}")
         v = combine_all(per) if per else INCONCLUSIVE
         v4.append(v)
-        s4.append(f"{p:g} N: {v}")
-        d4.append(f"{p:g} N ({v}), nonlinear minus each linear controller, same seed, mean [95 % interval]: "
-                  + "; ".join(texts))
-        dk = paired_difference(_by_seed(rows, LOW, p, KNEE), _by_seed(rows, HIGH, p, KNEE))
-        dc = paired_difference(_by_seed(rows, HIGH, p, COM), _by_seed(rows, LOW, p, COM))
-        vk, vc = verdict_less(dk), verdict_less(dc)
+        s4.append(f"{cond}: {v}")
+        d4.append(f"{cond} ({v}), nonlinear minus each linear controller, same seed, mean [95 % interval, relative]: "
+                  + " | ".join(texts))
+        vk, tk = _smaller(rows, LOW, HIGH, cond, KNEE, 1.0, " Nm")
+        vc, tc = _smaller(rows, HIGH, LOW, cond, COM, 1e3, " mm")
         v = combine_all([vk, vc])
         v5.append(v)
-        s5.append(f"{p:g} N: {v}")
-        d5.append(f"{p:g} N ({v}): knee {LOW} minus {HIGH} {_iv_text(dk, 1, ' Nm')} {vk}; COM {HIGH} minus {LOW} "
-                  f"{_iv_text(dc, 1e3, ' mm')} {vc}")
+        s5.append(f"{cond}: {v}")
+        d5.append(f"{cond} ({v}): knee {LOW} minus {HIGH} {tk}; COM {HIGH} minus {LOW} {tc}")
     to_pass = {PASS: True, FAIL: False, INCONCLUSIVE: "inconclusive"}
     have = {r.get("controller") for r in rows if r.get("metrics")}
-    p4 = to_pass[combine_all(v4)] if peaks and "nonlinear" in have and set(LINEAR_IMPACT) <= have else None
-    p5 = to_pass[combine_all(v5)] if peaks and {HIGH, LOW} <= have else None
+    p4 = to_pass[combine_all(v4)] if conds and "nonlinear" in have and set(LINEAR_IMPACT) <= have else None
+    p5 = to_pass[combine_all(v5)] if conds and {HIGH, LOW} <= have else None
     n = f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''}"
+    rule = (f"per condition, paired over {n}: the difference below 0 with 95 % confidence and by more than 5 % of "
+            "the other's mean")
     return [
-        _claim("C4", "Nonlinear compliance: smaller average knee load AND smaller COM change than every linear "
-               "controller", "Figs. 9-11",
+        _claim("C4", f"Nonlinear compliance: smaller knee load peak AND smaller COM change than every linear "
+               f"controller ({protocol})", "Figs. 9-11",
                "nonlinear has the smaller knee load and the smaller COM change at 200, 500, 800 N",
-               f"per peak, paired over {n}: nonlinear minus each linear controller below 0 with 95 % confidence, "
-               f"for {KNEE} and {COM} (landings only)", p4,
+               f"{rule}, nonlinear minus each linear controller, for {KNEE} and {COM} (landings only)", p4,
                "; ".join(s4) if s4 else "runs missing", d4),
-        _claim("C5", "High linear gains give a larger knee load, low linear gains a larger COM change", "Figs. 9-11",
-               "high K_vs and K_d: larger average knee load; low K_vs and K_d: more COM change",
-               f"per peak, paired over {n}: {KNEE} of {LOW} minus {HIGH} below 0, and {COM} of {HIGH} minus "
-               f"{LOW} below 0, with 95 % confidence", p5,
+        _claim("C5", f"High linear gains give a larger knee load, low linear gains a larger COM change ({protocol})",
+               "Figs. 9-11", "high K_vs and K_d: larger knee load; low K_vs and K_d: more COM change",
+               f"{rule}: {KNEE} of {LOW} minus {HIGH}, and {COM} of {HIGH} minus {LOW}", p5,
                "; ".join(s5) if s5 else "runs missing", d5),
     ]
 
@@ -363,10 +389,12 @@ def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: st
         exp, _ = project.experiment("impact")
         i = exp.inputs
         L.append(f"Robot standing on four legs; a {i.profile} vertical force of the given peak for "
-                 f"{1e3 * i.push_duration_s:g} ms through the feed-forward path (the legs push, J^T f), it jumps "
-                 f"and lands. Impact = first instant all four feet touch again; metrics over the "
-                 f"{1e3 * i.impact_window_s:g} ms after it: average knee load = mean |wire torque| of the 4 knees; "
-                 f"COM change = max |COM z - standing height| after the impact.\n")
+                 f"{1e3 * i.push_duration_s:g} ms through the feed-forward path (the legs push, J^T f; the peak read "
+                 f"per {i.push_peak_per}), it jumps and lands. Metrics over the landing window (from the first touch "
+                 f"until settled, at most {i.landing_window_s:g} s): knee load = peak of the four-knee average "
+                 "|wire torque| (the paper's (a) curve); COM change = the largest drop of the kinematic COM "
+                 "estimate below the commanded standing height, common to every controller (its (b) curve); "
+                 "both depend on the touchdown speed, reported beside them.\n")
         rows = by_exp["impact"]
         from .study import fmt_interval, summarize
 
@@ -377,8 +405,9 @@ def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: st
                 conds.append(g["condition"])
         L.append(f"Mean [95 % interval] over {len({r.get('seed') for r in rows})} seeds; \"no flight\": the feet "
                  "never all left the ground (no landing to measure).\n")
-        for key, title, sc in (("knee_load_mean_Nm", "average knee load [Nm]", 1.0),
-                               ("com_deviation_kin_max_m", "max COM deviation, leg kinematics [mm]", 1e3)):
+        for key, title, sc in (("knee_load_avg_peak_Nm", "peak of the four-knee average load [Nm]", 1.0),
+                               ("com_drop_from_ref_max_m", "COM drop below the commanded height [mm]", 1e3),
+                               ("touchdown_speed_mps", "touchdown speed [m/s]", 1.0)):
             L.append(f"**{title}**\n")
             L.append("| controller | " + " | ".join(conds) + " |")
             L.append("|---" * (len(conds) + 1) + "|")
@@ -390,11 +419,13 @@ def render_markdown(project, by_exp, figures, claims, out_dir: Path, *, code: st
                                  else fmt_interval(g["metrics"].get(key), sc))
                 L.append(f"| {c} | " + " | ".join(cells) + " |")
             L.append("")
-        L.append("Other impact metrics of the first seed's runs (peak knee load, COM sag, jump height, settling):\n")
+        L.append("Other impact metrics of the first seed's runs (the COM's dynamic dip below its own stand, "
+                 "load fluctuation and settling, jump height, wire peaks by phase):\n")
         first = min((r.get("seed", 0) for r in rows), default=0)
         _metric_table(L, [r for r in rows if r.get("seed", 0) == first],
-                      ["knee_load_peak_Nm", "com_sag_max_m", "jump_height_m", "settling_time_s",
-                       "com_steady_offset_m", "k_vs_min_Npm", "k_d_min_Nspm", "upright"])
+                      ["com_dip_below_stand_m", "knee_load_fluct_rms_Nm", "knee_load_settle_time_s",
+                       "com_settle_time_s", "jump_height_m", "wire_torque_max_landing_Nm",
+                       "wire_torque_max_flight_Nm", "k_vs_min_Npm", "k_d_min_Nspm", "upright"])
         figs("impact")
     # ---- others
     others = [n for n in by_exp if n not in CORE]

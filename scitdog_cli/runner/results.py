@@ -22,14 +22,36 @@ from pathlib import Path
 from typing import Any, TypeGuard
 
 from ..registry import experiment_type
+from .results_impact import (
+    ABLATION_DROP_M,
+    ABLATION_PEAK_N,
+    CONVERGENCE_DROP_M,
+    MATCH_DROP_M,
+    PUSH_READINGS,
+    SOFT_WIRE_FACTOR,
+    ablation_row,
+    conds_of,
+    figs,
+    fmt_iv,
+    fnum,
+    gmean,
+    group,
+    impact_claim_parts,
+    paired_table,
+    render_impact,
+    side_by_side,
+    summary_of,
+    worst_pitch,
+)
 from .versions import versions_line
 
 LINEAR = ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld", "linear-ls-hd")
 IMPACT_CTRLS = ("nonlinear",) + LINEAR
 #: physics steps of the convergence study (the firmware stays at 5 kHz)
 TIMESTEPS_S = (2e-4, 1e-4, 5e-5)
-#: the main metrics the convergence criterion (< 5 % change) is judged on
-CONVERGENCE_KEYS = ("knee_load_mean_Nm", "com_deviation_kin_max_m", "jump_height_m", "knee_load_peak_Nm")
+#: the main metrics the convergence criterion (< 5 % change) is judged on (a drop from 15 cm)
+CONVERGENCE_KEYS = ("knee_load_avg_peak_Nm", "com_drop_from_ref_max_m", "com_dip_below_stand_m", "touchdown_speed_mps")
+
 
 
 @dataclass(frozen=True)
@@ -75,20 +97,6 @@ IDEAL_ROBOT = (("robot.leg.knee_drive", "thigh"), ("robot.motor.electrics", "ide
                ("robot.sensors.contact", "ideal"))
 
 
-def _f(v, scale=1.0, nd=3) -> str:
-    return f"{v * scale:.{nd}g}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
-
-
-def _iv(d: dict | None, scale=1.0, nd=3) -> str:
-    from .study import fmt_interval
-
-    return fmt_interval(d, scale, nd) if d else "n/a"
-
-
-def _group(st: dict, controller: str, condition: str) -> dict | None:
-    return next((g for g in st["groups"] if g["controller"] == controller and g["condition"] == condition), None)
-
-
 def _paired(st: dict, b: str, condition: str) -> dict | None:
     return next((p for p in st["paired"] if p["b"] == b and p["condition"] == condition), None)
 
@@ -111,7 +119,7 @@ class Results:
 
     # ------------------------------------------------------------------ running
     def compare(self, experiment: str, names, *, overrides=(), seeds: int | None = None, peaks=None,
-                match_jump_m=None, figures: str | None = None, failures_count: bool = True) -> dict:
+                match=None, figures: str | None = None, failures_count: bool = True) -> dict:
         """One study; ``failures_count=False`` for variants whose failed runs are findings (an
         ablation whose robot does not settle), listed in the document, not a failed command."""
         from ..config import Project
@@ -122,7 +130,7 @@ class Results:
         fig = (self.fig_dir / figures) if (self.fig_dir is not None and figures) else None
         res = compare(project, list(names), experiment=experiment, peaks=peaks, overrides=ov,
                       out_dir=self.runs_dir, fig_dir=fig, figures=fig is not None, reuse=self.reuse, jobs=self.jobs,
-                      seeds=seeds, match_jump_m=match_jump_m, progress=self.progress, quiet=True, note=self.note)
+                      seeds=seeds, match=match, progress=self.progress, quiet=True, note=self.note)
         self.n_runs += len(res["rows"])
         self.n_reused += sum(1 for r in res["rows"] if r.get("reused"))
         if failures_count:
@@ -140,32 +148,51 @@ class Results:
         # the same springs on an ideal robot (every realism element off): what the model adds
         out["spring_ideal"] = self.compare("spring_characteristic", [], seeds=None, overrides=list(IDEAL_ROBOT),
                                            failures_count=False)
-        self.note(f"impact study: 5 controllers x 3 peaks x {n} seeds")
-        out["impact"] = self.compare("impact", list(IMPACT_CTRLS), seeds=n, figures="impact")
         n_small = max(3, n // 2)
-        self.note(f"drops: 5 controllers x 3 heights x {n_small} seeds")
-        out["drop"] = self.compare("drop", list(IMPACT_CTRLS), seeds=n_small, figures="drop")
-        self.note(f"matched jump 80 mm x {n_small} seeds")
-        out["jump"] = self.compare("impact", list(IMPACT_CTRLS), seeds=n_small, match_jump_m=0.08, figures="jump")
         n_abl = 3
+        self.note(f"drops (the equal landing): 5 controllers x 3 heights x {n} seeds")
+        out["drop"] = self.compare("drop", list(IMPACT_CTRLS), seeds=n, figures="drop")
+        v_match = math.sqrt(2.0 * float(self.project.robot.sim.gravity_mps2) * MATCH_DROP_M)
+        self.note(f"matched touchdown speed {v_match:.3f} m/s x {n_small} seeds")
+        out["matched"] = self.compare("impact", list(IMPACT_CTRLS), seeds=n_small,
+                                      match=("touchdown_speed", round(v_match, 3)), figures="matched")
+        self.note(f"impact study (equal push): 5 controllers x 3 peaks x {n} seeds")
+        out["impact"] = self.compare("impact", list(IMPACT_CTRLS), seeds=n, figures="impact")
+        self.note("the push's readings at 200 N")
+        out["push_readings"] = {
+            (per, wt): self.compare("impact", list(IMPACT_CTRLS), peaks=[200.0], seeds=None,
+                                    overrides=[("inputs.push_peak_per", per), ("inputs.push_weight_term", wt)],
+                                    failures_count=False)
+            for per, wt in PUSH_READINGS}
+        self.note("wire compensation at the configured and a 100x softer wire")
+        kw = float(self.project.robot.wire.K_w)
+        out["wire_comp"] = {
+            (f, wc): self.compare("drop", ["linear-hs-ld", "nonlinear"], seeds=n_abl,
+                                  overrides=[("inputs.drop_height_m", ABLATION_DROP_M), ("robot.wire.K_w", kw * f),
+                                             ("controller.wire_compensation", wc)], failures_count=False)
+            for f in (1.0, SOFT_WIRE_FACTOR) for wc in (True, False)}
         conv = {}
         for dt in TIMESTEPS_S:
             self.note(f"convergence: physics step {dt * 1e3:g} ms")
             try:
-                conv[dt] = self.compare("impact", list(IMPACT_CTRLS), peaks=[800.0], seeds=n_abl,
-                                        overrides=[("robot.sim.timestep_s", dt)], failures_count=False)
+                conv[dt] = self.compare("drop", list(IMPACT_CTRLS), seeds=n_abl,
+                                        overrides=[("inputs.drop_height_m", CONVERGENCE_DROP_M),
+                                                   ("robot.sim.timestep_s", dt)], failures_count=False)
             except Exception as e:  # the model cannot take this step: said in the document
                 conv[dt] = {"error": f"{type(e).__name__}: {e}"}
         out["convergence"] = conv
-        base = conv.get(TIMESTEPS_S[0]) if "error" not in conv.get(TIMESTEPS_S[0], {"error": 1}) else None
-        abl = {"default": base or self.compare("impact", list(IMPACT_CTRLS), peaks=[800.0], seeds=n_abl)}
-        for a in ABLATIONS:
+        abl: dict[str, dict] = {}
+        for a in (Ablation("default", "the configs as they are", ()), *ABLATIONS):
             self.note(f"ablation: {a.name}")
-            try:
-                abl[a.name] = self.compare("impact", list(IMPACT_CTRLS), peaks=[800.0], seeds=n_abl,
-                                           overrides=list(a.overrides), failures_count=False)
-            except Exception as e:
-                abl[a.name] = {"error": f"{type(e).__name__}: {e}"}
+            part: dict[str, Any] = {}
+            for key, exp, ov in (("drop", "drop", [("inputs.drop_height_m", ABLATION_DROP_M)]),
+                                 ("impact", "impact", [("inputs.peak_N", ABLATION_PEAK_N)])):
+                try:
+                    part[key] = self.compare(exp, list(IMPACT_CTRLS), seeds=n_abl, overrides=[*ov, *a.overrides],
+                                             failures_count=False)
+                except Exception as e:
+                    part[key] = {"error": f"{type(e).__name__}: {e}"}
+            abl[a.name] = part
         out["ablations"] = abl
         self.note("trot")
         out["trot"] = self.compare("trot", [], seeds=None)
@@ -194,92 +221,37 @@ class Results:
 
 
 # --------------------------------------------------------------------------- markdown
+def friction_at_foot_N(project) -> float:
+    """The knee's Coulomb friction (motor + bearing) as a radial force at the foot in the stand."""
+    import numpy as np
+
+    from ..model.kinematics import LegGeometry, dr_dq
+
+    r = project.robot
+    g = dr_dq(np.tile(np.asarray(r.leg.stand_q_rad, float), (4, 1)), LegGeometry.from_robot(r))[0, 2]
+    return float((r.motor.tau_cfm_Nm[2] + r.motor.tau_cfl_Nm[2]) / abs(g))
+
+
 def _claims_of(res: dict) -> list[dict]:
-    from .report import evaluate_claims
+    """C1-C3, then C4 and C5 once per impact protocol (equal landings first: drops, matched
+    touchdown speed; then the paper's equal push), ids ``C4 drops`` ... ."""
+    from .report import evaluate_claims, impact_claims
 
     rows = {"pi_torque": res["pi_torque"]["rows"], "sine_tracking": res["tracking"]["rows"],
-            "spring_characteristic": res["spring"]["rows"], "impact": res["impact"]["rows"]}
-    return evaluate_claims(rows)
-
-
-def _level_check(rows: list[dict]) -> dict:
-    """Worst landing attitude and stagger over the flight runs at 500-800 N, and the runs outside
-    the protocol's bounds (|roll|, |pitch| <= 0.05 rad at first touch, stagger <= 20 ms)."""
-    fl = [r for r in rows if r.get("metrics") and r["metrics"].get("flight") == 1.0
-          and 500.0 <= r["params"].get("peak", 0.0) <= 800.0]
-    if not fl:
-        return {"n": 0}
-
-    def v(r, k):
-        x = r["metrics"].get(k)
-        return abs(x) if isinstance(x, float) and math.isfinite(x) else math.inf
-
-    out_of: dict[str, int] = {}
-    for r in fl:
-        bad = v(r, "landing_roll_rad") > 0.05 or v(r, "landing_pitch_rad") > 0.05 or v(r, "touchdown_stagger_s") > 0.02
-        if bad:
-            key = f"{r['controller']} at {r['params']['peak']:g} N"
-            out_of[key] = out_of.get(key, 0) + 1
-    return {"n": len(fl), "roll": max(v(r, "landing_roll_rad") for r in fl),
-            "pitch": max(v(r, "landing_pitch_rad") for r in fl),
-            "stagger": max(v(r, "touchdown_stagger_s") for r in fl), "outside": out_of,
-            "n_outside": sum(out_of.values())}
-
-
-def _study_table(L: list[str], st: dict, conds: list[str], ctrls, key: str, scale: float, unit: str,
-                 landing: bool = True) -> None:
-    L.append("| controller | " + " | ".join(conds) + " |")
-    L.append("|---" * (len(conds) + 1) + "|")
-    for c in ctrls:
-        cells = []
-        for cond in conds:
-            g = _group(st, c, cond)
-            if g is None:
-                cells.append("-")
-            elif landing and g["runs"] and g["flights"] == 0:
-                cells.append("no flight")
-            else:
-                txt = _iv(g["metrics"].get(key), scale)
-                if landing and g["flights"] < g["runs"]:
-                    txt += f" ({g['flights']}/{g['runs']} flights)"
-                cells.append(txt)
-        L.append(f"| {c} | " + " | ".join(cells) + " |")
-    L.append(f"\n({unit}; mean [95 % interval] over the seeds{'; landings only' if landing else ''})\n")
-
-
-def _paired_table(L: list[str], st: dict, conds: list[str], keys) -> None:
-    ref = st["reference"]
-    L.append(f"| {ref} minus | metric | " + " | ".join(conds) + " |")
-    L.append("|---" * (len(conds) + 2) + "|")
-    for b in LINEAR:
-        for key, scale, unit in keys:
-            cells = []
-            for cond in conds:
-                p = _paired(st, b, cond)
-                d = (p or {}).get("metrics", {}).get(key)
-                cells.append("-" if not d or not d.get("n") else f"{_iv(d, scale)} {d.get('verdict_smaller', '')}")
-            L.append(f"| {b} | {key} [{unit}] | " + " | ".join(cells) + " |")
-    L.append("")
+            "spring_characteristic": res["spring"]["rows"]}
+    claims = [c for c in evaluate_claims(rows) if c["id"] in ("C1", "C2", "C3")]
+    parts = impact_claim_parts(res)
+    for cid in ("C4", "C5"):
+        for protocol, prow in parts:
+            c = next(c for c in impact_claims(prow, protocol) if c["id"] == cid)
+            claims.append(c)
+    return claims
 
 
 def _conds(st: dict) -> list[str]:
     from ..analysis.tables import unique_in_order
 
     return unique_in_order(g["condition"] for g in st["groups"])
-
-
-def _figs(L: list[str], res_part: dict, base: Path | None, which=("_study", "_peak800", "_drop0.15")) -> None:
-    """Embed the part's figures whose names contain one of ``which`` (paths relative to ``base``)."""
-    if base is None:
-        return
-    for f in res_part.get("figures", []):
-        p = Path(f)
-        if any(w in p.stem for w in which):
-            try:
-                rel = p.resolve().relative_to(base.resolve()).as_posix()
-            except ValueError:
-                continue
-            L.append(f"![{p.stem}]({rel})\n")
 
 
 def _ramp_rows(part: dict | None) -> dict[tuple[str, int], dict[int, dict]]:
@@ -359,8 +331,8 @@ def _range_txt(g: dict) -> str:
     if g["n_none"] == g["n"]:
         return "none"
     if g["n"] - g["n_none"] == 1:
-        return _f(g["top_median"])
-    return f"{_f(g['top_median'])} ({_f(g['top_min'])}–{_f(g['top_max'])})"
+        return fnum(g["top_median"])
+    return f"{fnum(g['top_median'])} ({fnum(g['top_min'])}–{fnum(g['top_max'])})"
 
 
 def render_terrain(L: list[str], name: str, part: dict, base: Path | None = None) -> None:
@@ -381,11 +353,11 @@ def render_terrain(L: list[str], name: str, part: dict, base: Path | None = None
     L.append("|---" * (len(cols) + 3) + "|")
     for cond in conds:
         for c in ctrls:
-            g = _group(st, c, cond)
+            g = group(st, c, cond)
             if g is None:
                 continue
             m = g["metrics"]
-            cells = [_iv(m.get(k), sc) for k, sc, _ in cols]
+            cells = [fmt_iv(m.get(k), sc) for k, sc, _ in cols]
             fell = (m.get("fell") or {}).get("mean")
             falls = "-" if fell is None or not math.isfinite(fell) else f"{int(round(fell * g['runs']))}/{g['runs']}"
             L.append(f"| {cond} | {c} | " + " | ".join(cells) + f" | {falls} |")
@@ -395,9 +367,9 @@ def render_terrain(L: list[str], name: str, part: dict, base: Path | None = None
     if st.get("reference") == "nonlinear" and any(p["condition"] in conds for p in st.get("paired", [])):
         L.append("Paired over the same seeds, nonlinear minus each linear controller (PASS: the nonlinear "
                  "controller's knee load is smaller with 95 % confidence):\n")
-        _paired_table(L, st, conds, keys)
+        paired_table(L, st, conds, keys)
         L.append(terrain_sentence(st, conds) + "\n")
-    _figs(L, part, base, which=("_traces", "_knee_load"))
+    figs(L, part, base, which=("_traces", "_knee_load"))
 
 
 def terrain_sentence(st: dict, conds: list[str], key: str = "knee_load_unplanned_Nm") -> str:
@@ -490,8 +462,8 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
                     continue
                 g = grp[(c, b)] = _ramp_group(rr[(c, b)])
                 L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
-                         f"{_iv(g['reached'])} | {_iv(g['knee_p95'])} | {_f(g['done_median'])} | "
-                         f"{g['falls']}/{g['n']} | {_f(g['tilt'])} |")
+                         f"{fmt_iv(g['reached'])} | {fmt_iv(g['knee_p95'])} | {fnum(g['done_median'])} | "
+                         f"{g['falls']}/{g['n']} | {fnum(g['tilt'])} |")
         L.append("\n(reached speed and knee load: mean [95 % interval] over the seeds with a stable stage; median "
                  "tilt: each run's median over its stages, averaged over the seeds"
                  f"{f'; the figures show the first seed, {seeds[0]}' if n > 1 else ''})\n")
@@ -502,7 +474,7 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             L.append("|---|---|---|---|")
             for c in both:
                 d = pr[c]
-                L.append(f"| {c} | {_iv(d) if d['n'] else 'n/a'} | {d['n']} | {_sign_txt(d)} |")
+                L.append(f"| {c} | {fmt_iv(d) if d['n'] else 'n/a'} | {d['n']} | {_sign_txt(d)} |")
             L.append("\n(paired over the same seeds, mean [95 % interval]; a run without a stable stage counts "
                      "as 0 m/s)\n")
             calmer = sum(1 for c in both if grp[(c, 1)]["tilt"] < grp[(c, 0)]["tilt"])
@@ -526,7 +498,7 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
                      "covers these seeds' sensor noise only, not other model parameters.")
         L.append("")
         assert ts is not None               # its rows are rr's
-        _figs(L, ts, base, which=("_speed", "_knee_load"))
+        figs(L, ts, base, which=("_speed", "_knee_load"))
     rf = _ramp_rows(fp)
     if rf:
         nf = len({s for g in rf.values() for s in g})
@@ -545,7 +517,7 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             off = rr.get((c, b), {})
             base_txt = _range_txt(_ramp_group({s: off[s] for s in by_seed if s in off})) if off else "n/a"
             paired = _ramp_paired(by_seed, off) if off else None
-            diff_txt = _iv(paired) if paired and paired["n"] else "n/a"
+            diff_txt = fmt_iv(paired) if paired and paired["n"] else "n/a"
             key = f"{c} (balance {'on' if b else 'off'})"
             fkeys.append(key)
             if paired and paired["sign"] > 0:
@@ -553,7 +525,7 @@ def render_locomotion(L: list[str], res: dict, base: Path | None = None) -> None
             elif paired and paired["sign"] < 0:
                 fdown.append(key)
             L.append(f"| {c} | {'on' if b else 'off'} | {g['n']} | {_range_txt(g)} | {g['n_none']} | "
-                     f"{_iv(g['reached'])} | {_f(g['done_median'])} | {base_txt} | {diff_txt} | "
+                     f"{fmt_iv(g['reached'])} | {fnum(g['done_median'])} | {base_txt} | {diff_txt} | "
                      f"{_sign_txt(paired) if paired else 'n/a'} |")
         L.append("\n(reached speed: mean [95 % interval] over the seeds with a stable stage; differences paired "
                  "over the same seeds, mean [95 % interval], a run without a stable stage counting as 0 m/s)\n")
@@ -593,125 +565,48 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     for c in claims:
         L.append(f"| {c['id']} | {c['claim']} ({c['figure']}) | {c['rule']} | {c['simulated']} | **{c['verdict']}** |")
     L.append("")
+    L.append("C4 and C5 are decided three times: on the equal landings (drops, and jumps matched to the same "
+             "touchdown speed), which compare the controllers alone, and on the paper's equal push, where each "
+             "controller lands at its own speed. A verdict needs the 95 % interval to exclude 0 *and* a difference "
+             "of more than 5 %; the intervals cover sensor-noise seeds only, not the model's unknown parameters "
+             "(see \"What does not reproduce\").\n")
     for c in claims:
         if c["details"]:
-            L.append(f"**{c['id']}:**\n")
+            L.append(f"**{c['id']}** ({c['claim'].split('(')[-1].rstrip(')') if '(' in c['claim'] else c['claim']}):\n")
             L.extend(f"- {d}" for d in c["details"])
             L.append("")
+    # ---- the paper's numbers beside ours
+    L.append("## Side by side with the paper\n")
+    L.append("| what | paper | simulated | agrees |")
+    L.append("|---|---|---|---|")
+    for what, paper, sim, ok in side_by_side(res, claims):
+        L.append(f"| {what} | {paper} | {sim} | {ok} |")
+    L.append("")
     render_headlines(L, res)
-    # ---- impact protocol
-    imp = res["impact"]
-    st = imp["study"]
-    conds = _conds(st)
-    exp, _ = project.experiment("impact")
-    i = exp.inputs
-    L.append("## Impact mitigation (paper Figs. 9-11)\n")
-    L.append("### Protocol\n")
-    L.append(f"`scitdog compare linear nonlinear --seeds {seeds}`: 5 controllers x {len(conds)} push peaks x "
-             f"{seeds} noise seeds. Each run: the robot stands until it has settled to its own equilibrium (COM "
-             f"speed over {i.settle_window_s * 1e3:g} ms below {i.settle_com_speed_mps * 1e3:g} mm/s and every joint "
-             f"slower than {i.settle_joint_speed_radps:g} rad/s, not before {i.settle_s:g} s; not settled by "
-             f"{i.settle_timeout_s:g} s fails the run); then a {i.profile} push of the given peak and "
-             f"{i.push_duration_s * 1e3:g} ms through the feed-forward path, each leg pushing its static-load share "
-             "of the force while its own foot is down (never redistributed); the run ends "
-             f"{i.after_push_s:g} s after the push start. Metrics (definitions in "
-             "`scitdog_cli/experiments/impact.py::metrics_impact`): knee load = |wire torque|, averaged over "
-             f"{i.impact_window_s * 1e3:g} ms from each knee's own touchdown (and, as the paper, from the instant all "
-             "four feet are down); COM deviation = the largest distance from the controller's own settled "
-             "standing height in that window, estimated through leg kinematics and the IMU as the paper does "
-             "(the true COM beside it). A run whose feet never all leave the ground is \"no flight\", not a "
-             "landing.\n")
-    lv = _level_check(imp["rows"])
-    if lv.get("n"):
-        L.append(f"Level landings: over the {lv['n']} flight runs at 500-800 N the largest |roll| at first touch "
-                 f"is {lv['roll']:.3f} rad, the largest |pitch| {lv['pitch']:.3f} rad (bound 0.05) and the largest "
-                 f"touchdown stagger {lv['stagger'] * 1e3:.0f} ms (bound 20 ms). "
-                 + ("Every run is within the bounds.\n" if not lv["n_outside"] else
-                    f"**{lv['n_outside']} runs are outside them**: "
-                    + ", ".join(f"{k} ({n})" for k, n in lv["outside"].items())
-                    + ". The ablations below show which modelling choice tilts them (compare the worst pitch of "
-                      "each variant).\n"))
-    cm = [r["metrics"] for r in imp["rows"] if (r.get("metrics") or {}).get("contact_touchdown_delay_mean_s") is not None]
-    delays = [m["contact_touchdown_delay_mean_s"] for m in cm if math.isfinite(m["contact_touchdown_delay_mean_s"])]
-    if delays:
-        L.append(f"Contact estimate (joint torques, as on the robot) against the true contact over the "
-                 f"{len(cm)} impact runs: touchdown detected {1e3 * sum(delays) / len(delays):.1f} ms late on average "
-                 f"(worst {1e3 * max(m['contact_touchdown_delay_max_s'] for m in cm if math.isfinite(m['contact_touchdown_delay_max_s'])):.1f} ms), "
-                 f"{int(sum(m['contact_false_touchdowns'] for m in cm))} false and "
-                 f"{int(sum(m['contact_missed_touchdowns'] for m in cm))} missed touchdowns in all.\n")
-    L.append("### Average knee load, own-touchdown windows [Nm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "knee_load_mean_Nm", 1.0, "Nm")
-    L.append("### Average knee load, the paper's all-four-down window [Nm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "knee_load_mean_all4_Nm", 1.0, "Nm")
-    L.append("### Max COM deviation, leg-kinematics estimate [mm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "com_deviation_kin_max_m", 1e3, "mm")
-    L.append("### Max COM deviation, true COM [mm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "com_deviation_max_m", 1e3, "mm")
-    L.append("### Largest wire torque of the run, flight included [Nm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "wire_torque_max_Nm", 1.0, "Nm")
-    strength = getattr(r.wire, "strength_Nm", math.inf)
-    broke = [(row["controller"], row["params"].get("peak"), row.get("seed")) for row in imp["rows"]
-             if (row.get("metrics") or {}).get("wire_intact") == 0.0]
-    L.append(f"Wire strength (`robot.wire.strength_Nm`): {strength:g} Nm. "
-             + (f"{len(broke)} of {len(imp['rows'])} runs exceed it." if broke else "No run exceeds it.") + "\n")
-    L.append("### Jump height [mm] and standing height [mm]\n")
-    _study_table(L, st, conds, IMPACT_CTRLS, "jump_height_m", 1e3, "mm")
-    _study_table(L, st, conds, IMPACT_CTRLS, "standing_com_height_m", 1e3, "mm", landing=False)
-    L.append("### Paired differences\n")
-    L.append("Nonlinear minus each linear controller, seed by seed (the same sensor noise). PASS: smaller with "
-             "95 % confidence, FAIL: larger, INCONCLUSIVE: the interval holds 0. The intervals measure the "
-             "spread over noise seeds only, not the uncertainty of the model's parameters: a difference can be "
-             "significant and still too small to matter.\n")
-    _paired_table(L, st, conds, (("knee_load_mean_Nm", 1.0, "Nm"), ("com_deviation_kin_max_m", 1e3, "mm")))
-    _figs(L, imp, base)
-    # ---- equal energy
-    L.append("## The same landing for every controller\n")
-    L.append("The push goes through each controller's own compliance, so one push peak gives each controller a "
-             "different jump (table above). Two ways to give every controller the same impact:\n")
-    dr = res["drop"]["study"]
-    dconds = _conds(dr)
-    L.append(f"**Drops** (`scitdog compare linear nonlinear -e drop --seeds {len(dr.get('seeds', []))}`): the robot "
-             "starts above its standing height and falls onto four feet.\n")
-    L.append("Average knee load [Nm]:\n")
-    _study_table(L, dr, dconds, IMPACT_CTRLS, "knee_load_mean_Nm", 1.0, "Nm")
-    L.append("Max COM deviation, leg kinematics [mm]:\n")
-    _study_table(L, dr, dconds, IMPACT_CTRLS, "com_deviation_kin_max_m", 1e3, "mm")
-    _paired_table(L, dr, dconds, (("knee_load_mean_Nm", 1.0, "Nm"), ("com_deviation_kin_max_m", 1e3, "mm")))
-    _figs(L, res["drop"], base)
-    jm = res["jump"]
-    mj = jm.get("matched_jump", {})
-    if mj:
-        L.append(f"**Matched jumps** (`scitdog compare linear nonlinear --match-jump {mj['target_m']:g} --seeds "
-                 f"{len(jm['study'].get('seeds', []))}`): each controller's push peak is searched so that it jumps "
-                 f"{mj['target_m'] * 1e3:g} mm (within 5 mm): "
-                 + ", ".join(f"{c} {v['peak_N']:g} N ({v['jump_height_m'] * 1e3:.0f} mm"
-                             + ("" if v["converged"] else ", not matched") + ")"
-                             for c, v in mj["controllers"].items()) + ".\n")
-        jc = _conds(jm["study"])
-        _study_table(L, jm["study"], jc, IMPACT_CTRLS, "knee_load_mean_Nm", 1.0, "Nm")
-        _study_table(L, jm["study"], jc, IMPACT_CTRLS, "com_deviation_kin_max_m", 1e3, "mm")
-        _paired_table(L, jm["study"], jc, (("knee_load_mean_Nm", 1.0, "Nm"), ("com_deviation_kin_max_m", 1e3, "mm")))
+    # ---- impact
+    render_impact(L, res, project, base)
     # ---- convergence
     L.append("## Convergence of the physics step\n")
     conv = res["convergence"]
-    L.append(f"Impact at 800 N, 5 controllers x 3 seeds, physics step varied with the firmware kept at "
-             f"{r.inner_loop.rate_hz:g} Hz (`--set robot.sim.timestep_s=...`). Relative change of each "
-             "controller's mean from the next finer step:\n")
+    L.append(f"Drops from {CONVERGENCE_DROP_M * 1e2:g} cm (the hardest landing), 5 controllers x 3 seeds, physics "
+             f"step varied with the firmware kept at {r.inner_loop.rate_hz:g} Hz (`--set robot.sim.timestep_s=...`). "
+             "Relative change of each controller's mean from the next finer step:\n")
     ok_steps = [dt for dt in TIMESTEPS_S if "error" not in conv.get(dt, {"error": 1})]
     for dt in TIMESTEPS_S:
         if dt not in ok_steps:
             L.append(f"- {dt * 1e3:g} ms: not run ({conv.get(dt, {}).get('error', 'missing')})")
     if len(ok_steps) >= 2:
         L.append("| controller | metric | " + " | ".join(f"{dt * 1e3:g} ms" for dt in ok_steps)
-                 + " | " + " | ".join(f"change {a * 1e3:g} -> {b * 1e3:g} ms" for a, b in itertools.pairwise(ok_steps)) + " |")
+                 + " | " + " | ".join(f"change {a * 1e3:g} -> {b * 1e3:g} ms" for a, b in itertools.pairwise(ok_steps))
+                 + " |")
         L.append("|---" * (2 + len(ok_steps) + len(ok_steps) - 1) + "|")
         worst = {a: 0.0 for a in ok_steps[:-1]}
         for ctrl in IMPACT_CTRLS:
             for key in CONVERGENCE_KEYS:
                 vals = []
                 for dt in ok_steps:
-                    g = _group(conv[dt]["study"], ctrl, "peak 800 N")
-                    vals.append((g or {}).get("metrics", {}).get(key, {}).get("mean", math.nan))
+                    st_dt = conv[dt]["study"]
+                    vals.append(gmean(st_dt, ctrl, next(iter(conds_of(st_dt)), ""), key))
                 ch = []
                 for (a, va), (_, vb) in itertools.pairwise(zip(ok_steps, vals, strict=True)):
                     rel = abs(va - vb) / abs(vb) if vb else math.nan
@@ -719,7 +614,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                         worst[a] = max(worst[a], rel)
                     ch.append(f"{100 * rel:.1f} %" if math.isfinite(rel) else "n/a")
                 sc = 1e3 if key.endswith("_m") else 1.0
-                L.append(f"| {ctrl} | {key} | " + " | ".join(_f(v, sc) for v in vals) + " | " + " | ".join(ch) + " |")
+                L.append(f"| {ctrl} | {key} | " + " | ".join(fnum(v, sc) for v in vals) + " | " + " | ".join(ch) + " |")
         L.append("")
         default = r.sim.timestep_s
         w = worst.get(default)
@@ -730,37 +625,30 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                  + "\n")
     # ---- ablations
     L.append("## Ablations: each modelling choice switched off once\n")
-    L.append("Impact at 800 N, 5 controllers x 3 seeds; nonlinear's paired difference to the best linear "
-             "controller per metric, and the protocol's landing attitude.\n")
-    abl = res["ablations"]
-    L.append("| variant | what changes | nonlinear knee [Nm] | best linear knee [Nm] | nonlinear COM kin [mm] | "
-             "best linear COM kin [mm] | worst \\|pitch\\| at touch [rad] | failed runs | C4 at 800 N |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L.append(f"Each variant on a drop from {ABLATION_DROP_M * 1e2:g} cm (the equal landing) and on the equal push at "
+             f"{ABLATION_PEAK_N:g} N (which also runs the settled stand), 5 controllers x 3 seeds: the nonlinear "
+             "controller's knee load peak and COM drop against the best linear controller's, failed runs, and C4 "
+             "on the drop.\n")
+    L.append("| variant | what changes | drop: nonlinear knee [Nm] | drop: best linear knee [Nm] | drop: nonlinear COM "
+             "[mm] | drop: best linear COM [mm] | push: nonlinear knee [Nm] | push: best linear knee [Nm] | push: "
+             "nonlinear COM [mm] | push: best linear COM [mm] | failed runs | C4 on the drop |")
+    L.append("|---" * 12 + "|")
     whats = {"default": "the configs as they are"} | {a.name: a.what for a in ABLATIONS}
-    from .report import impact_claims
-
-    for name, rres in abl.items():
-        if "error" in rres:
-            L.append(f"| {name} | {whats.get(name, '')} | not available: {rres['error']} | | | | | | |")
-            continue
-        s = rres["study"]
-        cond = "peak 800 N"
-
-        def mean(c, k, s=s, cond=cond):
-            g = _group(s, c, cond)
-            return (g or {}).get("metrics", {}).get(k, {}).get("mean", math.nan)
-        lin_k = min((mean(c, "knee_load_mean_Nm") for c in LINEAR), default=math.nan)
-        lin_c = min((mean(c, "com_deviation_kin_max_m") for c in LINEAR), default=math.nan)
-        pitch = max((abs((row.get("metrics") or {}).get("landing_pitch_rad", 0.0) or 0.0) for row in rres["rows"]
-                     if (row.get("metrics") or {}).get("flight") == 1.0), default=math.nan)
-        c4 = impact_claims(rres["rows"])[0]["verdict"]
-        errs = [r for r in rres["rows"] if r.get("error")]
-        ftxt = "0" if not errs else f"{len(errs)} ({', '.join(sorted({r['controller'] for r in errs}))}: " \
-                                    f"{str(errs[0]['error'])[:90]})"
-        L.append(f"| {name} | {whats.get(name, '')} | {_f(mean('nonlinear', 'knee_load_mean_Nm'))} | {_f(lin_k)} | "
-                 f"{_f(mean('nonlinear', 'com_deviation_kin_max_m'), 1e3)} | {_f(lin_c, 1e3)} | {_f(pitch)} | "
-                 f"{ftxt} | {c4} |")
+    abl = res["ablations"]
+    for name, part in abl.items():
+        L.append(ablation_row(name, whats.get(name, ""), part))
     L.append("")
+    wp_d, wp_t = worst_pitch(abl.get("default") or {}), worst_pitch(abl.get("knee motor on the thigh") or {})
+    if math.isfinite(wp_d) and math.isfinite(wp_t):
+        L.append(f"Worst |pitch| at the first touch of the {ABLATION_PEAK_N:g} N jumps: {wp_d:.3f} rad with the knee "
+                 f"motor on the hip (as built), {wp_t:.3f} rad with it on the thigh.\n")
+    ideal = ((abl.get("ideal sensors") or {}).get("impact") or {}).get("rows", [])
+    if ideal:
+        bad_ideal = [row for row in ideal if row.get("error")]
+        L.append(f"Ideal sensors, equal push: {len(ideal) - len(bad_ideal)} of {len(ideal)} runs settled and landed"
+                 + (f"; {len(bad_ideal)} failed: {str(bad_ideal[0]['error'])[:120]}" if bad_ideal else
+                    " (the knee motor's friction is compensated at the rotor's own velocity, knee plus swing)")
+                 + ".\n")
     # ---- the other experiments
     L.append("## PI torque tracking, suspended-leg tracking, virtual spring\n")
     for key, title, metrics in (("pi_torque", "PI torque (Fig. 7)", (("torque_gain", 1, ""), ("torque_phase_deg", 1, "deg"),
@@ -775,22 +663,22 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
         L.append("|---" * (len(metrics) + 1) + "|")
         if s:
             for g in s["groups"]:
-                L.append(f"| {g['controller']} | " + " | ".join(_iv(g['metrics'].get(m), sc) for m, sc, _ in metrics) + " |")
+                L.append(f"| {g['controller']} | " + " | ".join(fmt_iv(g['metrics'].get(m), sc) for m, sc, _ in metrics) + " |")
         else:
             for row in res[key]["rows"]:
-                L.append(f"| {row['label']} | " + " | ".join(_f((row.get('metrics') or {}).get(m), sc)
+                L.append(f"| {row['label']} | " + " | ".join(fnum((row.get('metrics') or {}).get(m), sc)
                                                            for m, sc, _ in metrics) + " |")
             for row in (res.get(key + "_ideal") or {}).get("rows", []):
-                L.append(f"| {row['label']}, ideal robot | " + " | ".join(_f((row.get('metrics') or {}).get(m), sc)
+                L.append(f"| {row['label']}, ideal robot | " + " | ".join(fnum((row.get('metrics') or {}).get(m), sc)
                                                                         for m, sc, _ in metrics) + " |")
         L.append("")
     tr = res["trot"]["rows"]
     if tr and tr[0].get("metrics"):
         m = tr[0]["metrics"]
-        L.append(f"**Beyond the paper: CPG trot** (`scitdog run trot`): {_f(m.get('speed_mps'))} m/s of "
-                 f"{_f(m.get('speed_planned_mps'))} planned, body height std {_f(m.get('body_height_std_m'), 1e3)} mm, "
-                 f"roll max {_f(m.get('roll_max_rad'))} rad, knee load mean {_f(m.get('knee_load_mean_Nm'))} Nm, peak "
-                 f"{_f(m.get('knee_load_peak_Nm'))} Nm.\n")
+        L.append(f"**Beyond the paper: CPG trot** (`scitdog run trot`): {fnum(m.get('speed_mps'))} m/s of "
+                 f"{fnum(m.get('speed_planned_mps'))} planned, body height std {fnum(m.get('body_height_std_m'), 1e3)} mm, "
+                 f"roll max {fnum(m.get('roll_max_rad'))} rad, knee load mean {fnum(m.get('knee_load_mean_Nm'))} Nm, peak "
+                 f"{fnum(m.get('knee_load_peak_Nm'))} Nm.\n")
     render_locomotion(L, res, base)
     # ---- what does not reproduce
     L.append("## What does not reproduce, and why\n")
@@ -798,52 +686,35 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     if not bad:
         L.append("Every claim above reproduces under this protocol.\n")
     for c in bad:
-        L.append(f"- **{c['id']} {c['verdict']}**: {c['simulated']}.")
+        L.append(f"- **{c['id']} {c['verdict']}** ({c['claim']}): {c['simulated']}.")
     sp_real: dict[str, Any] = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel") for r in res["spring"]["rows"]}
     sp_ideal: dict[str, Any] = {r["label"]: (r.get("metrics") or {}).get("spring_force_err_rel")
-                for r in (res.get("spring_ideal") or {}).get("rows", [])}
+                                for r in (res.get("spring_ideal") or {}).get("rows", [])}
     both = [k for k in sp_real if k in sp_ideal and isinstance(sp_real[k], float) and isinstance(sp_ideal[k], float)]
     if both:
         L.append("- The virtual springs on the robot-like model against an ideal robot (exact sensors, no "
                  "winding, no knee coupling, true contact; `--set` the four keys of the ablations): "
                  + "; ".join(f"{k}: {100 * sp_real[k]:.1f} % vs {100 * sp_ideal[k]:.1f} %" for k in both)
-                 + ". A spring as soft as 75 N/m (3 N at 4 cm) is below what the robot's sensors, current "
-                   "loop and friction render faithfully, while the stiff exponential spring comes out as on the ideal robot.")
-    abl = res.get("ablations", {})
-
-    def worst_pitch(name):
-        rr = (abl.get(name) or {}).get("rows", [])
-        vals = [abs(r["metrics"]["landing_pitch_rad"]) for r in rr
-                if (r.get("metrics") or {}).get("flight") == 1.0 and math.isfinite(r["metrics"]["landing_pitch_rad"])]
-        return max(vals) if vals else math.nan
-    wp_d, wp_t = worst_pitch("default"), worst_pitch("knee motor on the thigh")
-    if math.isfinite(wp_d) and math.isfinite(wp_t) and lv.get("n_outside"):
-        L.append(f"- Level landings do not hold for every controller: the worst pitch at first touch at 800 N is "
-                 f"{wp_d:.3f} rad with the knee motor on the hip (as built) and {wp_t:.3f} rad with it on the thigh "
-                 "(ablation): the knee drive's coupling tilts the low-damping controllers in flight. The protocol's "
-                 "push is level (static-load shares, never redistributed); the tilt is the robot's.")
-    nofl = [g["controller"] for g in st["groups"] if g["condition"] == "peak 200 N" and g["runs"] and not g["flights"]]
-    if nofl:
-        L.append(f"- At 200 N {len(nofl)} of 5 controllers never leave the ground ({', '.join(nofl)}): the paper's "
-                 "weakest push is no jump for them in this model, so there is no landing to compare.")
-    jumps = {c: (_group(st, c, "peak 800 N") or {}).get("metrics", {}).get("jump_height_m", {}).get("mean", math.nan)
-             for c in IMPACT_CTRLS}
-    fin = [v for v in jumps.values() if math.isfinite(v)]
-    if fin:
-        L.append(f"- The push is not the same impact for every controller: at 800 N the jumps range from "
-                 f"{min(fin) * 1e3:.0f} to {max(fin) * 1e3:.0f} mm, because the legs push through each controller's "
-                 "own compliance. The drops and matched jumps above remove that confound; their paired tables "
-                 "say whether the nonlinear controller's advantage survives it.")
-    stands = {c: (_group(st, c, conds[0]) or {}).get("metrics", {}).get("standing_com_height_m", {}).get("mean", math.nan)
-              for c in IMPACT_CTRLS}
-    fs = [v for v in stands.values() if math.isfinite(v)]
-    if fs:
-        L.append(f"- The controllers stand at different heights (settled COM {min(fs) * 1e3:.0f}-{max(fs) * 1e3:.0f} mm): "
-                 "K_vs carries the weight (no body-weight feed-forward, following the paper), so 500 N/m sags more "
-                 "than 1000 N/m; deviations are measured from each controller's own stand.")
+                 + f". Springs of a few N over the 4 cm stroke (75 N/m: 3 N at 4 cm; the exponential one, with "
+                   f"e_r read in decimetres as `configs/controllers.yaml` explains: 2.5 N) are at the scale of the "
+                   f"knee's Coulomb friction seen at the foot, {friction_at_foot_N(project):.1f} N "
+                   "((tau_cfm + tau_cfl) / |dr/dq_knee| at the stand), which the smooth feed-forward compensation "
+                   "only partly cancels.")
+    sm = summary_of(res)
+    if "knee_spread" in sm and math.isfinite(sm["knee_spread"][0]):
+        lo, hi = sm["knee_spread"]
+        L.append(f"- The knee half of C4: at equal landings the knee load peak is the same for every controller "
+                 f"({lo:.1f}-{hi:.1f} Nm on the middle drop): it arrives within a few milliseconds of the touch, set "
+                 "by the rotors' reflected inertia (gear ratio and rotor inertia are assumed, `configs/robot.yaml`) "
+                 "and the contact stiffness, before any gain schedule acts. The paper's robot may differ in exactly "
+                 "these unknowns.")
+    L.append("- The COM half of C4: against the common commanded height, the stiffer linear controllers sag less "
+             "(the weight is carried by K_vs, no body-weight feed-forward, as in the paper), so the nonlinear "
+             "controller, which stands at a K_vs between 500 and 1000 N/m, cannot be below all four; the "
+             "schedules' constants K_cv and K_cd, which the paper does not give, decide how far.")
     L.append("- Open parameters that matter and were not tuned: the schedules' K_cv and K_cd (the paper gives "
              "none), the contact model, the motor-leg friction and inertia (not in the paper), the share of body "
-             "weight in the feed-forward.")
+             "weight in the feed-forward, how the push's peak is read.")
     if res.get("failed"):
         L.append(f"- {len(res['failed'])} runs failed: " + "; ".join(res["failed"][:5]))
     L.append("")

@@ -27,7 +27,7 @@ from ..errors import ScitdogError
 
 #: grid names that set a gain schedule to a constant
 GAIN_KEYS = {"k_vs": "controller.stiffness", "k_d": "controller.damping"}
-DEFAULT_X, DEFAULT_Y = "knee_load_mean_Nm", "com_deviation_max_m"
+DEFAULT_X, DEFAULT_Y = "knee_load_avg_peak_Nm", "com_drop_from_ref_max_m"
 
 
 def parse_grid(item: str) -> tuple[str, list[float]]:
