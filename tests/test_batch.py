@@ -181,7 +181,7 @@ def test_a_signal_finishes_every_log_of_a_batch(tmp_path, sig, code, word):
     env = dict(os.environ, SCITDOG_HOME=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "compare", "nonlinear", "linear-hs-ld", "--peak", "500",
                           "--jobs", "1", "--no-progress", "--no-figures", "--out", str(tmp_path), "--set",
-                          "duration_s=30", "--set", "inputs.after_push_s=28"], env=env, stdout=subprocess.PIPE,
+                          "duration_s=30", "--set", "inputs.after_push_s=28", "--set", "inputs.landing_window_s=9"], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while time.time() < deadline and len(list(tmp_path.glob("*.mcap"))) < 2:

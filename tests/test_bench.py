@@ -73,10 +73,10 @@ def test_parse_grid():
 
 def test_pareto_front():
     def pt(x, y):
-        return SweepPoint(f"{x},{y}", "c", {}, metrics={"knee_load_mean_Nm": x, "com_deviation_max_m": y})
+        return SweepPoint(f"{x},{y}", "c", {}, metrics={"knee_load_avg_peak_Nm": x, "com_drop_from_ref_max_m": y})
 
     pts = [pt(1, 5), pt(2, 3), pt(3, 3), pt(4, 1), pt(5, 5), pt(math.nan, 0), pt(2, 3)]
-    front = pareto_front(pts, "knee_load_mean_Nm", "com_deviation_max_m")
+    front = pareto_front(pts, "knee_load_avg_peak_Nm", "com_drop_from_ref_max_m")
     assert [p.label for p in front] == ["1,5", "2,3", "2,3", "4,1"]
 
 

@@ -55,7 +55,9 @@ def test_impact_over_can_lands(project, tmp_path):
                                   ("inputs.peak_N", 500.0)],
                        backend_opts=SIM_CAN)
     m = r.metrics
-    assert m["upright"] == 1.0 and m["flight"] == 1.0 and m["knee_load_mean_Nm"] > 0
+    assert m["upright"] == 1.0 and m["flight"] == 1.0
+    # a landing: the four-knee average rises far above the static load at the touch
+    assert m["knee_load_avg_peak_ratio"] > 3.0 and m["knee_load_static_Nm"] > 1.0
     assert_bounded_stop(read_run(r.log))
 
 

@@ -13,7 +13,8 @@ from scitdog_cli.logs.reader import read_run
 from scitdog_cli.runner.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
-MAIN = ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "jump_height_m")
+MAIN = ("knee_load_avg_peak_Nm", "com_drop_from_ref_max_m", "com_dip_below_stand_m", "touchdown_speed_mps",
+        "jump_height_m")
 
 
 def test_halving_the_default_physics_step_changes_the_main_metrics_by_less_than_5_percent(tmp_path):

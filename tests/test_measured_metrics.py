@@ -52,7 +52,9 @@ def strip_topic(src: Path, dst: Path, topic: str) -> None:
 def logs(tmp_path_factory):
     out = tmp_path_factory.mktemp("measured")
     p = Project.load(ROOT)
-    r = run_experiment(p, "impact", "nonlinear", overrides=[*QUICK_IMPACT, ("inputs.peak_N", 800.0)], out_dir=out,
+    # 200 N per leg: the push the earlier total-force reading gave at 800 N (harder jumps strike the knee
+    # end stops in flight, whose torque the joint-torque contact estimate reads as ground contact)
+    r = run_experiment(p, "impact", "nonlinear", overrides=[*QUICK_IMPACT, ("inputs.peak_N", 200.0)], out_dir=out,
                        progress=False, log_inner=False)
     robot = out / "robot-like.mcap"
     strip_topic(r.log, robot, "/truth")
@@ -71,13 +73,19 @@ def test_measured_signal_metrics_match_the_truth(logs):
     for k in ("t_takeoff_s", "t_first_touch_s", "t_impact_s"):
         assert abs(mm[k] - mt[k]) <= 0.005, k
     # knee load from the knee motor's torque estimate through eq. (6) (measured current noise,
-    # wire damping and dynamics not in the estimate): within 10 % on the mean, 15 % on the peak
-    assert mm["knee_load_mean_Nm"] == pytest.approx(mt["knee_load_mean_Nm"], rel=0.10)
+    # wire damping and dynamics not in the estimate): within 10 % on the time mean and the static
+    # load, 15 % on the peaks
+    assert mm["knee_load_time_mean_Nm"] == pytest.approx(mt["knee_load_time_mean_Nm"], rel=0.10)
+    assert mm["knee_load_static_Nm"] == pytest.approx(mt["knee_load_static_Nm"], rel=0.10)
     assert mm["knee_load_peak_Nm"] == pytest.approx(mt["knee_load_peak_Nm"], rel=0.15)
     assert mm["wire_torque_max_Nm"] == pytest.approx(mt["wire_torque_max_Nm"], rel=0.15)
-    # COM: the kinematic estimate is the same signal in both; against the true COM within 10 mm
-    assert mm["com_deviation_kin_max_m"] == pytest.approx(mt["com_deviation_kin_max_m"], abs=1e-3)
-    assert abs(mm["com_deviation_max_m"] - mt["com_deviation_max_m"]) <= 0.010
+    # COM: the kinematic estimate against the commanded height is the same signal in both; the
+    # dip below the stand (true COM vs the estimate) within 10 mm
+    assert mm["com_drop_from_ref_max_m"] == pytest.approx(mt["com_drop_from_ref_max_m"], abs=1e-3)
+    assert abs(mm["com_dip_below_stand_m"] - mt["com_dip_below_stand_m"]) <= 0.010
+    # touchdown speed: ballistic between the estimated lift-off and touch heights (the trunk's, not
+    # the COM's: the legs move against the trunk in flight) against the true COM's, within 10 %
+    assert mm["touchdown_speed_mps"] == pytest.approx(mt["touchdown_speed_mps"], rel=0.10)
     # jump: lift-off extension + ballistic flight height against the true COM apex: within 25 %
     assert mm["jump_height_m"] == pytest.approx(mt["jump_height_m"], rel=0.25)
     # attitude from the IMU, which has a tilt bias and noise (robot.yaml): within 3 x (bias + noise)

@@ -125,7 +125,7 @@ def test_replay_reproduces_run_metrics(impact):
     assert out["config"]["controller"]["damping"] == {"type": "constant", "k": 50.0}
     # human output names the run and its metrics
     r = cli("replay", impact.log)
-    assert r.exit_code == 0 and "knee_load_mean_Nm" in r.stdout and "linear-hs-ld" in r.stdout
+    assert r.exit_code == 0 and "knee_load_avg_peak_Nm" in r.stdout and "linear-hs-ld" in r.stdout
 
 
 def test_replay_plot_writes_pngs(impact, tmp_path):

@@ -35,7 +35,7 @@ def test_divergence_stops_with_message_event_and_exit_code(tmp_path):
 def _run_and_signal(tmp_path, sig):
     env = dict(os.environ, SCITDOG_HOME=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "run", "impact", "-c", "nonlinear", "--no-progress",
-                          "--out", str(tmp_path), "--set", "duration_s=30", "--set", "inputs.after_push_s=28"],
+                          "--out", str(tmp_path), "--set", "duration_s=30", "--set", "inputs.after_push_s=28", "--set", "inputs.landing_window_s=9"],
                          env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60

@@ -11,7 +11,8 @@ constant-gain override as the sweep uses), and a digest of every logged signal (
 * With other versions (``.ci/latest``), simulated numbers legitimately move (MuJoCo 4.0.1 ->
   4.2.0 moved one CI-length landing's knee-load peak from 31 to 43 Nm), so each case instead
   checks what does not depend on them: the config hash, and the fused tick against the numpy
-  reference path in the same process (metrics rel 1e-6, signals 1e-9 of each field's scale).
+  reference path in the same process (metrics rel 1e-6, signals 1e-7 of each field's scale:
+  rounding grown through the contacts reaches ~4e-9; a wrong term shows at 1e-3).
   pytest's header names the mode.
 * The metrics are keyed by the source of their definitions (``metrics_source_sha256``): when a
   metric's code changes, the test fails until the metrics are re-recorded, and re-recording
@@ -278,7 +279,7 @@ def reference_path():
 
 def reference_differences(case, fused, out_dir: Path) -> list[str]:
     """Run ``case`` on the numpy reference path; what differs from the ``fused`` run's result
-    beyond rounding (metrics rel 1e-6, every logged field within 1e-9 of its scale)."""
+    beyond rounding (metrics rel 1e-6, every logged field within 1e-7 of its scale)."""
     from scitdog_cli.config import Project
     from scitdog_cli.logs.reader import read_run
 
@@ -293,7 +294,7 @@ def reference_differences(case, fused, out_dir: Path) -> list[str]:
             if set(ca.fields) != set(cb.fields) or len(ca) != len(cb):
                 out.append(f"{topic}: other fields or row count")
                 continue
-            out += [f"{topic}.{n}" for n in ca.fields if not _scale_close(ca[n], cb[n], 1e-9)]
+            out += [f"{topic}.{n}" for n in ca.fields if not _scale_close(ca[n], cb[n], 1e-7)]
     return out
 
 
