@@ -109,3 +109,17 @@ def test_wheel_in_a_fresh_venv_runs_from_an_empty_directory(tmp_path):
     after = sorted(p.relative_to(site) for p in (site / "scitdog_cli").rglob("*") if "__pycache__" not in p.parts)
     assert after == before                                # nothing written into site-packages
     assert sorted(p.name for p in work.iterdir()) == ["data"]
+
+
+def test_constraints_pin_only_released_dependencies():
+    """constraints.txt (the README's first command) holds exact pins of other packages only: a
+    line for scitdog itself (``scitdog @ file:///...``, what ``pip freeze`` gives for a
+    non-editable install of the checkout) makes pip refuse the install of ``.[test]``."""
+    import re
+
+    lines = [ln.strip() for ln in (ROOT / "constraints.txt").read_text().splitlines()
+             if ln.strip() and not ln.startswith("#")]
+    assert lines
+    bad = [ln for ln in lines if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*==[A-Za-z0-9.+!-]+", ln)]
+    assert bad == []
+    assert not [ln for ln in lines if re.match(r"(scitdog|pip)==", ln, re.I)]
