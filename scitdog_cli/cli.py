@@ -289,40 +289,64 @@ def key_metrics(etype: str) -> list[str]:
         return []
 
 
-def print_results_table(results, title="results") -> None:
-    """One table per experiment: metrics as rows, one column per run (fits a terminal)."""
-    from rich.table import Table
-
-    con = console()
-    by_type: dict[str, list] = {}
-    for r in results:
-        by_type.setdefault(r.experiment_type, []).append(r)
-    for etype, rs in by_type.items():
-        keys = key_metrics(etype) or sorted(rs[0].metrics)[:6]
-        t = Table(title=f"{rs[0].experiment}: {title}")
-        t.add_column("metric", no_wrap=True)
-        for r in rs:
-            label = r.controller + (f"\n{r.variant}" if r.variant else "") + (
-                f"\n@ {r.params['peak']:g} N" if "peak" in r.params else "")
-            t.add_column(label, justify="right")
-        for k in keys:
-            t.add_row(k, *[_fmt_metric(r.metrics.get(k)) for r in rs])
-        t.add_row("criteria", *["[green]pass[/]" if r.passed else "[red]FAIL[/]" for r in rs])
-        con.print(t)
-        for r in rs:
-            bad = [k for k, c in r.criteria.items() if not c["pass"]]
-            if bad:
-                con.print(f"  {r.controller}: failed " + ", ".join(
-                    f"{k} = {_fmt_metric(r.criteria[k]['value'])} ({r.criteria[k]['claim']})" for k in bad))
+def print_results_table(results, title="results", *, wide: bool = False, columns: str | None = None) -> None:
+    """One titled table per experiment (``run all``: one section each): metrics (with units) as
+    rows, one column per run (controller, variant, condition), the verdict last; fitted to the
+    terminal (``wide``: one table however wide; ``columns``: the metrics to show). Under it,
+    each failed criterion, what did not happen, and the log's warnings."""
+    rows = [{"experiment": r.experiment, "type": r.experiment_type, "controller": r.controller, "variant": r.variant,
+             "params": r.params, "metrics": r.metrics, "verdict": r.verdict, "passed": r.passed} for r in results]
+    print_run_tables(rows, title, wide=wide, columns=columns)
     click.echo("logs:", err=True)
     for r in results:
         click.echo(f"  {r.log}  ({r.duration_s:g} s sim in {r.wall_s:.1f} s wall)", err=True)
 
 
-def _fmt_metric(v):
-    from .analysis.tables import fmt_metric
+def print_run_tables(rows: list[dict], title: str = "results", *, wide: bool = False, columns: str | None = None,
+                     con=None) -> None:
+    """:func:`print_results_table` of plain rows (``experiment``, ``type``, ``controller``,
+    ``variant``, ``params``, ``metrics``, ``verdict``, ``passed``; optional ``label``)."""
+    from rich.markup import escape
 
-    return fmt_metric(v)
+    from .analysis.tables import NOT_DEFINED_NOTE, fmt_value, metric_header, pick_columns, print_fitted, run_label
+    from .runner.verdict import CAVEAT_NOTE, status_cell, verdict_lines
+
+    con = con or console()
+    by_exp: dict[str, list] = {}
+    for r in rows:
+        by_exp.setdefault(r["experiment"], []).append(r)
+    for exp_name, rs in by_exp.items():
+        etype = rs[0]["type"]
+        available = sorted({k for r in rs for k in r["metrics"]})
+        keys = pick_columns(columns, [k for k in key_metrics(etype) if k in available] or available[:6], available)
+        cols, undefined, voided, caveat = [], False, False, False
+        for r in rs:
+            v = r.get("verdict") or {}
+            void = set(v.get("void", ()))
+            cells = []
+            for k in keys:
+                if k in void:
+                    cells.append("[yellow]n/a[/]")
+                    voided = True
+                    continue
+                c = fmt_value(r["metrics"].get(k))
+                undefined |= c == "-"
+                cells.append(c)
+            cells.append(status_cell(v, r.get("passed")))
+            caveat |= bool(v.get("caveats")) and v.get("status") == "pass"
+            cols.append((r.get("label") or run_label(r["controller"], r["variant"], r["params"], sep="\n"), cells))
+        notes = [NOT_DEFINED_NOTE] if undefined else []
+        if voided:
+            notes.append("n/a: not measured, the experiment did not happen in that run (below)")
+        if caveat:
+            notes.append(CAVEAT_NOTE)
+        head = exp_name + (f" ({etype})" if etype != exp_name else "") + f": {title}"
+        print_fitted(con, head, "metric", [metric_header(k) for k in keys] + ["verdict"], cols, wide=wide,
+                     notes=tuple(notes))
+        for r in rs:
+            label = (r.get("label") or run_label(r["controller"], r["variant"], r["params"])).replace("\n", " ")
+            for style, line in verdict_lines(label, r.get("verdict") or {}):
+                con.print(f"  {escape(line)}", style=style, highlight=False)
 
 
 @main.command("run")
@@ -336,8 +360,13 @@ def _fmt_metric(v):
               help="directory for the MCAP logs (default data/runs in the current directory, or $SCITDOG_DATA/runs)")
 @click.option("--seed", type=int, help="random seed (sensor noise); default from the experiment file")
 @click.option("--ci", is_flag=True, help="use the experiment's shortened ci_duration_s")
-@click.option("--strict", is_flag=True, help="exit with code 1 if a pass criterion fails")
+@click.option("--strict", is_flag=True,
+              help="exit with code 1 unless every run passes: a criterion failed, the experiment did not happen "
+                   "(no push, ended early, ...) or a logged warning changes the result")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--wide", is_flag=True, help="one table however wide (default: fitted to the terminal)")
+@click.option("--columns", metavar="M1,M2,...", help="the metrics the table shows (default: the experiment type's; "
+                                                     "'all': every metric)")
 @click.option("--backend", type=click.Choice(["sim", "can"]), default=None,
               help="sim (MuJoCo, default) or can (motors over python-can; see configs/can.yaml)")
 @click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
@@ -356,8 +385,9 @@ def _fmt_metric(v):
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True,
               help="--live: TCP port on localhost (0 = any free port)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, backend, can_config,
-            can_interface, can_channels, protocols, simulate_motors, realtime, motor_plant, live, port, as_json):
+def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, wide, columns, backend,
+            can_config, can_interface, can_channels, protocols, simulate_motors, realtime, motor_plant, live, port,
+            as_json):
     """Run EXPERIMENT (a name from `scitdog experiments`, a YAML path, or `all`) in simulation.
 
     Writes one MCAP log per (controller, variant) under data/runs/ and prints the metrics.
@@ -392,10 +422,11 @@ def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_p
         first = results[0].to_dict()
         emit_json({**first, "experiments": sorted({r.experiment for r in results}),
                    "runs": [r.to_dict() for r in results],
-                   "passed": all(r.passed for r in results)})
+                   "passed": all(r.passed for r in results),
+                   "strict_ok": all(r.strict_ok for r in results)})
     else:
-        print_results_table(results)
-    if strict and not all(r.passed for r in results):
+        print_results_table(results, wide=wide, columns=columns)
+    if strict and not all(r.strict_ok for r in results):
         sys.exit(1)
 
 

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import click
 
-from .analysis.tables import fmt_metric as _fmt_metric
 from .cli import emit_json, executor_options, load_project, main, parse_overrides, warn_doc_versions
 from .errors import ScitdogError
 
@@ -68,6 +67,18 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
     if (controller or sets) and not rerun:
         raise ScitdogError("--controller and --set apply to --rerun only")
     loaded = rp.load_log(file)
+    if "scitdog.merge" in loaded.run.metadata:           # export --merge: several runs in one file
+        if plot_dir or rerun or video or salvage_to or salvage_flag:
+            from .errors import BadInput
+
+            raise BadInput(f"{file}: a merged file (export --merge); --plot, --rerun, --video and --salvage take one "
+                           "run's own log: replay the source files listed by `scitdog replay " + str(file) + "`")
+        minfo = rp.describe_merged(loaded)
+        if as_json:
+            emit_json(minfo)
+        else:
+            _print_merged(minfo)
+        return
     info = rp.describe(loaded)
     for w in loaded.warnings:
         click.echo(f"scitdog: warning: {w}", err=True)
@@ -133,11 +144,40 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
     if rr is not None:
         out["rerun"] = rr.to_dict()
     if as_json:
-        emit_json(out)
+        void = set(out["verdict"].get("void", ()))       # not measured: null, not a number that looks measured
+        emit_json({**out, "metrics": {k: (None if k in void else v) for k, v in out["metrics"].items()}})
     else:
         _print_replay(out)
     if rr is not None and not rr.passed:
         sys.exit(1)
+
+
+def _print_merged(m: dict) -> None:
+    """A merged file: the runs it holds (name, source, origin, shift), then each run's metrics
+    and verdict as ``scitdog run`` prints them."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from .analysis.tables import run_label
+    from .cli import console, print_run_tables
+    from .runner.verdict import status_cell
+
+    con = console()
+    t = Table(title=escape(f"merged log {Path(m['file']).name}: {len(m['runs'])} runs on one time line"))
+    for col in ("topic prefix", "experiment", "run", "logged [s]", "shift [s]", "verdict"):
+        t.add_column(escape(col), no_wrap=True)
+    for r in m["runs"]:
+        t.add_row(escape(f"/{r['name']}/"), escape(r["experiment"]),
+                  escape(run_label(r["controller"], r["variant"], r["params"])), f"{r['logged_duration_s']:.3g}",
+                  f"{r['shift_s']:+.3f}", status_cell(r.get("verdict") or {}, r.get("passed")))
+    con.print(t)
+    for r in m["runs"]:
+        con.print(escape(f"  /{r['name']}/  <- {r['source']} (aligned on its {r['origin']})"), style="dim",
+                  highlight=False)
+    rows = [{"experiment": r["experiment"], "type": r["type"], "controller": r["controller"], "variant": r["variant"],
+             "params": r["params"], "metrics": r["metrics"], "verdict": r.get("verdict") or {}, "passed": r["passed"],
+             "label": f"/{r['name']}/"} for r in m["runs"]]
+    print_run_tables(rows, "metrics recomputed per run", con=con)
 
 
 def _print_replay(info: dict) -> None:
@@ -146,7 +186,9 @@ def _print_replay(info: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
+    from .analysis.tables import fmt_value, metric_header, metric_unit, run_label
     from .runner.compare import wide_console
+    from .runner.verdict import status_cell, threshold_text, verdict_lines
 
     con = wide_console()
     t = Table(title=f"run log {Path(info['file']).name}", show_header=False)
@@ -201,21 +243,32 @@ def _print_replay(info: dict) -> None:
         et.add_row(f"{e['t_s']:.3f}", e["level"], f"[{style}]{msg}[/]" if style else msg)
     con.print(et)
 
+    v = info.get("verdict") or {}
+    label = run_label(info["controller"], info["variant"], info["params"])
     if info.get("metrics_error"):
-        con.print(f"[red]metrics could not be computed from this log:[/] {info['metrics_error']}")
+        con.print(f"[red]metrics could not be computed from this log:[/] {escape(info['metrics_error'])}")
     else:
         mt = Table(title="metrics (recomputed from the logged signals)")
         mt.add_column("metric")
         mt.add_column("value", justify="right")
         mt.add_column("criterion")
         crit = info.get("criteria", {})
-        for k, v in info["metrics"].items():
+        void = set(v.get("void", ()))
+        for k, val in info["metrics"].items():
             c = crit.get(k)
             ctext = ""
-            if c:
-                ctext = ("[green]pass[/]" if c["pass"] else "[red]FAIL[/]") + f" [{c['min']:g}, {c['max']:g}]"
-            mt.add_row(k, _fmt_metric(v), ctext)
+            if c and c.get("applies") is False:
+                ctext = "[dim]not tested[/]"         # a rule that `requires` what did not happen
+            elif c:
+                ctext = ("[green]pass[/]" if c["pass"] else "[red]FAIL[/]") + " " + escape(
+                    threshold_text(float(c["min"]), float(c["max"]), metric_unit(k)))
+            mt.add_row(escape(metric_header(k)), "[yellow]n/a[/]" if k in void else fmt_value(val), ctext)
         con.print(mt)
+        if void:
+            con.print("n/a: not measured, the experiment did not happen in this run (below)", style="dim")
+    con.print(f"verdict: {status_cell(v, info.get('passed'))}")
+    for style, line in verdict_lines(label, v, show_warnings=False):
+        con.print(f"  {escape(line)}", style=style, highlight=False)
     for f in info.get("figures", []):
         con.print(f"  figure: {f}", style="dim")
 

@@ -29,7 +29,38 @@ class HardwareFault(ScitdogError):
     exit_code = 4
 
 
+class BadInput(ScitdogError):
+    """A file that cannot be used as given (missing, not an MCAP, not a scitdog log): bad input."""
+
+    exit_code = 2
+
+
 class UnknownName(ScitdogError):
     """An experiment, controller or group name that the configs do not define (bad input)."""
 
     exit_code = 2
+
+
+def close_matches(name: str, choices, n: int = 3) -> list[str]:
+    """The choices closest to ``name`` (difflib, best first; case-insensitive), without duplicates."""
+    import difflib
+
+    uniq = list(dict.fromkeys(str(c) for c in choices))
+    by_lower: dict[str, str] = {}
+    for c in uniq:
+        by_lower.setdefault(c.lower(), c)
+    hits = difflib.get_close_matches(str(name).lower(), list(by_lower), n=n, cutoff=0.6)
+    return [by_lower[h] for h in hits]
+
+
+def did_you_mean(name: str, choices, n: int = 3) -> str:
+    """``" (did you mean 'nonlinear'?)"`` for the closest choices, or ``""`` when none is close."""
+    hits = close_matches(name, choices, n)
+    if not hits:
+        return ""
+    return " (did you mean " + " or ".join(repr(h) for h in hits) + "?)"
+
+
+def known_list(choices) -> str:
+    """The distinct choices, in order, comma-separated."""
+    return ", ".join(dict.fromkeys(str(c) for c in choices))

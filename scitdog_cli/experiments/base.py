@@ -34,9 +34,50 @@ class LogView:
     params: dict = field(default_factory=dict)
     #: the run's ``scitdog.protocol`` metadata (e.g. the settled push start), numbers as floats
     protocol: dict = field(default_factory=dict)
+    #: the run's ``/events``: ``{"t_s", "level", "message", "name"}`` each, in time order
+    events: list = field(default_factory=list)
+    #: how the run ended: ``{"finished": bool, "t_end_s": float | None, "planned_s": float | None,
+    #: "salvaged": bool}`` (empty: unknown, e.g. a hand-built view)
+    end: dict = field(default_factory=dict)
 
     def ch(self, topic: str) -> dict[str, np.ndarray]:
         return self.channels[topic]
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One thing that must have happened in a run for its metrics to mean what they say (an
+    experiment type's :attr:`ExperimentType.requirements`; the runner checks them on every
+    finished run, :mod:`scitdog_cli.runner.verdict`).
+
+    It holds when every given test holds: ``event``, an ``/events`` message starting with this
+    text (or with one of these texts); ``protocol``, a key of the run's ``scitdog.protocol``
+    metadata; ``metric``, a metric that is finite and greater than ``above`` (0: a 0/1 flag such
+    as ``flight``, a time, a count). ``missing`` is what the console says when it does not hold
+    ("no push"), ``what`` what should have happened; ``voids`` the metrics that then mean nothing
+    (shown as "n/a", null in ``--json``).
+    """
+
+    missing: str
+    what: str
+    event: str | tuple[str, ...] = ""
+    protocol: str = ""
+    metric: str = ""
+    above: float = 0.0
+    voids: tuple[str, ...] = ()
+
+    def met(self, view: LogView, metrics: dict) -> bool:
+        if self.event:
+            starts = (self.event,) if isinstance(self.event, str) else tuple(self.event)
+            if not any(str(e.get("message", "")).startswith(starts) for e in view.events):
+                return False
+        if self.protocol and self.protocol not in view.protocol:
+            return False
+        if self.metric:
+            v = metrics.get(self.metric)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= self.above:
+                return False
+        return True
 
 
 @dataclass(frozen=True)
@@ -86,6 +127,9 @@ class ExperimentType:
     #: the study tables of a comparison over seeds: (metric, title, scale, unit); () = the
     #: landing tables of the impact protocol for a landing type, else the first metrics
     study_table: tuple = ()
+    #: what "the experiment happened" means beyond running its planned time (a push, a flight):
+    #: checked on every finished run; a run that misses one reports it instead of "pass"
+    requirements: tuple[Requirement, ...] = ()
     #: plan order: every controller at one condition, then the next (False: per controller,
     #: its conditions together, e.g. a spring with and without wire compensation)
     conditions_first = True
@@ -162,6 +206,12 @@ class ExperimentType:
 
     def print_table(self, result: dict, console) -> None:
         """An optional side-by-side table of a comparison (before the per-run table)."""
+
+    def explain(self, criterion: str, result: dict, metrics: dict) -> str:
+        """What a failed criterion means physically, in one sentence ("" = nothing beyond the
+        threshold and the measured value); ``result`` is the criterion's evaluation
+        (:func:`evaluate_criteria`). The runner prints it under the FAIL line."""
+        return ""
 
 
 # --------------------------------------------------------------------------- trajectories

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from .. import N_LEGS
+from .. import N_LEGS, RESULT_LOGGER
 from ..config.schema import BALANCE, FOOT_PLACEMENT
 from ..config.spec import POS, Bool, Int, List, Num, Obj, Str
 from ..errors import ConfigError
@@ -35,6 +35,7 @@ from .base import (
     ExperimentType,
     Hooks,
     LogView,
+    Requirement,
     gravity_mps2,
     log_gravity_mps2,
     nominal_feet,
@@ -250,7 +251,8 @@ class GaitHooks(Hooks):
                                       f"{self.traj.v0:.3f} m/s")
             else:
                 self.event(t, "WARNING", f"not settled by inputs.settle_timeout_s = {t:.3f} s (COM speed "
-                                         f"{1e3 * self.settle.speed_mps:.2f} mm/s): gait starts anyway")
+                                         f"{1e3 * self.settle.speed_mps:.2f} mm/s): gait starts anyway",
+                           RESULT_LOGGER)
             if self.traj.dv > 0:
                 self.t_end = t + self.traj.n_stages() * self.traj.stage_s
 
@@ -566,6 +568,8 @@ class Gait(ExperimentType):
     name = "gait"
     inputs = Obj(name="GaitInputs", fields=GAIT_INPUTS)
     key_metrics: tuple[str, ...] = GAIT_KEYS
+    # the experiment happened: the gait started (from the settled stand, or late with a warning)
+    requirements = (Requirement("no gait", "the gait's start after the stand", event=("settled after", "not settled by")),)
 
     def check(self, exp, file):
         i = exp.inputs

@@ -21,6 +21,7 @@ from .base import (
     ExperimentType,
     Hooks,
     LogView,
+    Requirement,
     gravity_mps2,
     log_gravity_mps2,
     plain_ns,
@@ -559,6 +560,14 @@ class Impact(_Landing):
         "compare_peaks_N": List(item=Num(**POS, hi=5000.0, unit="N"), min_length=1, default=[200.0, 500.0, 800.0]),
     })
     key_metrics = IMPACT_KEYS
+    # the experiment happened: the robot settled and pushed, all four feet left the ground, and
+    # all four touched down again (each requirement needs the one before)
+    requirements = (
+        Requirement("no push", "the settled stand and the push", event="push start",
+                    voids=("t_push_start_s", "jump_height_m")),
+        Requirement("no flight", "a jump (all four feet off the ground)", metric="flight"),
+        Requirement("no landing", "a landing (all four feet down again)", metric="t_impact_s"),
+    )
 
     def check(self, exp, file):
         i = exp.inputs
@@ -606,6 +615,7 @@ class Drop(_Landing):
     })
     key_metrics = ("knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
                    "wire_torque_max_Nm", "touchdown_stagger_s", "settling_time_s", "upright")
+    requirements = (Requirement("no landing", "a landing (all four feet down)", metric="t_impact_s"),)
 
     def setup(self, exp, robot, seed=None):
         from ..backends.sim.mjcf import standing_height_m

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..config.spec import POS, Bool, Int, List, Num, Obj
 from ..registry import register
-from .base import Condition, ExperimentType, Hooks
+from .base import Condition, ExperimentType, Hooks, Requirement
 
 
 def desired_spring_force(controller: dict, e_m: np.ndarray) -> np.ndarray:
@@ -53,6 +53,9 @@ class SpringCharacteristic(ExperimentType):
     needs_world = True
     conditions_first = False
     key_metrics = ("spring_force_err_rel", "spring_k_fit_Npm", "spring_e_max_m", "spring_force_max_N")
+    # the experiment happened: the plate compressed the leg (the metrics need 10 samples of the sweep)
+    requirements = (Requirement("no compression", "a compression sweep of the leg (10 samples at least)",
+                                metric="spring_samples", above=9.5),)
 
     def conditions(self, exp, overrides=(), *, compare=False, given=None):
         if given:

@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import RESULT_LOGGER
 from .schema import ChannelSpec, LogFormatError
 from .writer import RunLogWriter, store_fields
 
@@ -392,7 +393,7 @@ class AsyncRunLogWriter:
                 self._reported_drops[h.spec.topic] = h.dropped
                 w.log_event(w.latest_log_time_ns(), "WARNING",
                             f"log queue full: {h.dropped - seen} rows of {h.spec.topic} dropped "
-                            f"(writer behind the disk; the control loop kept its deadline)")
+                            f"(writer behind the disk; the control loop kept its deadline)", name=RESULT_LOGGER)
 
     def _do(self, item) -> None:
         if isinstance(item, _Block):

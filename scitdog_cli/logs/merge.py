@@ -32,6 +32,8 @@ from .schema import LogFormatError
 from .writer import LOG_METADATA_NAME
 
 PUSH_START = "push start"
+#: the metadata record naming each merged run: source file, origin, shift
+MERGE_METADATA_NAME = "scitdog.merge"
 
 
 @dataclass
@@ -134,7 +136,7 @@ def merge_runs(paths, out, *, names: list[str] | None = None, compression: str =
         w = Writer(fo, compression=comp)
         w.start(profile="", library="scitdog merge (mcap)")
         w.add_metadata(LOG_METADATA_NAME, {"format_version": "2", "t0_epoch_ns": str(base), "time_base": "merged"})
-        w.add_metadata("scitdog.merge", {
+        w.add_metadata(MERGE_METADATA_NAME, {
             i.name: json.dumps({"source": str(i.path), "origin": i.origin, "origin_ns": i.origin_ns,
                                 "shift_ns": base - i.origin_ns}) for i in inputs})
         for inp in inputs:
@@ -182,4 +184,38 @@ def merge_runs(paths, out, *, names: list[str] | None = None, compression: str =
                       "messages": counts[i.name]} for i in inputs]}
 
 
-__all__ = ["merge_runs", "run_names"]
+def is_merged(run) -> bool:
+    """Whether a read log (``RunLog``) was written by :func:`merge_runs`."""
+    return MERGE_METADATA_NAME in run.metadata
+
+
+def split_merged(run) -> list[tuple[str, dict, object]]:
+    """The runs a merged log holds, in the order they were merged: ``(name, merge record,
+    RunLog)`` each, the RunLog as if read from the run's own file (topics, metadata, attachments
+    and frames without the ``name/`` prefix, its own t0 on the merged time line), so it can be
+    described and its metrics recomputed like any log."""
+    from dataclasses import replace
+
+    recs = {k: json.loads(v) for k, v in run.metadata.get(MERGE_METADATA_NAME, {}).items()}
+    out = []
+    for name, rec in recs.items():
+        pre = f"/{name}/"
+        meta = {k[len(name) + 1:]: v for k, v in run.metadata.items() if k.startswith(f"{name}/")}
+        t0_text = meta.get(LOG_METADATA_NAME, {}).get("t0_epoch_ns")
+        t0 = int(t0_text) + int(rec.get("shift_ns", 0)) if t0_text else run.t0_epoch_ns
+        channels = {}
+        for topic, ch in run.channels.items():
+            if topic.startswith(pre):
+                channels[topic[len(pre) - 1:]] = replace(ch, topic=topic[len(pre) - 1:], t0_epoch_ns=t0)
+        events = [{**e, "topic": fm.EVENTS_TOPIC} for e in run.events if e.get("topic") == f"/{name}{fm.EVENTS_TOPIC}"]
+        atts = {k[len(name) + 1:]: v for k, v in run.attachments.items() if k.startswith(f"{name}/")}
+        media = {k[len(name) + 1:]: v for k, v in run.attachment_media_types.items() if k.startswith(f"{name}/")}
+        raw = {t[len(pre) - 1:]: v for t, v in run.raw.items() if t.startswith(pre)}
+        counts = {t[len(pre) - 1:]: v for t, v in run.message_counts.items() if t.startswith(pre)}
+        sub = replace(run, channels=channels, events=events, metadata=meta, attachments=atts,
+                      attachment_media_types=media, transforms={}, raw=raw, t0_epoch_ns=t0, message_counts=counts)
+        out.append((name, rec, sub))
+    return out
+
+
+__all__ = ["merge_runs", "run_names", "split_merged", "is_merged"]

@@ -545,7 +545,7 @@ def _decoder(ch: Channel, schema: Schema):
     return lambda d: fm.decode(schema.name, schema.encoding, schema.data, ch.message_encoding, d)
 
 
-def _events(times: list[int], datas: list[bytes], decode=json.loads) -> list[dict[str, Any]]:
+def _events(times: list[int], datas: list[bytes], decode=json.loads, topic: str = fm.EVENTS_TOPIC) -> list[dict[str, Any]]:
     out = []
     for t, d in zip(times, datas, strict=True):
         obj = decode(d)
@@ -557,7 +557,7 @@ def _events(times: list[int], datas: list[bytes], decode=json.loads) -> list[dic
         out.append({
             "log_time_ns": int(t), "level": level, "level_name": level_name,
             "message": obj.get("message", ""), "name": obj.get("name", ""),
-            "file": obj.get("file", ""), "line": int(obj.get("line", 0)),
+            "file": obj.get("file", ""), "line": int(obj.get("line", 0)), "topic": topic,
         })
     out.sort(key=lambda e: e["log_time_ns"])
     return out
@@ -649,7 +649,7 @@ def _build(path: Path, col: _Collected, salvaged: bool, dropped: int, bad_chunks
             except LogFormatError as exc:
                 warnings.warn(f"{path}: {ch.topic}: kept as raw bytes: {exc}", stacklevel=3)
         elif ch.message_encoding in ("json", "protobuf") and schema is not None and name == fm.LOG_SCHEMA_NAME:
-            events.extend(_events(times, datas, _decoder(ch, schema)))
+            events.extend(_events(times, datas, _decoder(ch, schema), ch.topic))
             continue
         elif (ch.message_encoding in ("json", "protobuf") and schema is not None
               and name == fm.FRAME_TRANSFORMS_SCHEMA_NAME):

@@ -309,6 +309,8 @@ class RunLogWriter:
         t0_epoch_ns: int | None = None,
         chunk_size: int = 1 << 20,
         compression: str | None = "lz4",
+        compression_level: int = 0,
+        compression_threads: int = 0,
         flush_every_s: float | None = 0.25,
         fsync_every_s: float | None = None,
         time_base: str = "sim",
@@ -344,7 +346,7 @@ class RunLogWriter:
         #: started on it (:mod:`scitdog_cli.logs.live`) serves the same messages.
         self.context = foxglove.Context()
         opts = MCAPWriteOptions(compression=_COMPRESSION[compression], chunk_size=chunk_size, profile="",
-                                compression_threads=0)
+                                compression_level=int(compression_level), compression_threads=int(compression_threads))
         self._mcap = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.context, writer_options=opts)
         self._closed = False
         _OPEN_WRITERS.add(self)

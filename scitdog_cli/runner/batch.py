@@ -60,6 +60,7 @@ from .run import (
     build_run,
     close_run,
     engine_tick,
+    log_view,
     metrics_from_log,
     metrics_of_view,
     record_failure,
@@ -164,11 +165,13 @@ class _Robot:
             close_run(s)
             wall = time.perf_counter() - self.t0
             if self.spec.log:
-                metrics, crit, _ = metrics_from_log(s.path)
+                metrics, crit, run = metrics_from_log(s.path)
+                view = log_view(run)
             else:
-                metrics, crit = metrics_of_view(s.rec.view(), s.path)
+                view = s.rec.view()
+                metrics, crit = metrics_of_view(view, s.path)
                 s.rec.release()
-            self.out.result = run_result(s, n_done, wall, metrics, crit)
+            self.out.result = run_result(s, n_done, wall, metrics, crit, view=view)
         except Exception as e:
             self.out.error = f"{type(e).__name__}: {e}"
         self.s = None            # the robot's model, data and signals can go

@@ -339,7 +339,8 @@ class Recorder:
         self.live: LiveServer | None = None
         self.timing_ch = None
         self.kin_true: LegKinematics | None = None
-        self.events: list[tuple[float, str, str]] = []
+        #: (t_s, level, message, logger name) of every event written
+        self.events: list[tuple[float, str, str, str]] = []
         self.frames: list = []
         self.tblock = np.zeros((TIMING_BLOCK, 4))   # wall time per tick: controller, backend, logging, period
 
@@ -388,10 +389,12 @@ class Recorder:
             self.view.write_description(w.t0_epoch_ns)
         self.timing_ch = _open_timing_channel(w)
 
-    def event(self, t: float, level: str, msg: str) -> None:
-        self.events.append((t, level, msg))
+    def event(self, t: float, level: str, msg: str, name: str = "scitdog") -> None:
+        """An event at sim time ``t``; ``name`` :data:`scitdog_cli.RESULT_LOGGER` marks one that
+        changes what the run's result means."""
+        self.events.append((t, level, msg, name))
         if self.writer is not None:
-            self.writer.log_event(self.writer.time_ns(t), level, msg)
+            self.writer.log_event(self.writer.time_ns(t), level, msg, name)
 
     def tick(self, k: int, t: float, ctrl, world, truth) -> None:
         """The rows of tick ``k``: /outer, /truth (state at t), /inner, CAN frames, /tf."""
@@ -471,9 +474,10 @@ class MemoryRecorder:
             int(n_sub), bool(log_inner)
         self.ch: dict[str, Any] | None = None
         self._arr: dict[str, np.ndarray] | None = None
-        self.events: list[tuple[float, str, str]] = []
+        self.events: list[tuple[float, str, str, str]] = []
         self.frames: list = []
         self.n_rows = 0
+        self.n_done: int | None = None          # ticks of a finished run
         self.protocol: dict[str, float] = {}
         self.resolved: dict = {}
         self.error: str | None = None
@@ -518,8 +522,8 @@ class MemoryRecorder:
         self._kin = LegKinematics(self._geom)
         self._tmap = [(log_field_name(name)[0], name) for name in truth0]
 
-    def event(self, t: float, level: str, msg: str) -> None:
-        self.events.append((t, level, msg))
+    def event(self, t: float, level: str, msg: str, name: str = "scitdog") -> None:
+        self.events.append((t, level, msg, name))
 
     def tick(self, k: int, t: float, ctrl, world, truth) -> None:
         """The rows of tick ``k`` (the same values :meth:`Recorder.tick` writes)."""
@@ -572,6 +576,7 @@ class MemoryRecorder:
 
     def finish(self, n_done: int, n_ticks: int) -> None:
         end_events(self.event, n_done, n_ticks, self.dt)
+        self.n_done = n_done
 
     def fatal(self, level: str, msg: str) -> None:
         self.error = msg
@@ -595,8 +600,12 @@ class MemoryRecorder:
             chans[topic] = out
         cfg = {k: json.loads(json.dumps(v, default=str)) for k, v in self.resolved.items()
                if k in ("experiment", "controller", "robot")}
+        events = [{"t_s": t, "level": lv, "message": m, "name": n} for t, lv, m, n in self.events]
+        end = {"finished": self.n_done is not None and self.error is None, "salvaged": False,
+               "t_end_s": None if self.n_done is None else self.n_done * self.dt,
+               "planned_s": self.resolved.get("duration_s")}
         return LogView(chans, cfg.get("experiment", {}), cfg.get("controller"), cfg.get("robot", {}),
-                       protocol=dict(self.protocol))
+                       protocol=dict(self.protocol), events=events, end=end)
 
     def release(self) -> None:
         """Drop the signal arrays (the batched engine, once the metrics are computed: a finished

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScitdogError
+from ..errors import BadInput, ScitdogError
 from ..registry import experiment_type
 
 #: /outer fields that are the controller's *inputs* (the observation echoed into the log).
@@ -52,25 +52,43 @@ class LoadedLog:
 
 def load_log(path: str | Path) -> LoadedLog:
     """Read ``path`` (salvaging an unfinished file); warnings are collected, not printed."""
+    from ..logs.merge import is_merged
     from ..logs.reader import read_run
     from ..logs.schema import LogFormatError
 
     p = Path(path)
     if not p.exists():
-        raise ScitdogError(f"{p}: no such file")
+        raise BadInput(f"{p}: no such file (expected a scitdog run log, .mcap)")
     if p.is_dir():
-        raise ScitdogError(f"{p}: is a directory, expected an .mcap file")
+        raise BadInput(f"{p}: is a directory, expected an .mcap file")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             run = read_run(p, salvage=True)
         except LogFormatError as e:
-            raise ScitdogError(f"{p}: unreadable log: {e}") from None
+            raise BadInput(f"{p}: unreadable log: {e}") from None
     msgs = [str(w.message) for w in caught]
+    if is_merged(run):
+        return LoadedLog(run, msgs)
     if "scitdog.config" not in run.metadata or "scitdog.run" not in run.metadata:
-        raise ScitdogError(f"{p}: not a scitdog run log (no scitdog.run / scitdog.config metadata)"
-                           + ("; the file was salvaged and its metadata may have been lost" if run.salvaged else ""))
+        raise BadInput(f"{p}: not a scitdog run log (expected scitdog.run / scitdog.config metadata)"
+                       + ("; the file is cut short (salvaged) and its metadata was lost" if run.salvaged else ""))
     return LoadedLog(run, msgs)
+
+
+def describe_merged(loaded: LoadedLog) -> dict[str, Any]:
+    """A merged log (``scitdog export --merge``): every run it holds, each described as its own
+    log would be (:func:`describe`), with its name, source file and time shift."""
+    from ..logs.merge import split_merged
+
+    runs = []
+    for name, rec, sub in split_merged(loaded.run):
+        info = describe(LoadedLog(sub, []))
+        info.update(name=name, source=rec.get("source", ""), origin=rec.get("origin", ""),
+                    shift_s=float(rec.get("shift_ns", 0)) * 1e-9, file=str(loaded.run.path))
+        runs.append(info)
+    return {"file": str(loaded.run.path), "merged": True, "salvaged": bool(loaded.run.salvaged),
+            "warnings": list(loaded.warnings), "runs": runs}
 
 
 def logged_config(run) -> dict[str, Any]:
@@ -163,6 +181,11 @@ def describe(loaded: LoadedLog) -> dict[str, Any]:
         "criteria": criteria,
         "passed": all(c["pass"] for c in criteria.values()) if not merr else False,
     }
+    from .run import log_view
+    from .verdict import results_md_of, verdict
+
+    out["verdict"] = verdict(log_view(run), metrics, criteria, results_md=results_md_of(None), metrics_error=merr)
+    out["status"] = out["verdict"]["status"]
     if merr:
         out["metrics_error"] = merr
     return out

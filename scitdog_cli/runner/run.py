@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import RESULT_LOGGER
 from ..config import Project, config_hash, to_plain
 from ..errors import HardwareFault, ScitdogError, SimulationDiverged
 from ..experiments.base import LogView, evaluate_criteria
@@ -65,18 +66,36 @@ class RunResult:
     config_hash: str
     variant: str = ""
     events: list = field(default_factory=list)
+    #: :func:`.verdict.verdict`: did the experiment happen, caveats, failed criteria explained
+    verdict: dict = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
+        """Every criterion of the experiment file holds (see :attr:`status` for whether the
+        experiment happened at all)."""
         return all(c["pass"] for c in self.criteria.values())
 
+    @property
+    def status(self) -> str:
+        """``pass``, ``FAIL`` or what did not happen (``no push``, ``ended early``, ...)."""
+        return self.verdict.get("status", "pass" if self.passed else "FAIL")
+
+    @property
+    def strict_ok(self) -> bool:
+        """What ``--strict`` accepts: passed, happened, no warning that changes the result."""
+        from .verdict import strict_ok
+
+        return strict_ok(self.verdict) if self.verdict else self.passed
+
     def to_dict(self) -> dict:
+        void = set(self.verdict.get("void", ()))
+        metrics = {k: (None if k in void else v) for k, v in self.metrics.items()}
         return {"experiment": self.experiment, "type": self.experiment_type, "controller": self.controller,
                 "variant": self.variant, "log": str(self.log), "params": self.params,
                 "duration_s": self.duration_s, "wall_s": round(self.wall_s, 3),
                 "realtime_factor": round(self.duration_s / self.wall_s, 3) if self.wall_s > 0 else None,
-                "config_hash": self.config_hash, "metrics": self.metrics, "criteria": self.criteria,
-                "passed": self.passed}
+                "config_hash": self.config_hash, "metrics": metrics, "criteria": self.criteria,
+                "passed": self.passed, "status": self.status, "verdict": self.verdict}
 
 
 def _slug(s: str) -> str:
@@ -234,8 +253,8 @@ def start_run(s: RunSetup, code_version: str | None = None) -> None:
     s.hooks = etype.hooks(exp, world, s.project.robot, ctrl=s.ctrl, event=rec.event, dt_s=backend.dt_outer_s,
                           label=s.cname)
     note = etype.duration_note(exp, duration)
-    if note:
-        rec.event(0.0, "WARNING", note)
+    if note:                         # the protocol may not fit: the result's meaning changes
+        rec.event(0.0, "WARNING", note, RESULT_LOGGER)
 
 
 def record_failure(rec, e: BaseException) -> None:
@@ -261,13 +280,16 @@ def close_run(s: RunSetup) -> None:
 
 
 def run_result(s: RunSetup, n_done: int, wall: float, metrics: dict | None = None, crit: dict | None = None,
-               events: bool = True) -> RunResult:
+               events: bool = True, view: LogView | None = None) -> RunResult:
     """The :class:`RunResult` of a finished run (``n_done`` ticks; the protocol may end a run
-    before ``duration_s``)."""
+    before ``duration_s``); ``view``, the signals its metrics came from, gives its verdict."""
+    from .verdict import results_md_of, verdict
+
     duration = n_done * s.backend.dt_outer_s
-    ev = [{"t_s": t, "level": lv, "message": m} for t, lv, m in s.rec.events] if events else []
+    ev = [{"t_s": t, "level": lv, "message": m, "name": n} for t, lv, m, n in s.rec.events] if events else []
+    v = verdict(view, metrics or {}, crit or {}, results_md=results_md_of(s.project)) if view is not None else {}
     return RunResult(s.exp.name, s.exp.type, s.cname, s.path, metrics or {}, crit or {}, s.params, duration, wall,
-                     s.chash, s.variant, events=ev)
+                     s.chash, s.variant, events=ev, verdict=v)
 
 
 def run_experiment(project: Project, exp_name: str, controller: str | None, *, overrides=(),
@@ -313,8 +335,8 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     wall = time.perf_counter() - t_wall0
     if not log_enabled:
         return run_result(s, n_done, wall, events=False)
-    metrics, crit, _ = metrics_from_log(s.path)
-    return run_result(s, n_done, wall, metrics, crit)
+    metrics, crit, run = metrics_from_log(s.path)
+    return run_result(s, n_done, wall, metrics, crit, view=log_view(run))
 
 
 def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar) -> int:
@@ -376,7 +398,21 @@ def log_view(run) -> LogView:
             protocol[k] = float(v)
         except ValueError:
             pass
-    return LogView(channels, exp, ctrl, robot, protocol=protocol)
+    t0 = getattr(run, "t0_epoch_ns", 0)
+    events = [{"t_s": (e["log_time_ns"] - t0) * 1e-9, "level": e.get("level_name", ""), "message": e.get("message", ""),
+               "name": e.get("name", "")} for e in getattr(run, "events", [])]
+    meta = run.metadata.get("scitdog.run", {})
+    fin = run.metadata.get("scitdog.end", {})
+
+    def num(x):
+        try:
+            return float(x)
+        except (TypeError, ValueError):
+            return None
+
+    end = {"finished": bool(fin) and not getattr(run, "salvaged", False), "salvaged": bool(getattr(run, "salvaged", False)),
+           "t_end_s": num(fin.get("t_end_s")), "planned_s": num(meta.get("duration_s"))}
+    return LogView(channels, exp, ctrl, robot, protocol=protocol, events=events, end=end)
 
 
 def metrics_of_run(run):
