@@ -61,9 +61,18 @@ def handle_export(logs, merge=False, output=None, csv_dir=None, parquet_dir=None
         return True
     if len(logs) != 1:
         raise ExportUsageError("--csv/--parquet export one log at a time")
+    import warnings
+
+    from .errors import BadInput
     from .logs.reader import read_run
 
-    run = read_run(logs[0])
+    with warnings.catch_warnings(record=True) as caught:       # a cut file is salvaged: say so in one line
+        warnings.simplefilter("always")
+        run = read_run(logs[0])                                 # not an MCAP: LogFormatError, exit 2
+    for w in caught:
+        click.echo(f"scitdog: warning: {w.message}", err=True)
+    if not run.channels:
+        raise BadInput(f"{logs[0]}: no channel to export (expected a run log; the file is empty or cut short)")
     out: dict = {"log": str(logs[0])}
     if csv_dir:
         out["csv"] = [str(p) for p in run.to_csv(csv_dir)]

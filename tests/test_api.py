@@ -24,7 +24,7 @@ def test_run_experiment_and_read_run(tmp_path):
     assert same_metrics(m, r.metrics)                      # the same metrics, read back from the file
     pytest.importorskip("pandas")
     df = run.to_pandas("/inner")
-    np.testing.assert_array_equal(df["tau_out[2]"].to_numpy(), run["/inner"]["tau_out"][:, 2])
+    np.testing.assert_array_equal(df["tau_out[FL_knee]"].to_numpy(), run["/inner"]["tau_out"][:, 2])
     np.testing.assert_array_equal(df.index.to_numpy(), run["/inner"].t_s)
     assert set(run.to_pandas()) == set(run.channels)
 
@@ -43,3 +43,11 @@ def test_example_notebook_runs(tmp_path, monkeypatch):
     assert set(ns["frames"]) == {"nonlinear", "linear-hs-ld"}
     assert len(list((tmp_path / "data" / "runs").glob("*.mcap"))) == 2
     assert ns["fig"].axes[0].get_ylabel() == "COM height (m)" and len(ns["fig"].axes[1].lines) == 2
+    # the two runs are aligned on their push starts: each line's x = log time - its own push start
+    assert ns["fig"].axes[1].get_xlabel() == "time since the push start (s)"
+    for line, (c, r) in zip(ns["fig"].axes[1].lines, ns["results"].items(), strict=True):
+        t_log = ns["frames"][c].index.to_numpy()
+        np.testing.assert_allclose(line.get_xdata(), t_log - r.metrics["t_push_start_s"], rtol=0, atol=1e-12)
+        assert line.get_xdata()[0] < 0 < line.get_xdata()[-1]
+    starts = [r.metrics["t_push_start_s"] for r in ns["results"].values()]
+    assert starts[0] != starts[1]                 # the settle times differ: without the shift they would not overlay

@@ -108,19 +108,43 @@ def test_csv_and_pandas_and_parquet(tmp_path):
     assert res.exit_code == 0, res.output
     with open(tmp_path / "csv" / "outer.csv") as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["log_t_s", "log_time_ns", "t_s", "k_vs[0]", "k_vs[1]", "k_vs[2]", "k_vs[3]"]
-    assert rows[1][3:] == ["N/m"] * 4 and rows[1][2] == "s"
-    assert len(rows) == 2 + 100
-    assert float(rows[2 + 7][3]) == 507.0 and int(rows[2 + 7][1]) == T0A + 7_000_000
+    # one header row: every column named by its leg and with its unit (no second "unit" row)
+    assert rows[0] == ["log_t_s [s]", "log_time_ns [ns]", "t_s [s]", "k_vs[FL] [N/m]", "k_vs[FR] [N/m]",
+                       "k_vs[RL] [N/m]", "k_vs[RR] [N/m]"]
+    assert len(rows) == 1 + 100
+    assert float(rows[1 + 7][3]) == 507.0 and int(rows[1 + 7][1]) == T0A + 7_000_000
     pd = pytest.importorskip("pandas")
+    back = pd.read_csv(tmp_path / "csv" / "outer.csv")       # pandas reads it as it is (no skiprows)
+    assert back["k_vs[RL] [N/m]"].iloc[42] == 542.0 and back["log_time_ns [ns]"].dtype.kind == "i"
     df = read_run(a).to_pandas("/outer")
-    assert list(df.columns) == rows[0][1:] and df.index.name == "log_t_s"
-    assert df["k_vs[2]"].iloc[42] == 542.0 and df.attrs["units"]["k_vs"] == "N/m"
+    assert list(df.columns) == ["log_time_ns", "t_s", "k_vs[FL]", "k_vs[FR]", "k_vs[RL]", "k_vs[RR]"]
+    assert df.index.name == "log_t_s"
+    assert df["k_vs[RL]"].iloc[42] == 542.0 and df.attrs["units"]["k_vs"] == "N/m"
+    assert df.attrs["column_units"]["k_vs[RR]"] == "N/m" and df.attrs["column_units"]["log_time_ns"] == "ns"
     pytest.importorskip("pyarrow")
     res = CliRunner().invoke(main, ["export", str(a), "--parquet", str(tmp_path / "pq")])
     assert res.exit_code == 0, res.output
     import pyarrow.parquet as pq
 
-    tab = pq.read_table(tmp_path / "pq" / "outer.parquet").to_pandas()
+    table = pq.read_table(tmp_path / "pq" / "outer.parquet")
+    tab = table.to_pandas()
     assert list(tab.columns) == list(df.columns)
-    np.testing.assert_array_equal(tab["k_vs[3]"].to_numpy(), 500.0 + np.arange(100))
+    np.testing.assert_array_equal(tab["k_vs[RR]"].to_numpy(), 500.0 + np.arange(100))
+    # units as Arrow field metadata
+    assert table.schema.field("k_vs[FL]").metadata == {b"unit": b"N/m"}
+    assert table.schema.field("t_s").metadata == {b"unit": b"s"}
+    assert table.schema.field("log_time_ns").metadata == {b"unit": b"ns"}
+    assert table.schema.metadata[b"scitdog.topic"] == b"/outer"
+
+
+def test_columns_are_named_by_joint_leg_and_axis():
+    from scitdog_cli.logs.schema import element_labels
+
+    assert element_labels("q_load", 12)[:4] == ["FL_span", "FL_swing", "FL_knee", "FR_span"]
+    assert element_labels("q_load", 12)[11] == "RR_knee"
+    assert element_labels("x_des", 12)[:3] == ["FL_x", "FL_y", "FL_z"] and element_labels("grf", 12)[-1] == "RR_z"
+    assert element_labels("k_vs", 4) == ["FL", "FR", "RL", "RR"]
+    assert element_labels("tau_wire", 4) == ["FL_knee", "FR_knee", "RL_knee", "RR_knee"]
+    assert element_labels("trunk_quat_wxyz", 4) == ["w", "x", "y", "z"]
+    assert element_labels("com", 3) == ["x", "y", "z"]
+    assert element_labels("data", 8) == [str(i) for i in range(8)]

@@ -51,6 +51,7 @@ from .schema import (
     ChannelSpec,
     Field,
     LogFormatError,
+    element_labels,
     message_dtype,
     parse_ros2msg,
 )
@@ -151,8 +152,10 @@ class RunLog:
         """A ``pandas.DataFrame`` of one channel (``topic``), or ``{topic: DataFrame}`` of all.
 
         Index ``log_t_s`` (log time in s since the run's t0), a ``log_time_ns`` column, then one
-        column per scalar field and ``name[i]`` per array element (``k_vs[0]`` ... ``k_vs[3]``),
-        the names a Foxglove plot uses. Needs pandas (``pip install 'scitdog[data]'``).
+        column per scalar field and ``name[element]`` per array element, named by joint, leg or
+        axis (``k_vs[FL]``, ``q_load[FL_knee]``, ``com[z]``: :func:`channel_columns`). Units:
+        ``df.attrs["units"]`` (per field) and ``df.attrs["column_units"]`` (per column). Needs
+        pandas (``pip install 'scitdog[data]'``).
         """
         try:
             import pandas as pd
@@ -166,12 +169,16 @@ class RunLog:
         ch = self.channels[topic]
         df = pd.DataFrame(cols, index=pd.Index(ch.t_s, name="log_t_s"))
         df.attrs["units"] = _units(ch)
+        df.attrs["column_units"] = column_units(ch)
         return df
 
     def to_parquet(self, out_dir: str | os.PathLike[str]) -> list[Path]:
-        """One Parquet file per channel in ``out_dir`` (``outer.parquet``, ...); needs pyarrow."""
+        """One Parquet file per channel in ``out_dir`` (``outer.parquet``, ...), columns as
+        :meth:`to_pandas`; each field's unit is in its Arrow field metadata (``unit``), the topic
+        in the schema metadata (``scitdog.topic``). Needs pyarrow."""
         try:
-            import pyarrow  # noqa: F401
+            import pyarrow as pa
+            import pyarrow.parquet as pq
         except ImportError as exc:
             raise LogFormatError("to_parquet needs pyarrow: pip install 'scitdog[data]'") from exc
         d = Path(out_dir)
@@ -180,29 +187,34 @@ class RunLog:
         for topic in self.channels:
             p = d / f"{_topic_file(topic)}.parquet"
             df = self.to_pandas(topic)
-            df.attrs = {}   # pyarrow stores attrs as JSON metadata: keep the file plain
-            df.to_parquet(p)
+            units = df.attrs.get("column_units", {})
+            df.attrs = {}   # pyarrow would store attrs as JSON: the units go into the fields instead
+            table = pa.Table.from_pandas(df)
+            fields = [f.with_metadata({"unit": units[f.name]}) if units.get(f.name) else f for f in table.schema]
+            meta = dict(table.schema.metadata or {})
+            meta[b"scitdog.topic"] = topic.encode()
+            table = pa.Table.from_arrays(table.columns, schema=pa.schema(fields, metadata=meta))
+            pq.write_table(table, p)
             written.append(p)
         return written
 
     def to_csv(self, out_dir: str | os.PathLike[str]) -> list[Path]:
-        """One CSV per channel in ``out_dir``: header ``log_t_s,log_time_ns,field,name[i],...``, a
-        second header line with the units; no pandas needed."""
+        """One CSV per channel in ``out_dir``, one header row with every column's unit:
+        ``log_t_s [s],log_time_ns [ns],t_s [s],q_load[FL_span] [rad],...`` (a column without a
+        unit in the log has none); no pandas needed (``pandas.read_csv`` reads it as it is)."""
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         written = []
         for topic, ch in self.channels.items():
             cols = channel_columns(ch)
-            units = _units(ch)
-            names = ["log_t_s"] + list(cols)
-            unit_row = ["s"] + [units.get(n.split("[")[0], "") if n != "log_time_ns" else "ns" for n in cols]
+            units = column_units(ch)
+            names = [f"{n} [{units[n]}]" if units.get(n) else n for n in ["log_t_s", *cols]]
             p = d / f"{_topic_file(topic)}.csv"
             with open(p, "w", newline="") as f:
                 import csv
 
                 wr = csv.writer(f)
                 wr.writerow(names)
-                wr.writerow(["# unit: " + unit_row[0]] + unit_row[1:])
                 arrs = [ch.t_s] + list(cols.values())
                 for row in zip(*[a.tolist() for a in arrs], strict=True):
                     wr.writerow([repr(v) if isinstance(v, float) else v for v in row])
@@ -258,16 +270,34 @@ class RunLog:
 
 
 def channel_columns(ch: ChannelData) -> dict[str, np.ndarray]:
-    """Flat columns of a channel: ``log_time_ns``, scalar fields, ``name[i]`` per array element."""
+    """Flat columns of a channel: ``log_time_ns``, scalar fields, ``name[element]`` per array
+    element, named by :func:`~scitdog_cli.logs.schema.element_labels` (``q_load[FL_knee]``,
+    ``x[RR_z]``, ``com[z]``, ``tau_wire[FL_knee]``; Foxglove's plot path of the same element is
+    ``/truth.q_load[2]``: :func:`column_units` maps one to the other)."""
     cols: dict[str, np.ndarray] = {"log_time_ns": ch.log_time_ns}
     for f in ch.field_specs:
         a = ch.fields[f.name]
         if a.ndim == 1:
             cols[f.name] = a
         else:
-            for i in range(a.shape[1]):
-                cols[f"{f.name}[{i}]"] = a[:, i]
+            for lab, i in zip(element_labels(f.name, a.shape[1]), range(a.shape[1]), strict=True):
+                cols[f"{f.name}[{lab}]"] = a[:, i]
     return cols
+
+
+def column_units(ch: ChannelData) -> dict[str, str]:
+    """The unit of every column of :func:`channel_columns` (``log_t_s`` s, ``log_time_ns`` ns, a
+    field's unit from the channel's ``units`` metadata; ``""`` when the log does not say)."""
+    units = _units(ch)
+    out = {"log_t_s": "s", "log_time_ns": "ns"}
+    for f in ch.field_specs:
+        u = units.get(f.name, "")
+        if f.count == 1:
+            out[f.name] = u
+        else:
+            for lab in element_labels(f.name, f.count):
+                out[f"{f.name}[{lab}]"] = u
+    return out
 
 
 def _units(ch: ChannelData) -> dict[str, str]:

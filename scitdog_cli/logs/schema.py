@@ -258,3 +258,30 @@ __all__ = [
     "row_dtype",
     "ros2msg_text",
 ]
+
+
+#: /outer and /truth fields of 4 legs x (x, y, z): foot positions, velocities, forces
+LEG_XYZ_FIELDS = frozenset({"x_des", "x", "xd_des", "xd", "f_task", "grf", "foot_pos_world"})
+
+
+def element_labels(name: str, count: int) -> list[str]:
+    """What each element of a logged array is, for column names (``q_load[FL_knee]``): 12
+    elements are the joints (``FL_span`` ... ``RR_knee``, motor space on ``/inner``) or, for the
+    per-leg Cartesian fields (:data:`LEG_XYZ_FIELDS`), ``FL_x`` ... ``RR_z``; 4 are the legs
+    (``FL`` ...; the knees for ``tau_wire``; ``w, x, y, z`` for a quaternion); 3 are ``x, y, z``;
+    anything else keeps its index."""
+    from .. import JOINT_NAMES, LEGS
+
+    if count == 12:
+        if name in LEG_XYZ_FIELDS:
+            return [f"{leg}_{a}" for leg in LEGS for a in "xyz"]
+        return list(JOINT_NAMES)
+    if count == 4:
+        if "quat" in name:
+            return list("wxyz")
+        if name.startswith("tau_wire"):
+            return [f"{leg}_knee" for leg in LEGS]
+        return list(LEGS)
+    if count == 3:
+        return list("xyz")
+    return [str(i) for i in range(count)]
