@@ -8,7 +8,7 @@ JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINTS)
 N_LEGS = 4
 N_JOINTS = 12
 #: the logger name (``foxglove.Log.name`` on ``/events``) of the events that change what a run's
-#: result means (a protocol cut short, log rows dropped): every command shows them with the
+#: result means (a gait started unsettled, log rows dropped): every command shows them with the
 #: result, and ``--strict`` fails on them (other warnings are shown, never a failure)
 RESULT_LOGGER = "scitdog.result"
 

@@ -64,9 +64,18 @@ def warn_doc_versions(doc: Path) -> None:
 class ScitdogGroup(click.Group):
     """Turns user errors into one line and an exit code; never a traceback."""
 
+    def resolve_command(self, ctx, args):
+        name = args[0] if args else None
+        if name and not name.startswith("-") and self.get_command(ctx, name) is None:
+            from .errors import did_you_mean
+
+            ctx.fail(f"No such command {name!r}{did_you_mean(name, self.list_commands(ctx))}.")
+        return super().resolve_command(ctx, args)
+
     def invoke(self, ctx):
         try:
-            return super().invoke(ctx)
+            with CompileNotice():
+                return super().invoke(ctx)
         except ScitdogError as e:
             err(str(e))
             ctx.exit(e.exit_code)
@@ -84,14 +93,61 @@ class ScitdogGroup(click.Group):
             ctx.exit(1)
 
 
+class CompileNotice:
+    """Says once on stderr that numba is compiling the kernels (the first run on a machine
+    only), shows how many are done on a terminal, and reports the measured wait at the end;
+    silent when every kernel comes from the cache (:mod:`scitdog_cli.model.kernel_cache`)."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream
+        self.n = 0
+        self.t0: float | None = None
+        self.t_last = 0.0
+        self.watch = None
+
+    def _echo(self, msg: str, nl: bool = True) -> None:
+        click.echo(msg, err=True, nl=nl, file=self.stream)
+
+    def start(self, name: str) -> None:
+        import time
+
+        if self.t0 is None:
+            from .runner.warmup import EXPECTED_WAIT_S
+
+            self.t0 = time.perf_counter()
+            self._echo(f"scitdog: compiling the numba kernels (first run on this machine only, ~{EXPECTED_WAIT_S} s; "
+                       "cached for every later run; `scitdog warmup` does it ahead)")
+
+    def end(self, name: str, dt: float) -> None:
+        import time
+
+        self.n += 1
+        self.t_last = time.perf_counter()
+        if sys.stderr.isatty() and self.stream is None:
+            self._echo(f"\r  {self.n} kernels compiled ({name}, {dt:.1f} s)\x1b[K", nl=False)
+
+    def __enter__(self):
+        from .model.kernel_cache import watch_compiles
+
+        self.watch = watch_compiles(self.start, self.end)
+        self.watch.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        assert self.watch is not None
+        self.watch.__exit__(*exc)
+        if self.t0 is not None:
+            if sys.stderr.isatty() and self.stream is None:
+                self._echo("")
+            self._echo(f"scitdog: {self.n} kernel compilations took {self.t_last - self.t0:.1f} s; later runs load "
+                       "them from the cache")
+
+
 def console(stderr: bool = False):
-    """A rich console; when output is not a terminal, wide enough that tables are not cut."""
-    import sys as _sys
+    """A rich console: ``$COLUMNS`` or the terminal wide; 200 columns into a pipe or a file."""
+    from .analysis.tables import make_console
 
-    from rich.console import Console
-
-    stream = _sys.stderr if stderr else _sys.stdout
-    return Console(stderr=stderr, width=None if stream.isatty() else 200)
+    return make_console(stderr)
 
 
 def executor_options(f):
@@ -189,11 +245,12 @@ def controllers_cmd(as_json):
     if as_json:
         emit_json({"controllers": rows, "groups": groups})
         return
+    from rich.markup import escape
     from rich.table import Table
 
     t = Table(title="controllers (configs/controllers.yaml)")
     for col in ("name", "K_vs [N/m]", "K_d [N s/m]", "wire comp.", "description"):
-        t.add_column(col)
+        t.add_column(escape(col))
     for r in rows:
         ks = "{:g}-{:g}".format(*r["k_vs_range_N_per_m"]) if r["stiffness"]["type"] != "constant" else f"{r['stiffness']['k']:g}"
         kd = "{:g}-{:g}".format(*r["k_d_range_Ns_per_m"]) if r["damping"]["type"] != "constant" else f"{r['damping']['k']:g}"
@@ -227,11 +284,12 @@ def experiments_cmd(as_json):
     if as_json:
         emit_json({"experiments": rows})
         return
+    from rich.markup import escape
     from rich.table import Table
 
     t = Table(title="experiments (experiments/*.yaml)")
     for col in ("name", "duration [s]", "default controllers", "description"):
-        t.add_column(col)
+        t.add_column(escape(col))
     for r in rows:
         t.add_row(r["name"], f"{r['duration_s']:g}", ", ".join(r["controllers"]) or "-", r["description"])
     console().print(t)
@@ -450,9 +508,10 @@ def stability_cmd(controller, joint, undamped_wire, as_json):
 
     p = load_project()
     if controller not in p.controllers.controllers:
-        from .errors import UnknownName
+        from .errors import UnknownName, did_you_mean
 
-        raise UnknownName(f"unknown controller {controller!r}; known: {', '.join(p.controllers.controllers)}")
+        raise UnknownName(f"unknown controller {controller!r}{did_you_mean(controller, p.controllers.controllers)}; "
+                          f"known: {', '.join(p.controllers.controllers)}")
     c = p.controllers.controllers[controller]
     ks, kd = make_schedule(to_plain(c.stiffness)), make_schedule(to_plain(c.damping))
     notes = []
@@ -479,12 +538,32 @@ def stability_cmd(controller, joint, undamped_wire, as_json):
            "stable": all(r["stable"] for r in reports.values()),
            "joints": reports, "notes": notes}
     if as_json:
-        emit_json(out)
+        emit_json(stability_json(out))
         return
     _print_stability(out)
 
 
+#: the unit each joint-space quantity of the stability report carries in the JSON's field names
+STABILITY_UNITS = {"kd": "kd_Nms_per_rad", "kvs": "kvs_Nm_per_rad", "kvs_max": "kvs_max_Nm_per_rad",
+                   "kvs_max_popov": "kvs_max_popov_Nm_per_rad", "kvs_max_hurwitz": "kvs_max_hurwitz_Nm_per_rad",
+                   "kvs_max_motor_side": "kvs_max_motor_side_Nm_per_rad",
+                   "kd_max_discrete": "kd_max_discrete_Nms_per_rad", "kd_limit_eq17": "kd_limit_eq17_Nms_per_rad",
+                   "kd_rule_of_thumb": "kd_rule_of_thumb_Nms_per_rad", "c_w": "c_w_Nms_per_rad",
+                   "J_m": "J_m_kgm2", "J_l": "J_l_kgm2", "B_m": "B_m_Nms_per_rad", "B_l": "B_l_Nms_per_rad",
+                   "K_w": "K_w_Nm_per_rad"}
+
+
+def stability_json(x):
+    """The stability report with the unit in every joint-space field name (``kd_Nms_per_rad``)."""
+    if isinstance(x, dict):
+        return {STABILITY_UNITS.get(k, k): stability_json(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [stability_json(v) for v in x]
+    return x
+
+
 def _print_stability(out):
+    from rich.markup import escape
     from rich.table import Table
 
     con = console()
@@ -492,13 +571,13 @@ def _print_stability(out):
               f"K_d {'-'.join(f'{x:g}' for x in out['kd_cart_Ns_per_m'])} N s/m (Cartesian)")
     for j, r in out["joints"].items():
         pr = r["params"]
-        t = Table(title=f"{j}: J_m={pr['J_m']:.3g} B_m={pr['B_m']:.3g} J_l={pr['J_l']:.3g} B_l={pr['B_l']:.3g} "
-                        f"K_w={'rigid' if pr['K_w'] is None else format(pr['K_w'], 'g')}")
-        t.add_column("K_d [Nm s/rad]", justify="right")
-        t.add_column("K_vs,max eq.(17)", justify="right")
-        t.add_column("Popov", justify="right")
-        t.add_column("Hurwitz", justify="right")
-        t.add_column("motor-side (eig)", justify="right")
+        t = Table(title=escape(f"{j}: J_m = {pr['J_m']:.3g} kg m^2, B_m = {pr['B_m']:.3g} Nm s/rad, J_l = "
+                               f"{pr['J_l']:.3g} kg m^2, B_l = {pr['B_l']:.3g} Nm s/rad, K_w = "
+                               + ("rigid" if pr["K_w"] is None else f"{pr['K_w']:g} Nm/rad")))
+        t.add_column(escape("K_d [Nm s/rad]"), justify="right")
+        for col in ("K_vs,max eq.(17) [Nm/rad]", "Popov K_vs,max [Nm/rad]", "Hurwitz K_vs,max [Nm/rad]",
+                    "motor-side (eig) K_vs,max [Nm/rad]"):
+            t.add_column(escape(col), justify="right")
         for i, kd in enumerate(r["kd"]):
             def g(key, r=r, i=i):
                 v = r.get(key)

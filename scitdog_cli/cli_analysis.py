@@ -348,9 +348,11 @@ def _split_peaks(args, peaks):
 @click.option("--reference", metavar="NAME", help="controller the paired differences start from (default nonlinear)")
 @executor_options
 @click.option("--no-progress", is_flag=True, help="no progress bar")
+@click.option("--wide", is_flag=True, help="the every-run table in one piece however wide (default: fitted)")
+@click.option("--columns", metavar="M1,M2,...", help="the metrics of the every-run table ('all': every metric)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fresh, jobs, ci, seed, seeds, match_jump,
-                reference, executor, scheduler, batch, threads, no_progress, as_json):
+                reference, executor, scheduler, batch, threads, no_progress, wide, columns, as_json):
     """Compare controllers (names or groups) or run logs (.mcap files) side by side.
 
     `scitdog compare linear nonlinear` compares, for the impact experiment, the four linear
@@ -388,7 +390,7 @@ def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fre
                 out[k] = result[k]
         emit_json(out)
     else:
-        print_tables(result)
+        print_tables(result, wide=wide, columns=columns)
     if result["failed_runs"]:
         if not as_json:
             click.echo(f"scitdog: error: {result['failed_runs']} runs failed", err=True)

@@ -58,34 +58,37 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     if as_json:
         emit_json(res)
         return
-    from rich.console import Console
-    from rich.table import Table
+    print_bench(res, repeat)
 
-    con = Console()
-    m = res["machine"]
-    con.print(f"machine: {m['nproc']} CPUs, {m['cpu']}; Python {m['python']}, numpy {m['numpy']}, "
-              f"MuJoCo {m['mujoco']}")
-    t = Table(title=f"simulated s per wall s (best of {repeat})")
-    for col in ("experiment", "sim s", "with log", "no log", "raw mj_step", "vs raw", "no log vs raw", "MB"):
-        t.add_column(col, justify="right")
-    for r in res["experiments"]:
-        t.add_row(f"{r['experiment']} ({r['controller']})", f"{r['sim_seconds']:g}",
-                  f"{r['stack_logging']['sim_s_per_wall_s']:.2f}", f"{r['stack_no_logging']['sim_s_per_wall_s']:.2f}",
-                  f"{r['raw_mj_step']['sim_s_per_wall_s']:.2f}", f"{r['stack_vs_raw']:.3f}",
-                  f"{r['ratios']['no_logging_vs_raw']:.3f}", f"{r['memory']['maxrss_MB']:.0f}")
-    con.print(t)
+
+def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None:
+    """``scitdog bench``'s tables, fitted to the terminal: throughput per experiment, then the
+    per-tick cost of each part (one row per experiment, one column per part, microseconds)."""
+    from .analysis.tables import fmt_value, print_fitted
+    from .cli import console
     from .runner.bench import SLOTS
 
-    t = Table(title="microseconds per 1 kHz tick, median (mean) of the instrumented run")
-    t.add_column("part")
-    for r in res["experiments"]:
-        t.add_column(r["experiment"], justify="right")
-    for s in SLOTS:
-        t.add_row(s, *[f"{r['per_tick']['median_us'][s]:.1f} ({r['per_tick']['mean_us'][s]:.1f})"
-                       for r in res["experiments"]])
-    con.print(t)
-    con.print("MB: peak resident set size of the process; per tick: inner_loop = the 5 firmware ticks, "
-              "physics = the 5 MuJoCo steps", style="dim")
+    con = con or console()
+    m = res["machine"]
+    con.print(f"machine: {m['nproc']} CPUs, {m['cpu']}; Python {m['python']}, numpy {m['numpy']}, "
+              f"MuJoCo {m['mujoco']}", highlight=False)
+    exps = res["experiments"]
+    labels = [f"{r['experiment']}\n({r['controller']})" for r in exps]
+    cols = [("simulated [s]", [f"{r['sim_seconds']:.3g}" for r in exps]),
+            ("with log [s/s]", [f"{r['stack_logging']['sim_s_per_wall_s']:.2f}" for r in exps]),
+            ("no log [s/s]", [f"{r['stack_no_logging']['sim_s_per_wall_s']:.2f}" for r in exps]),
+            ("raw mj_step [s/s]", [f"{r['raw_mj_step']['sim_s_per_wall_s']:.2f}" for r in exps]),
+            ("with log / raw [-]", [f"{r['stack_vs_raw']:.3f}" for r in exps]),
+            ("no log / raw [-]", [f"{r['ratios']['no_logging_vs_raw']:.3f}" for r in exps]),
+            ("peak RSS [MB]", [f"{r['memory']['maxrss_MB']:.0f}" for r in exps])]
+    print_fitted(con, f"throughput: simulated s per wall s (best of {repeat})", "experiment (controller)", labels,
+                 cols, wide=wide)
+    cols = [(f"{s} [us]", [f"{fmt_value(r['per_tick']['median_us'][s])} ({fmt_value(r['per_tick']['mean_us'][s])})"
+                           for r in exps]) for s in SLOTS]
+    print_fitted(con, "cost per 1 kHz tick: median (mean) of the instrumented run, microseconds",
+                 "experiment (controller)", labels, cols, wide=wide,
+                 notes=("inner_loop = the 5 firmware ticks, physics = the 5 MuJoCo steps; peak RSS: resident set "
+                        "size of the process",))
     con.print(f"stack_vs_raw (impact): {res['stack_vs_raw']}  target {res['target_stack_vs_raw']}", style="bold")
 
 
@@ -170,32 +173,10 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
                    "named": [p.to_dict() for p in res["named"]],
                    "pareto": [p.label for p in res["pareto"]]})
         return
-    from rich.console import Console
-    from rich.table import Table
+    from .cli import console
 
-    con = Console()
-    names = list(res["grid"])
-    t = Table(title=f"{experiment}: sweep of {res['base']} ({len(res['points'])} points"
-                    f"{', ci durations' if ci else ''}); * = Pareto front")
-    t.add_column("run")
-    for n in names:
-        t.add_column(n, justify="right")
-    show = [k for k in keys if any(k in p.metrics for p in res["points"] + res["named"])] or \
-        sorted({k for p in res["points"] for k in p.metrics})[:5]
-    for k in show:
-        t.add_column(k, justify="right")
-    t.add_column("")
-
-    def fmt(v):
-        return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
-
-    for i, p in enumerate(res["points"]):
-        t.add_row(str(i + 1), *[f"{p.params[n]:g}" for n in names], *[fmt(p.metrics.get(k)) for k in show],
-                  "FAILED" if p.error else ("*" if p.pareto else ""))
-    for p in res["named"]:
-        t.add_row(f"[bold]{p.label}[/]", *[""] * len(names), *[fmt(p.metrics.get(k)) for k in show],
-                  ("= grid" if p.reused_from else "") + (" FAILED" if p.error else ""))
-    con.print(t)
+    con = console()
+    print_sweep_table(res, keys, con, ci=ci)
     a = res["aggregate"]
     con.print(f"{a['runs']} runs, {a['physics_steps']} physics steps in {a['wall_s']:.1f} s on {res['workers']} "
               f"workers (batches of up to {res['batch']} robots): {a['physics_steps_per_s']:.0f} physics steps/s "
@@ -205,3 +186,63 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
         con.print(f"Pareto plot: {plot}")
     if res["log_dir"]:
         con.print(f"logs: {res['log_dir']}")
+
+
+#: units of the grid names that set a gain schedule (runner/sweep.py GAIN_KEYS)
+GRID_UNITS = {"k_vs": "N/m", "k_d": "N s/m"}
+
+
+def grid_header(name: str) -> str:
+    """A grid axis with its unit: ``k_vs [N/m]``, ``inputs.peak_N [N]``."""
+    from .analysis.tables import metric_header, metric_unit
+
+    unit = GRID_UNITS.get(name) or metric_unit(name.rsplit(".", 1)[-1])
+    return metric_header(name, unit)
+
+
+def print_sweep_table(res: dict, keys: list[str], con, *, ci: bool = False, wide: bool = False) -> None:
+    """The sweep's table fitted to the terminal: one row per grid point and named controller,
+    the grid values and metrics with units, the Pareto mark."""
+    from .analysis.tables import fmt_value, metric_header, print_fitted
+
+    names = list(res["grid"])
+    pts = list(res["points"]) + list(res["named"])
+    show = [k for k in keys if any(k in p.metrics for p in pts)] or sorted({k for p in res["points"]
+                                                                             for k in p.metrics})[:5]
+    index = [str(i + 1) for i in range(len(res["points"]))] + [p.label for p in res["named"]]
+    cols = [(grid_header(n), [f"{p.params[n]:g}" if n in p.params and not p.named else "" for p in pts])
+            for n in names]
+    cols += [(metric_header(k), [fmt_value(p.metrics.get(k)) for p in pts]) for k in keys if k in show]
+    marks = ["FAILED" if p.error else ("*" if p.pareto else "") for p in res["points"]]
+    marks += [("= grid " + p.reused_from if p.reused_from else "") + (" FAILED" if p.error else "")
+              for p in res["named"]]
+    cols.append(("Pareto", marks))
+    print_fitted(con, f"{res['experiment']}: sweep of {res['base']} ({len(res['points'])} points"
+                      f"{', ci durations' if ci else ''})", "point", index, cols, wide=wide,
+                 notes=("Pareto: * = on the front of the two metrics the plot shows (both minimised); = grid: the "
+                        "named controller is that grid point",))
+
+
+@main.command("warmup")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def warmup_cmd(as_json):
+    """Compile the numba kernels now, so that no run waits for them.
+
+    The first run on a machine otherwise compiles them on the way (~20 s on 2 cores, said on
+    stderr); they are cached on disk for every later run (numba cache=True). Runs a few ticks
+    of impact, pi_torque, spring_characteristic and trot without a log.
+    """
+    from .model.kernel_cache import kernels_cached
+    from .runner.warmup import warmup
+
+    project = load_project()
+    was = kernels_cached()
+    res = warmup(project, None if as_json else (lambda m: click.echo(m, err=True)))
+    res["cached_before"] = was
+    if as_json:
+        emit_json(res)
+    elif res["compilations"]:
+        click.echo(f"{res['compilations']} kernel compilations in {res['compile_s']:.1f} s ({res['wall_s']:.1f} s "
+                   "with the runs); every later run loads them from the cache")
+    else:
+        click.echo(f"every kernel was in the cache already ({res['wall_s']:.1f} s for the warm-up runs)")

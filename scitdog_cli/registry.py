@@ -61,7 +61,10 @@ def experiment_type(name: str) -> Any:
     try:
         return _TYPES[name]
     except KeyError:
-        raise KeyError(f"unknown experiment type {name!r}; known: {', '.join(sorted(_TYPES))}") from None
+        from .errors import did_you_mean
+
+        raise KeyError(f"unknown experiment type {name!r}{did_you_mean(str(name), _TYPES)}; known: "
+                       f"{', '.join(sorted(_TYPES))}") from None
 
 
 def experiment_types() -> dict[str, Any]:

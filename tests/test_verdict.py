@@ -129,10 +129,11 @@ def test_a_run_without_a_push_says_so_on_the_console(short_impact, tmp_path):
     assert "no push" in verdict_row and "pass" not in verdict_row
     t_push = next(line for line in res.stdout.splitlines() if "t_push_start_s" in line)
     assert "n/a" in t_push and "0.5" not in t_push
-    assert "nonlinear @ 500 N: no push: the settled stand and the push did not happen (the run ended at 1 s)" \
+    assert ("nonlinear @ 500 N: no push: the settled stand and the push did not happen (the run ended at 1 s, "
+            "before its protocol was complete)") \
         in res.stdout
     # the log's warning about the duration reaches the console
-    assert "warning (changes the result): duration 1 s < settle_timeout_s + after_push_s = 4.2 s" in res.stdout
+    assert "nonlinear @ 500 N: log warning: duration 1 s < settle_timeout_s + after_push_s = 4.2 s" in res.stdout
     strict = CliRunner().invoke(main, ["run", "impact", "-c", "nonlinear", "--set", "duration_s=1", "--no-progress",
                                        "--out", str(tmp_path), "--strict"])
     assert strict.exit_code == 1
@@ -142,7 +143,7 @@ def test_the_json_of_a_run_without_a_push(short_impact):
     d, _ = short_impact
     assert d["status"] == "no push" and d["passed"] is True and d["strict_ok"] is False
     assert d["metrics"]["t_push_start_s"] is None and d["metrics"]["flight"] == 0.0
-    assert any("duration 1 s" in c for c in d["verdict"]["caveats"])
+    assert any("duration 1 s" in c for c in d["verdict"]["warnings"])
 
 
 def test_a_cut_log_does_not_claim_a_push(short_impact, tmp_path):

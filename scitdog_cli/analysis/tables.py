@@ -81,9 +81,10 @@ def metric_unit(name: str) -> str:
 
 def metric_header(name: str, unit: str | None = None) -> str:
     """A table header: the name and its unit in brackets (``knee_load_mean_Nm [Nm]``); the
-    space lets a narrow column wrap the unit under the name."""
+    space lets a narrow column wrap the unit under the name, the unit itself never wraps (its
+    products are written ``N·s/m``)."""
     u = metric_unit(name) if unit is None else unit
-    return f"{name} [{u}]" if u else name
+    return f"{name} [{u.replace(' ', '·')}]" if u else name
 
 
 def fmt_value(v, sig: int = 3) -> str:
@@ -150,9 +151,12 @@ def _cell_width(text: str) -> int:
 
 
 def _header_width(text: str) -> int:
-    """The narrowest a (plain text) header can be: its longest word (rich wraps at spaces)."""
-    words = str(text).replace("\n", " ").split(" ")
-    return max((len(w) for w in words), default=0)
+    """The narrowest a (plain text) header can be: its longest word (rich wraps at spaces), or
+    its longest line when it is made of lines (a run's controller, variant, condition)."""
+    text = str(text)
+    if "\n" in text:
+        return max(len(line) for line in text.split("\n"))
+    return max((len(w) for w in text.split(" ")), default=0)
 
 
 def column_width(header: str, cells: list[str], plain_cells: bool = False) -> int:
@@ -204,9 +208,10 @@ def print_fitted(con, title: str, index_header: str, index: list[str], columns: 
         out = con
     for g, idx in enumerate(groups):
         t = Table(title=escape(title if len(groups) == 1 else f"{title} ({g + 1}/{len(groups)})"))
-        t.add_column(escape(index_header), no_wrap=True, min_width=iw)
+        t.add_column(escape(index_header), width=iw)
         for i in idx:
-            t.add_column(escape(columns[i][0]), justify=justify, no_wrap=True, min_width=widths[i])  # type: ignore[arg-type]
+            # headers wrap at spaces; no cell wraps: the column is as wide as its widest cell
+            t.add_column(escape(columns[i][0]), justify=justify, width=widths[i])  # type: ignore[arg-type]
         for r, label in enumerate(index):
             t.add_row(escape(label), *[columns[i][1][r] for i in idx])
         out.print(t)
@@ -231,3 +236,18 @@ def pick_columns(requested: str | None, default: list[str], available: list[str]
         raise UnknownName(f"--columns: unknown metric {bad[0]!r}{did_you_mean(bad[0], available)}; the runs have: "
                           + ", ".join(available))
     return names
+
+
+def make_console(stderr: bool = False):
+    """The rich console every table goes to: ``$COLUMNS`` wide when set, else the terminal's
+    width, else (a pipe, a file, CI) 200 columns so that nothing is cut."""
+    import os
+    import sys
+
+    from rich.console import Console
+
+    stream = sys.stderr if stderr else sys.stdout
+    cols = os.environ.get("COLUMNS", "")
+    if cols.isdigit() and int(cols) > 0:
+        return Console(stderr=stderr, width=int(cols))
+    return Console(stderr=stderr, width=None if stream.isatty() else 200)

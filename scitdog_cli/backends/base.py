@@ -33,7 +33,8 @@ def backend_names() -> list[str]:
 
 def make_backend(name: str, **kwargs) -> Backend:
     if name not in _REGISTRY:
-        from ..errors import ScitdogError
+        from ..errors import ScitdogError, did_you_mean
 
-        raise ScitdogError(f"unknown backend {name!r}; available: {', '.join(backend_names())}")
+        raise ScitdogError(f"unknown backend {name!r}{did_you_mean(name, backend_names())}; available: "
+                           f"{', '.join(backend_names())}")
     return _REGISTRY[name](**kwargs)

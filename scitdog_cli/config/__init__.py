@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import ConfigError, ScitdogError, UnknownName
+from ..errors import ConfigError, ScitdogError, UnknownName, did_you_mean, known_list
 from .schema import (
     CONTROLLER,
     CONTROLLERS,
@@ -122,6 +122,47 @@ def apply_override(data: dict, key: str, value: Any, file: str) -> None:
     node[parts[-1]] = value
 
 
+def key_paths(d: Any, prefix: str = "") -> list[str]:
+    """Every dotted key path of a nested mapping (``inputs``, ``inputs.peak_N``, ...)."""
+    out: list[str] = []
+    if isinstance(d, dict):
+        for k, v in d.items():
+            p = f"{prefix}{k}"
+            out.append(p)
+            out.extend(key_paths(v, p + "."))
+    return out
+
+
+def override_text(key: str, value: Any) -> str:
+    """``--set KEY=VALUE`` as the user typed it (the value back in YAML flow style)."""
+    v = value if isinstance(value, str) else yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+    if v.endswith("\n...") or v.endswith(" ..."):
+        v = v.rsplit("...", 1)[0].strip()
+    return f"--set {key}={v}"
+
+
+def _relates(err_key: str, ov_key: str) -> bool:
+    """Whether a validation error at ``err_key`` comes from the override of ``ov_key`` (the same
+    key, a key inside it, or a key the override created on its way)."""
+    return err_key == ov_key or err_key.startswith(ov_key + ".") or ov_key.startswith(err_key + ".")
+
+
+def _describe_node(raw: dict, path: list[str]) -> str:
+    """What the override's parent holds, in words: ``damping is an erf schedule (keys: type,
+    k1, k2, kc)`` or ``inputs has the keys ...``."""
+    node: Any = raw
+    for p in path:
+        if not isinstance(node, dict) or p not in node:
+            return ""
+        node = node[p]
+    where = ".".join(path) or "the file"
+    if isinstance(node, dict) and "type" in node:
+        return f"{where} is a schedule of type {node['type']}"
+    if isinstance(node, dict):
+        return f"{where} has the keys {known_list(node)}"
+    return ""
+
+
 def config_hash(obj: Any) -> str:
     """Stable short hash of a resolved config (used to name and reuse runs)."""
     blob = json.dumps(to_plain(obj), sort_keys=True, default=str).encode()
@@ -148,11 +189,21 @@ class Project:
         root = Path(root) if root else project_root()
         rpath, cpath = root / "configs" / "robot.yaml", root / "configs" / "controllers.yaml"
         robot_raw, ctrl_raw = read_yaml(rpath), read_yaml(cpath)
+        base_robot = robot_raw
         robot_raw = copy.deepcopy(robot_raw)
-        for k, v in overrides:
-            if k.startswith("robot."):
-                apply_override(robot_raw, k[len("robot."):], v, f"--set {k}")
-        robot = ROBOT.check(robot_raw, "", str(rpath))
+        mine = [(k, v) for k, v in overrides if k.startswith("robot.")]
+        for k, v in mine:
+            apply_override(robot_raw, k[len("robot."):], v, f"--set {k}")
+        try:
+            robot = ROBOT.check(robot_raw, "", str(rpath))
+        except ConfigError as e:
+            hit = next(((k, v) for k, v in mine if _relates("robot." + e.key, k)), None)
+            if hit is None:
+                raise
+            parent = hit[0].split(".")[1:-1]
+            what = _describe_node(base_robot, parent)
+            raise ConfigError(override_text(*hit), f"robot ({rpath.name})",
+                              f"robot.{e.key}: {e.expected}" + (f"; {what}" if what else "")) from None
         check_robot(robot, str(rpath))
         controllers = CONTROLLERS.check(ctrl_raw, "", str(cpath))
         check_controllers(controllers, str(cpath))
@@ -169,17 +220,48 @@ class Project:
             return p
         files = self.experiment_files()
         if name not in files:
-            raise UnknownName(f"unknown experiment {name!r}; available: {', '.join(files)} (or a path to a YAML file)")
+            raise UnknownName(f"unknown experiment {name!r}{did_you_mean(name, list(files) + ['all'])}; available: "
+                              f"{', '.join(files)} (or a path to a YAML file)")
         return files[name]
 
-    def experiment(self, name: str, overrides: Sequence[tuple[str, Any]] = ()):
+    def experiment(self, name: str, overrides: Sequence[tuple[str, Any]] = (), *, diagnose: bool = True):
+        """The validated experiment ``name`` with its overrides; an override it refuses is named
+        as the user typed it (``diagnose``: with the experiments where it would apply)."""
         path = self.experiment_path(name)
-        data = copy.deepcopy(read_yaml(path))
-        for k, v in overrides:
-            if k.startswith(("robot.", "controller.")):
-                continue
+        base = read_yaml(path)
+        data = copy.deepcopy(base)
+        mine = [(k, v) for k, v in overrides if not k.startswith(("robot.", "controller."))]
+        for k, v in mine:
             apply_override(data, k, v, str(path))
-        return validate_experiment(data, str(path)), data
+        try:
+            return validate_experiment(data, str(path)), data
+        except ConfigError as e:
+            hit = next(((k, v) for k, v in mine if _relates(e.key, k)), None)
+            if hit is None or not diagnose:
+                raise
+            raise self._experiment_override_error(e, name, path, base, hit) from None
+
+    def _experiment_override_error(self, e: ConfigError, name: str, path: Path, base: dict, hit) -> ConfigError:
+        """An override the experiment refused: named by the ``--set`` the user typed and the
+        experiment it reached (not the packaged file), with the close keys and the experiments
+        where the key exists."""
+        k, v = hit
+        what = _describe_node(base, k.split(".")[:-1])
+        msg = f"{e.key}: {e.expected}" + (f"; {what}" if what and "unknown key" in e.expected
+                                           and "has the keys" not in what else "")
+        if "unknown key" in e.expected:
+            works = []
+            for other in self.experiment_files():
+                if other == name:
+                    continue
+                try:
+                    self.experiment(other, [hit], diagnose=False)
+                    works.append(other)
+                except ScitdogError:
+                    pass
+            msg += f"; the override applies to: {', '.join(works)}" if works else "; no experiment has that key"
+        etype = base.get("type", "?")
+        return ConfigError(override_text(k, v), f"experiment {name!r} (type {etype}, {path.name})", msg)
 
     # ------------------------------------------------------------------ controllers
     def resolve_controllers(self, names: list[str], experiment_type: str) -> list[str]:
@@ -193,10 +275,12 @@ class Project:
                 elif n in self.controllers.controllers:
                     members = [n]
                 elif grp is not None:
-                    raise UnknownName(f"group {n!r} defines no controllers for experiment type {experiment_type!r}")
+                    raise UnknownName(f"group {n!r} defines no controllers for experiment type {experiment_type!r} "
+                                      f"(it has {', '.join(grp) or 'none'})")
                 else:
-                    known = ", ".join(list(self.controllers.controllers) + list(self.controllers.groups))
-                    raise UnknownName(f"unknown controller {n!r}; known controllers and groups: {known}")
+                    names = list(self.controllers.controllers) + list(self.controllers.groups)
+                    raise UnknownName(f"unknown controller {n!r}{did_you_mean(n, names)}; known controllers and "
+                                      f"groups: {known_list(names)}")
                 out.extend(m for m in members if m not in out)
         return out
 
@@ -207,6 +291,49 @@ class Project:
             if k.startswith("controller."):
                 apply_override(raw, k[len("controller."):], v, f"--set {k}")
         return CONTROLLER.check(raw, f"controllers.{name}", str(self.root / "configs" / "controllers.yaml"))
+
+    def check_controller_overrides(self, names: Sequence[str], overrides: Sequence[tuple[str, Any]] = ()) -> None:
+        """Refuse ``controller.*`` overrides that do not fit every controller of ``names`` (the
+        controllers a command runs), in one line: the ``--set`` typed, the controllers it reached,
+        why it does not fit the first one that refuses it (e.g. the nonlinear controller's damping
+        is an erf schedule with k1, k2, kc), and where it would work."""
+        mine = [(k, v) for k, v in overrides if k.startswith("controller.")]
+        if not mine:
+            return
+        bad: dict[str, ConfigError] = {}
+        for n in names:
+            try:
+                self.controller(n, mine)
+            except ConfigError as err:
+                bad[n] = err
+        if not bad:
+            return
+        first, e = next(iter(bad.items()))
+        prefix = f"controllers.{first}."
+        rel = e.key[len(prefix):] if e.key.startswith(prefix) else e.key
+        hit = next(((k, v) for k, v in mine if _relates("controller." + rel, k)), mine[0])
+        parent = hit[0].split(".")[1:-1]
+        what = _describe_node(self.controllers_raw["controllers"][first], parent)
+        ok = [n for n in names if n not in bad]
+        elsewhere = []
+        for n in self.controllers.controllers:
+            if n in names:
+                continue
+            try:
+                self.controller(n, mine)
+                elsewhere.append(n)
+            except ConfigError:
+                pass
+        msg = (f"reached {len(names)} controller{'s' if len(names) != 1 else ''} ({known_list(names)}); "
+               f"{first}: controller.{rel}: {e.expected}" + (f" ({first}'s {what})" if what else ""))
+        if len(bad) > 1:
+            msg += f"; refused by {known_list(bad)} as well" if len(bad) > 2 else f"; refused by {list(bad)[1]} too"
+        if ok or elsewhere:
+            msg += f"; it applies to {known_list(ok + elsewhere)} (run those with -c)"
+        if parent:
+            msg += (f", or replace the whole schedule for all: --set 'controller.{'.'.join(parent)}="
+                    "{type: constant, k: VALUE}'")
+        raise ConfigError(override_text(*hit), "controller override", msg)
 
 
 __all__ = ["Project", "project_root", "packaged_defaults", "data_dir", "configs_dir", "experiments_dir",

@@ -350,7 +350,11 @@ def validate_experiment(data: dict, file: str):
     except KeyError:
         etype = None
     if etype is None:
-        raise ConfigError(file, "type", f"expected one of {', '.join(sorted(experiment_types()))}, got {t!r}")
+        from ..errors import did_you_mean
+
+        known = sorted(experiment_types())
+        raise ConfigError(file, "type", f"expected one of {', '.join(known)}, got {t!r}"
+                                        + (did_you_mean(t, known) if isinstance(t, str) else ""))
     assert isinstance(t, str)
     exp = experiment_spec(t).check(data, "", file)
     etype.check(exp, file)

@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import ConfigError
+from ..errors import ConfigError, did_you_mean, known_list
 
 _MISSING = object()
 
@@ -134,7 +134,7 @@ class Str(Spec):
         if not isinstance(value, str) or (self.nonempty and not value):
             raise ConfigError(file, path, f"expected {self.describe()}, got {value!r}")
         if self.choices and value not in self.choices:
-            raise ConfigError(file, path, f"expected {self.describe()}, got {value!r}")
+            raise ConfigError(file, path, f"expected {self.describe()}, got {value!r}{did_you_mean(value, self.choices)}")
         return value
 
 
@@ -187,8 +187,8 @@ class Obj(Spec):
             raise ConfigError(file, path or "<top>", f"expected {self.describe()}, got {value!r}")
         for k in value:
             if k not in self.fields:
-                known = ", ".join(self.fields)
-                raise ConfigError(file, _join(path, str(k)), f"unknown key (expected one of: {known})")
+                raise ConfigError(file, _join(path, str(k)), f"unknown key{did_you_mean(str(k), self.fields)} "
+                                                             f"(expected one of: {known_list(self.fields)})")
         out = {}
         for k, spec in self.fields.items():
             p = _join(path, k)
@@ -245,7 +245,8 @@ class OneOf(Spec):
             raise ConfigError(file, _join(path, "type"), f"missing (expected one of {', '.join(self.options)})")
         t = value["type"]
         if t not in self.options:
-            raise ConfigError(file, _join(path, "type"), f"expected one of {', '.join(self.options)}, got {t!r}")
+            raise ConfigError(file, _join(path, "type"), f"expected one of {', '.join(self.options)}, got {t!r}"
+                                                         f"{did_you_mean(str(t), self.options)}")
         return self.options[t].check(value, path, file)
 
 

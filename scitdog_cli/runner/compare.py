@@ -60,6 +60,8 @@ def row_from_log(path: Path, *, reused: bool | None = None, request: RunRequest 
         row["wall_s"] = round(wall_s, 3)
     if merr:
         row["metrics_error"] = merr
+    from .verdict import results_md_of, verdict
+    row["verdict"] = verdict(view, metrics, crit, results_md=results_md_of(None), metrics_error=merr)
     if request is not None and request.config_hash and row["config_hash"] != request.config_hash:
         row["warning"] = f"log config hash {row['config_hash']} != planned {request.config_hash}"
     if want_series:
@@ -92,13 +94,11 @@ def write_figures(exp_type: str, rows: list[dict], fig_dir: Path, prefix: str = 
     return experiment_type(exp_type).figures(ok, Path(fig_dir), prefix or exp_type)
 
 
-def print_tables(result: dict, console=None) -> None:
-    """The type's side-by-side table (like the paper's figures' content), then per-run details;
-    a study prints its interval tables instead."""
-    from rich.markup import escape
-    from rich.table import Table
-
-    from ..analysis.tables import fmt_metric
+def print_tables(result: dict, console=None, *, wide: bool = False, columns: str | None = None) -> None:
+    """The type's side-by-side table (like the paper's figures' content), then per-run details
+    (:func:`.run_table.print_every_run`: fitted to the terminal, ``wide``/``columns``); a study
+    prints its interval tables instead."""
+    from .run_table import print_every_run
 
     con = console or wide_console()
     rows = result["rows"]
@@ -112,24 +112,7 @@ def print_tables(result: dict, console=None) -> None:
         et = None
     if et is not None:
         et.print_table(result, con)
-    keys = list(et.key_metrics) if et is not None and et.key_metrics else \
-        sorted({k for r in rows for k in r["metrics"]})[:6]
-    t = Table(title=f"{result['experiment']}: every run")
-    t.add_column("run", no_wrap=True)
-    for k in keys:
-        t.add_column(k, justify="right")
-    t.add_column("criteria")
-    t.add_column("log", no_wrap=True)
-    for r in rows:
-        label = r["label"] + (f" @ {r['params']['peak']:g} N" if "peak" in r["params"] else "")
-        if r.get("error"):
-            t.add_row(label, *["-"] * len(keys), "[red]run failed[/]", escape(r["error"]))
-            continue
-        crit = r.get("criteria") or {}
-        ctext = "[green]pass[/]" if r["passed"] else "[red]FAIL[/] " + ",".join(k for k, c in crit.items() if not c["pass"])
-        t.add_row(label, *[fmt_metric(r["metrics"].get(k)) for k in keys], ctext,
-                  ("reused" if r.get("reused") else "new") + f" {r['config_hash']}")
-    con.print(t)
+    print_every_run(result, con, wide=wide, columns=columns)
     for r in rows:
         if r.get("log"):
             con.print(f"  log: {r['log']}" + (" (reused)" if r.get("reused") else ""), style="dim")
@@ -247,11 +230,10 @@ def print_study(result: dict, con) -> None:
 
 
 def wide_console():
-    """A rich console for stdout; at least 140 columns when it is not a terminal (pipes, CI logs)."""
-    from rich.console import Console
+    """A rich console for stdout: ``$COLUMNS`` or the terminal wide; 200 columns into a pipe."""
+    from ..analysis.tables import make_console
 
-    con = Console()
-    return con if con.is_terminal else Console(width=max(con.width, 140))
+    return make_console()
 
 
 # -------------------------------------------------------------------------------- main
@@ -262,7 +244,9 @@ def split_args(args: list[str]) -> tuple[list[str], list[Path]]:
         p = Path(a)
         if a.endswith(".mcap") or (p.exists() and p.is_file()):
             if not p.exists():
-                raise ScitdogError(f"{a}: no such file")
+                from ..errors import BadInput
+
+                raise BadInput(f"{a}: no such file (expected a scitdog run log, .mcap)")
             files.append(p)
         else:
             names.append(a)

@@ -471,6 +471,10 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     if note and index is not None:
         note(f"{len(seen)} runs: reusing {len(outcomes)} logs from {out_dir} (same config hash), running {len(todo)}")
     todo.sort(key=lambda i: -requests[i].duration_s)  # longest first: the workers finish together
+    if todo and executor == "local":     # compile the kernels once here, not in every worker at once
+        from .warmup import ensure_compiled
+
+        ensure_compiled(project, note if not quiet else None)
     ex = make_executor(executor, jobs=jobs, scheduler=scheduler, batch=batch, threads=threads)
     tasks = [(i, task_for(project, requests[i], log=logs or batch <= 1)) for i in todo]
     bar = RunProgress(len(todo), enabled=progress, quiet_lines=quiet)

@@ -130,6 +130,7 @@ def plan(project, exp_name: str, names, overrides=(), *, compare: bool = False, 
     ctrls = project.resolve_controllers(list(names) if names else list(exp.controllers), exp.type)
     if not ctrls:
         raise ScitdogError(f"{exp_name}: no controllers to run (give --controller)")
+    project.check_controller_overrides(ctrls, overrides)     # one line naming what it reached, before any run
     out: list[RunRequest] = []
     if peak_by_controller is not None:
         for c in ctrls:

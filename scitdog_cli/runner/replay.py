@@ -247,7 +247,11 @@ def rebuild_config(run, overrides=(), controller: str | None = None, project=Non
         if project is None:
             raise ScitdogError("--controller needs the project configs")
         if controller not in project.controllers.controllers:
-            raise ScitdogError(f"unknown controller {controller!r}; known: {', '.join(project.controllers.controllers)}")
+            from ..errors import UnknownName, did_you_mean
+
+            known = project.controllers.controllers
+            raise UnknownName(f"unknown controller {controller!r}{did_you_mean(controller, known)}; known: "
+                              f"{', '.join(known)}")
         spec = ControllerSpec.from_config(project.controller(controller, list(overrides)))
         variant = run.metadata.get("scitdog.run", {}).get("variant", "")
         if variant:

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import RESULT_LOGGER
 from ..config import Project, config_hash, to_plain
 from ..errors import HardwareFault, ScitdogError, SimulationDiverged
 from ..experiments.base import LogView, evaluate_criteria
@@ -253,8 +252,8 @@ def start_run(s: RunSetup, code_version: str | None = None) -> None:
     s.hooks = etype.hooks(exp, world, s.project.robot, ctrl=s.ctrl, event=rec.event, dt_s=backend.dt_outer_s,
                           label=s.cname)
     note = etype.duration_note(exp, duration)
-    if note:                         # the protocol may not fit: the result's meaning changes
-        rec.event(0.0, "WARNING", note, RESULT_LOGGER)
+    if note:     # a risk, not a fact: whether the protocol fitted is the verdict's (requirements)
+        rec.event(0.0, "WARNING", note)
 
 
 def record_failure(rec, e: BaseException) -> None:

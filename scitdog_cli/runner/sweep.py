@@ -56,6 +56,52 @@ def parse_grid(item: str) -> tuple[str, list[float]]:
     return name, [round(v, 12) for v in vals]
 
 
+def grid_keys(project, exp_name: str, base: str) -> dict[str, list[str]]:
+    """What ``--grid`` can sweep, by object: the base controller's gains (``k_vs``, ``k_d``) and
+    every key of the experiment, the controller and the robot (as ``--set`` spells them)."""
+    from ..config import to_plain
+
+    def numeric(d: Any, prefix: str = "") -> list[str]:        # the leaves a number can be swept into
+        out: list[str] = []
+        for k, v in (d.items() if isinstance(d, dict) else ()):
+            if isinstance(v, dict):
+                out += numeric(v, f"{prefix}{k}.")
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                out.append(f"{prefix}{k}")
+        return out
+
+    exp, _ = project.experiment(exp_name)
+    return {"gains": list(GAIN_KEYS),
+            "experiment": [k for k in numeric(to_plain(exp)) if k.split(".")[0] in ("inputs", "duration_s", "setup",
+                                                                                   "trajectory")],
+            "controller": numeric(to_plain(project.controller(base)), "controller."),
+            "robot": numeric(to_plain(project.robot), "robot.")}
+
+
+def check_grid_name(project, exp_name: str, base: str, name: str) -> None:
+    """Refuse a grid name that sweeps nothing, naming what the swept objects hold (the base
+    controller's gains first) and the closest names (difflib)."""
+    from ..config import to_plain
+    from ..errors import UnknownName, did_you_mean
+
+    keys = grid_keys(project, exp_name, base)
+    every = [k for ks in keys.values() for k in ks]
+    if name in every:
+        return
+    c = to_plain(project.controller(base))
+
+    def sched(s: dict) -> str:
+        return f"{s.get('type')} " + ", ".join(f"{k}={v:g}" for k, v in s.items() if isinstance(v, (int, float)))
+
+    inputs = [k for k in keys["experiment"] if k.startswith("inputs.")]
+    raise UnknownName(
+        f"--grid {name}: nothing to sweep by that name{did_you_mean(name, every)}; the grid takes the base "
+        f"controller {base}'s gains k_vs (its stiffness as a constant, N/m; now {sched(c['stiffness'])}) and k_d "
+        f"(its damping as a constant, N s/m; now {sched(c['damping'])}), or any --set key: experiment {exp_name}'s "
+        f"{', '.join(inputs) or 'inputs (none)'}, duration_s; controller.* ({', '.join(keys['controller'])}); "
+        "robot.* (see configs/robot.yaml)")
+
+
 def point_overrides(params: dict[str, float]) -> list[tuple[str, Any]]:
     ov: list[tuple[str, Any]] = []
     for name, v in params.items():
@@ -127,10 +173,15 @@ def plan_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], base
     if not experiment_type(exp.type).needs_controller:
         raise ScitdogError(f"{exp_name}: the {exp.type} experiment has no controller gains to sweep")
     if base not in project.controllers.controllers:
-        raise ScitdogError(f"unknown base controller {base!r}; known: {', '.join(project.controllers.controllers)}")
+        from ..errors import UnknownName, did_you_mean
+
+        known = project.controllers.controllers
+        raise UnknownName(f"unknown base controller {base!r}{did_you_mean(base, known)}; known: {', '.join(known)}")
     names = [n for n, _ in grid]
     if len(set(names)) != len(names):
         raise ScitdogError("--grid: a name appears twice")
+    for n in names:
+        check_grid_name(project, exp_name, base, n)
     points = []
     for combo in itertools.product(*[vals for _, vals in grid]):
         params = dict(zip(names, combo, strict=True))

@@ -11,9 +11,10 @@ one did not:
   ("no push: ..."), and the metrics it voids are shown as n/a, never as numbers that look
   measured;
 * **no warning changes its meaning**: events the run logged under
-  :data:`scitdog_cli.RESULT_LOGGER` (a duration too short for the protocol, log rows dropped);
-  other warnings (a realtime measure not applied, a bus state change) are shown beside the result
-  but do not change it;
+  :data:`scitdog_cli.RESULT_LOGGER` (a gait started before the robot settled, log rows dropped);
+  other warnings (a duration that may be too short for the protocol, a realtime measure not
+  applied, a bus state change) are shown beside the result but do not change it (whether the
+  protocol fitted is decided by the requirements above);
 * **every criterion of the experiment file holds**: each failure names the criterion, the
   threshold, the measured value with its unit, the claim, the experiment type's explanation
   (:meth:`~scitdog_cli.experiments.base.ExperimentType.explain`) and, where docs/RESULTS.md
@@ -86,8 +87,10 @@ def verdict(view, metrics: dict, criteria: dict, *, results_md: Path | None = No
             if req.met(view, metrics):
                 continue
             if first:
+                cut = t_end is not None and not protocol_end     # the run's time ran out first
                 missing.append(f"{req.missing}: {req.what} did not happen"
-                               + ("" if t_end is None else f" (the run ended at {fmt_value(t_end)} s)"))
+                               + (f" (the run ended at {fmt_value(t_end)} s, before its protocol was complete)"
+                                  if cut else ""))
                 first = False
             void.extend(k for k in req.voids if k not in void)
     caveats = _unique(str(e.get("message", "")) for e in events

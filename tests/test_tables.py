@@ -1,0 +1,163 @@
+"""Tables that fit the terminal (issue 24, point 2): every header carries its unit, numbers have
+three significant figures, and a table wider than the terminal is split into continuation
+tables with the same index column, never cut to "..."."""
+from __future__ import annotations
+
+import io
+import json
+import re
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from scitdog_cli.analysis.tables import (
+    fit_columns,
+    fmt_value,
+    metric_header,
+    metric_unit,
+    print_fitted,
+    run_label,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _render(width, *args, **kw) -> tuple[list[str], int]:
+    buf = io.StringIO()
+    con = Console(file=buf, width=width, color_system=None)
+    n = print_fitted(con, *args, **kw)
+    return buf.getvalue().splitlines(), n
+
+
+HEADERS = ["flight", "knee_load_mean_Nm", "knee_load_peak_Nm", "com_deviation_kin_max_m", "com_deviation_max_m",
+           "wire_torque_max_Nm", "jump_height_m", "standing_com_height_m", "landing_pitch_rad",
+           "touchdown_stagger_s", "t_push_start_s", "upright"]
+
+
+def test_a_wide_table_splits_at_100_columns_without_cutting_anything():
+    runs = [f"{c} @ {p} N" for p in (200, 500, 800) for c in ("linear-hs-ld", "linear-hs-hd", "linear-ls-ld",
+                                                              "linear-ls-hd", "nonlinear")]
+    cols = [(metric_header(h), [fmt_value(1.0 / (i + j + 1.5)) for i in range(len(runs))])
+            for j, h in enumerate(HEADERS)]
+    lines, n = _render(100, "impact: every run", "run", runs, cols)
+    assert n >= 3                                            # continuation tables, not squeezed columns
+    assert max(len(line) for line in lines) <= 100
+    text = "\n".join(lines)
+    assert "…" not in text and "..." not in text
+    for h in HEADERS:                                        # every name in full, on one line of a header
+        assert h in text, h
+    assert text.count("[Nm]") == 3 and text.count("[0/1]") == 2 and text.count("[m]") == 4
+    for r in runs:                                           # every table repeats the run column
+        assert text.count(r) == n
+    for j in range(len(HEADERS)):                            # every cell, once
+        assert text.count(f" {fmt_value(1.0 / (3 + j + 1.5))} ") >= 1
+    wide, n1 = _render(100, "impact: every run", "run", runs, cols, wide=True)
+    assert n1 == 1 and max(len(line) for line in wide) > 100
+
+
+def test_fit_columns_known_answer():
+    # index 20 (+4 for its borders and padding), columns of 10 (+3 each) in 50 columns: 2 per table
+    assert fit_columns(20, [10] * 5, 50) == [[0, 1], [2, 3], [4]]
+    assert fit_columns(20, [10] * 5, 200) == [[0, 1, 2, 3, 4]]
+    assert fit_columns(20, [80], 50) == [[0]]                # too wide alone: printed, rich folds it
+
+
+def test_units_from_names():
+    assert [metric_unit(n) for n in ("knee_load_mean_Nm", "com_deviation_max_m", "t_push_start_s", "speed_mps",
+                                     "landing_pitch_rad", "spring_k_fit_Npm", "k_d_max_Nspm", "knee_impulse_p95_Nms",
+                                     "torque_phase_deg", "flight", "wire_intact", "stages_completed",
+                                     "contact_false_touchdowns", "torque_gain", "spring_force_err_rel",
+                                     "cost_of_transport")] == \
+        ["Nm", "m", "s", "m/s", "rad", "N/m", "N s/m", "N m s", "deg", "0/1", "0/1", "count", "count", "-", "-", "-"]
+    assert metric_header("knee_load_mean_Nm") == "knee_load_mean_Nm [Nm]"
+
+
+def test_every_metric_of_every_experiment_has_a_unit():
+    """Every metric the golden runs produce (all experiment types) gets a unit in its header."""
+    g = json.loads((ROOT / "tests" / "data" / "golden_metrics.json").read_text())
+    names = sorted({k for c in g["cases"].values() for k in c["metrics"]})
+    assert len(names) > 100
+    assert [n for n in names if not metric_unit(n)] == []
+
+
+def test_significant_figures():
+    assert [fmt_value(v) for v in (0.054291, 20.67, 1103.7, 2730.0, -0.001056, 1.0, 0.0, None, float("nan"),
+                                   float("inf"), True)] == \
+        ["0.0543", "20.7", "1104", "2730", "-0.00106", "1", "0", "-", "-", "inf", "1"]
+
+
+def test_run_labels_name_the_variant_and_condition():
+    assert run_label("nonlinear", "", {"peak": 500.0}) == "nonlinear @ 500 N"
+    assert run_label("spring-linear-75", "no-wire-comp", {"wc": 0}) == "spring-linear-75 (no-wire-comp)"
+    assert run_label("nonlinear", "", {"drop": 0.15}) == "nonlinear drop 0.15 m"
+    assert run_label("nonlinear", "", {"bal": 1, "fp": 1}, sep="\n") == "nonlinear\nbalance on\nfoot placement on"
+
+
+@pytest.mark.parametrize("cmd", [["controllers"], ["experiments"], ["stability", "nonlinear", "--joint", "knee"]])
+def test_listing_tables_fit_100_columns_and_keep_their_units(cmd, monkeypatch):
+    from click.testing import CliRunner
+
+    from scitdog_cli.cli import main
+
+    monkeypatch.setenv("COLUMNS", "100")
+    res = CliRunner().invoke(main, cmd)
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 100
+    assert "…" not in res.stdout
+    units = re.findall(r"\[[^\]]+\]", res.stdout)
+    expect = {"controllers": {"[N/m]", "[N s/m]"}, "experiments": {"[s]"},
+              "stability": {"[Nm s/rad]", "[Nm/rad]"}}[cmd[0]]
+    assert expect <= set(units)
+
+
+def test_stability_json_names_carry_units():
+    from click.testing import CliRunner
+
+    from scitdog_cli.cli import main
+
+    d = json.loads(CliRunner().invoke(main, ["stability", "nonlinear", "--joint", "knee", "--json"]).stdout)
+    assert {"kd_Nms_per_rad", "kvs_Nm_per_rad", "kvs_max_Nm_per_rad", "c_w_Nms_per_rad"} <= set(d)
+    assert set(d["params"]) == {"J_m_kgm2", "B_m_Nms_per_rad", "J_l_kgm2", "B_l_Nms_per_rad", "K_w_Nm_per_rad"}
+    assert "kd" not in d and "kvs_max" not in d
+
+
+def test_bench_and_sweep_tables_fit_100_columns():
+    """The bench's per-tick table (12 experiments x 7 parts) and a sweep table, from hand-built
+    results, at 100 columns: nothing cut, every part's unit in its header."""
+    from scitdog_cli.cli_speed import print_bench, print_sweep_table
+    from scitdog_cli.runner.bench import SLOTS
+    from scitdog_cli.runner.sweep import SweepPoint
+
+    exps = [{"experiment": f"experiment_{i}", "controller": "nonlinear-500-500", "sim_seconds": 3.5,
+             "stack_logging": {"sim_s_per_wall_s": 3.02}, "stack_no_logging": {"sim_s_per_wall_s": 4.18},
+             "raw_mj_step": {"sim_s_per_wall_s": 9.37}, "stack_vs_raw": 0.322, "ratios": {"no_logging_vs_raw": 0.447},
+             "memory": {"maxrss_MB": 341.0},
+             "per_tick": {"median_us": {s: 123.4 for s in SLOTS}, "mean_us": {s: 145.6 for s in SLOTS}}}
+            for i in range(12)]
+    res = {"machine": {"nproc": 2, "cpu": "x", "python": "3.11", "numpy": "2", "mujoco": "4"}, "experiments": exps,
+           "stack_vs_raw": 0.322, "target_stack_vs_raw": 0.55}
+    buf = io.StringIO()
+    print_bench(res, 3, Console(file=buf, width=100, color_system=None))
+    out = buf.getvalue()
+    assert max(len(line) for line in out.splitlines()) <= 100 and "…" not in out
+    flat = " ".join(out.split())
+    assert all(s in out for s in SLOTS) and flat.count("[us]") >= len(SLOTS)
+    assert out.count("123 (146)") == 12 * len(SLOTS)             # three significant figures
+    assert flat.count("[s/s]") >= 3 and "peak RSS" in flat and "[MB]" in flat
+    pts = [SweepPoint(f"k_vs={k:g} k_d={d:g}", "linear-hs-ld", {"k_vs": k, "k_d": d},
+                      metrics={"knee_load_mean_Nm": 6.01, "com_deviation_max_m": 0.0565, "knee_load_peak_Nm": 41.2,
+                               "settling_time_s": 0.431, "upright": 1.0}) for k in (500, 1000) for d in (50, 150)]
+    named = [SweepPoint("nonlinear", "nonlinear", {}, named=True, metrics=dict(pts[0].metrics))]
+    buf = io.StringIO()
+    print_sweep_table({"experiment": "impact", "base": "linear-hs-ld", "grid": {"k_vs": [500, 1000],
+                                                                               "k_d": [50, 150]},
+                       "points": pts, "named": named},
+                      ["knee_load_mean_Nm", "com_deviation_max_m", "knee_load_peak_Nm", "settling_time_s", "upright"],
+                      Console(file=buf, width=100, color_system=None))
+    out = buf.getvalue()
+    assert max(len(line) for line in out.splitlines()) <= 100 and "…" not in out
+    flat = " ".join(out.split())
+    for h in ("k_vs", "[N/m]", "k_d", "[N·s/m]", "knee_load_mean_Nm", "[Nm]", "settling_time_s", "[s]"):
+        assert h in flat, h
