@@ -72,3 +72,30 @@ def completion_cmd(shell):
 
     cls = get_completion_class(shell)
     click.echo(cls(main, {}, "scitdog", "_SCITDOG_COMPLETE").source())
+
+
+@main.command("clean")
+@click.option("--keep", type=click.IntRange(0, 100000), default=20, show_default=True, metavar="N",
+              help="keep the N newest logs besides the referenced ones")
+@click.option("--runs-dir", type=click.Path(file_okay=False), help="the runs directory (default data/runs)")
+@click.option("--dry-run", is_flag=True, help="list what would be deleted and kept, delete nothing")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def clean_cmd(keep, runs_dir, dry_run, as_json):
+    """Delete the run logs nothing needs: keep those a report (data/reports) or docs/ references,
+    those the latest `scitdog results` and `scitdog report` used, and the newest N."""
+    from .cli import load_project
+    from .runner.clean import clean
+
+    project = load_project()
+    res = clean(project.data_dir, keep=keep, runs_dir=Path(runs_dir) if runs_dir else None,
+                docs=project.root / "docs", dry_run=dry_run)
+    if as_json:
+        emit_json(res)
+        return
+    verb = "would delete" if dry_run else "deleted"
+    for d in res["delete"]:
+        click.echo(f"{verb}: {d['log']}")
+    for k in res["kept"]:
+        click.echo(f"kept: {k['log']} ({k['why']})", err=True)
+    click.echo(f"{verb} {len(res['delete'])} logs ({res['delete_bytes'] / 1e6:.1f} MB); kept {len(res['kept'])} "
+               f"({res['kept_bytes'] / 1e6:.1f} MB) in {res['runs_dir']}", err=True)

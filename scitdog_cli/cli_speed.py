@@ -26,8 +26,12 @@ from .cli import emit_json, executor_options, load_project, main, parse_override
               help="--sweep: threads per worker process")
 @click.option("--lockstep", is_flag=True,
               help="--sweep: tick every robot of a thread in lockstep (default: one robot's run after the other)")
+@click.option("--logs", "logs_mode", is_flag=True,
+              help="instead: one impact run's log size and write cost per tick under each chunk compression "
+                   "($SCITDOG_LOG_COMPRESSION: lz4, zstd:1, zstd:3, none) and without /inner")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, lockstep, as_json):
+def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, lockstep, logs_mode,
+              as_json):
     """Throughput of the whole stack against bare MuJoCo, and where the time goes.
 
     For each experiment: simulated seconds per wall second with logging, without logging and
@@ -53,12 +57,47 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
         _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say,
                      lockstep)
         return
+    if logs_mode:
+        from .runner.bench import bench_logs
+
+        lres = bench_logs(project, experiment=experiments[0] if experiments else "impact",
+                          controller=controller or "nonlinear", repeat=repeat, progress=say)
+        if as_json:
+            emit_json(lres)
+        else:
+            print_bench_logs(lres)
+        return
     res = bench(project, list(experiments) or None, controller=controller, seconds=seconds, overrides=ov,
                 repeat=repeat, progress=say)
     if as_json:
         emit_json(res)
         return
     print_bench(res, repeat)
+
+
+def print_bench_logs(res: dict, con=None) -> None:
+    """``scitdog bench --logs``: size and write cost per tick of each compression setting."""
+    from .analysis.tables import fmt_value, print_fitted
+    from .cli import console
+
+    con = con or console()
+    rows = res["settings"]
+    labels = [r["compression"] + "".join(f", {k}={v}" for k, v in r["overrides"]) for r in rows]
+    cols = [("size [MB]", [fmt_value(r["size_MB"]) for r in rows]),
+            (f"vs {res['default']} [x smaller]", [fmt_value(r["size_vs_default"]) for r in rows]),
+            ("write, mean [us/tick]", [fmt_value(r["logging_us_per_tick_mean"]) for r in rows]),
+            (f"write vs {res['default']} [-]", [fmt_value(r["cost_vs_default"]) for r in rows]),
+            ("write, median [us/tick]", [fmt_value(r["logging_us_per_tick_median"]) for r in rows]),
+            ("run [s]", [fmt_value(r["run_wall_s"]) for r in rows])]
+    print_fitted(con, f"{res['experiment']} / {res['controller']}: one run's log (best of {res['repeat']})",
+                 "compression", labels, cols)
+    raw = rows[0]["message_MB_by_topic"]
+    con.print("message bytes before compression: " + ", ".join(f"{t} {v:.2f} MB" for t, v in
+                                                                sorted(raw.items(), key=lambda kv: -kv[1]) if v >= 0.01),
+              style="dim", highlight=False)
+    con.print(f"every channel's messages in one zstd -19 frame: {res['zstd19_whole_streams_MB']:.2f} MB "
+              f"({res['zstd19_whole_streams_vs_default']:.2f} x smaller than {res['default']}): zstd's best on these "
+              "signals, beyond any chunked setting", style="dim", highlight=False)
 
 
 def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None:

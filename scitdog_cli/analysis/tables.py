@@ -199,13 +199,23 @@ def print_fitted(con, title: str, index_header: str, index: list[str], columns: 
 
     iw = column_width(index_header, index, plain_cells=True)
     widths = [column_width(h, cells) for h, cells in columns]
+    # as wide as its header on one line where the terminal has room
+    full = [max(w, max((len(x) for x in str(h).split("\n")), default=0)) for w, (h, _) in zip(widths, columns,
+                                                                                             strict=True)]
     if wide:
         groups = [list(range(len(columns)))]
+        widths = full
         out = Console(file=con.file, width=max(con.width, iw + 4 + sum(w + 3 for w in widths)),
                       force_terminal=con.is_terminal, no_color=con.no_color)
     else:
         groups = fit_columns(iw, widths, con.width)
         out = con
+        for idx in groups:              # the room a group leaves goes to its wrapped headers, narrowest first
+            room = con.width - (iw + 4 + sum(widths[i] + 3 for i in idx))
+            for i in sorted(idx, key=lambda i: full[i] - widths[i]):
+                extra = min(full[i] - widths[i], max(room, 0))
+                widths[i] += extra
+                room -= extra
     for g, idx in enumerate(groups):
         t = Table(title=escape(title if len(groups) == 1 else f"{title} ({g + 1}/{len(groups)})"))
         t.add_column(escape(index_header), width=iw)

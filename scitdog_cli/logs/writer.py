@@ -72,6 +72,27 @@ _COMPRESSION: dict[str | None, Any] = {
     None: None,
 }
 _NEVER = 2**63
+#: environment variable that chooses the chunk compression of every run log: ``lz4`` (the
+#: default: the cheapest per tick, docs/BENCHMARKS.md "Log size"), ``zstd`` or ``zstd:LEVEL``
+#: (1-19: smaller files, more CPU per chunk), ``none``
+LOG_COMPRESSION_ENV = "SCITDOG_LOG_COMPRESSION"
+DEFAULT_COMPRESSION = "lz4"
+
+
+def compression_options(text: str | None = None) -> dict[str, Any]:
+    """``RunLogWriter`` keyword arguments for a compression setting (``text``, else
+    ``$SCITDOG_LOG_COMPRESSION``, else :data:`DEFAULT_COMPRESSION`): ``lz4``, ``zstd``,
+    ``zstd:LEVEL``, ``none``."""
+    from ..errors import BadInput, did_you_mean
+
+    raw = (os.environ.get(LOG_COMPRESSION_ENV, "") if text is None else text).strip() or DEFAULT_COMPRESSION
+    name, _, level = raw.partition(":")
+    where = f"${LOG_COMPRESSION_ENV}={raw}" if text is None else f"compression {raw!r}"
+    if name not in ("lz4", "zstd", "none"):
+        raise BadInput(f"{where}: expected lz4, zstd, zstd:LEVEL or none{did_you_mean(name, ['lz4', 'zstd', 'none'])}")
+    if level and not (name == "zstd" and level.isdigit() and 1 <= int(level) <= 19):
+        raise BadInput(f"{where}: a level goes with zstd only, 1 to 19 (zstd:3)")
+    return {"compression": name, "compression_level": int(level or 0)}
 _OPEN_WRITERS: weakref.WeakSet[RunLogWriter] = weakref.WeakSet()
 
 
@@ -292,9 +313,11 @@ class RunLogWriter:
     :param path: output ``.mcap`` file (overwritten).
     :param t0_epoch_ns: Unix-epoch ns of sim time 0 (default: now).
     :param chunk_size: MCAP chunk size limit in bytes (chunks also close on every flush).
-    :param compression: ``"lz4"`` (default), ``"zstd"`` or ``"none"``. Simulation float64 data
-        compresses ~1.5x with lz4 and ~1.7x with zstd, but zstd (level 3, what mcap uses) costs
-        ~5x the CPU time: ~40 us per 1 kHz tick of a full run log, against ~8 us for lz4.
+    :param compression: ``"lz4"`` (default), ``"zstd"`` or ``"none"``; ``compression_level``
+        (zstd 1-19, 0 = the library's default), ``compression_threads`` (0: compress in the
+        writing thread). An impact run's log (docs/BENCHMARKS.md, "Log size"): 18.9 MB
+        uncompressed, 14.1 MB lz4, 13.0 MB zstd:1 (+13 % write cost per tick), 12.8 MB zstd:3
+        (2x the cost). :func:`compression_options` reads ``$SCITDOG_LOG_COMPRESSION``.
     :param flush_every_s: flush (write rows, close the chunk) every this many seconds of log time;
         ``None`` disables periodic flushing.
     :param fsync_every_s: if set, ``os.fsync`` at a flush when this much wall time has passed

@@ -386,3 +386,85 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
         r5["vs_raw_core_5_per_call"] = round(r5["steps_per_s_5_per_call"] / raw, 4)
         r5["vs_raw_core_1_per_call"] = round(r5["steps_per_s_1_per_call"] / raw, 4)
     return out
+
+
+# ------------------------------------------------------------------------------ log sizes
+#: ``scitdog bench --logs``: (compression setting, extra overrides) of each measured log
+LOG_SETTINGS: tuple[tuple[str, tuple], ...] = (
+    ("lz4", ()), ("zstd:1", ()), ("zstd:3", ()), ("none", ()), ("lz4", (("log.inner", False),)),
+    ("zstd:1", (("log.inner", False),)),
+)
+
+
+def bench_logs(project, *, experiment: str = "impact", controller: str = "nonlinear", repeat: int = 3,
+               settings=LOG_SETTINGS, progress=None) -> dict[str, Any]:
+    """The size of one run's log and its write cost per tick under each chunk compression
+    (``$SCITDOG_LOG_COMPRESSION``) and, for scale, without the 5 kHz ``/inner`` channel.
+
+    Every setting runs ``repeat`` times, interleaved (the machine's load drifts); the write cost
+    per tick is the mean of the log's own ``/timing logging_us`` (the recorder's rows, chunk
+    compression and flushes included), best of the repeats; the file size is the run's MCAP
+    (the same signals each time: seed and config fixed). Also the bytes per channel before
+    compression (mcap's reader), which bound what any lossless chunk compression can do."""
+    from mcap.reader import make_reader
+
+    from ..logs.reader import read_run
+    from ..logs.writer import LOG_COMPRESSION_ENV
+    from .run import run_experiment
+
+    say = progress or (lambda m: None)
+    bound = 0
+    old = os.environ.get(LOG_COMPRESSION_ENV)
+    acc: dict[int, dict[str, Any]] = {}
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            for rep in range(int(repeat)):
+                for i, (comp, ov) in enumerate(settings):
+                    os.environ[LOG_COMPRESSION_ENV] = comp
+                    path = Path(d) / f"{i}_{rep}.mcap"
+                    r = run_experiment(project, experiment, controller, overrides=list(ov), out_path=path,
+                                       progress=False)
+                    lg = read_run(path)["/timing"]["logging_us"].ravel()
+                    a = acc.setdefault(i, {"compression": comp, "overrides": [list(x) for x in ov], "means": [],
+                                           "medians": [], "walls": [], "ticks": int(lg.size)})
+                    a["means"].append(float(lg.mean()))
+                    a["medians"].append(float(np.median(lg)))
+                    a["walls"].append(float(r.wall_s))
+                    a["size_B"] = path.stat().st_size
+                    if rep == 0:
+                        raw: dict[str, int] = {}
+                        streams: dict[str, list[bytes]] = {}
+                        with open(path, "rb") as f:
+                            for _, ch, msg in make_reader(f).iter_messages():
+                                raw[ch.topic] = raw.get(ch.topic, 0) + len(msg.data)
+                                streams.setdefault(ch.topic, []).append(msg.data)
+                        a["message_bytes_by_topic"] = raw
+                        if i == 0:         # how far any chunk compressor could go: zstd -19, whole streams
+                            import zstandard
+
+                            z = zstandard.ZstdCompressor(level=19)
+                            bound = sum(len(z.compress(b"".join(v))) for v in streams.values())
+                        del streams
+                    say(f"  {comp}{' ' + str(dict(ov)) if ov else ''}: {a['size_B'] / 1e6:.2f} MB, logging "
+                        f"{a['means'][-1]:.1f} us/tick (mean)")
+    finally:
+        if old is None:
+            os.environ.pop(LOG_COMPRESSION_ENV, None)
+        else:
+            os.environ[LOG_COMPRESSION_ENV] = old
+    rows = []
+    for i in sorted(acc):
+        a = acc[i]
+        rows.append({"compression": a["compression"], "overrides": a["overrides"], "size_MB": a["size_B"] / 1e6,
+                     "logging_us_per_tick_mean": min(a["means"]), "logging_us_per_tick_means": a["means"],
+                     "logging_us_per_tick_median": min(a["medians"]), "run_wall_s": min(a["walls"]),
+                     "ticks": a["ticks"], "message_MB_by_topic": {k: v / 1e6 for k, v in
+                                                                  a.get("message_bytes_by_topic", {}).items()}})
+    base = rows[0]
+    for row in rows:
+        row["size_vs_default"] = base["size_MB"] / row["size_MB"]
+        row["cost_vs_default"] = row["logging_us_per_tick_mean"] / base["logging_us_per_tick_mean"]
+    return {"experiment": experiment, "controller": controller, "repeat": int(repeat), "machine": machine_info(),
+            "default": base["compression"], "settings": rows,
+            "zstd19_whole_streams_MB": bound / 1e6,
+            "zstd19_whole_streams_vs_default": base["size_MB"] / (bound / 1e6)}

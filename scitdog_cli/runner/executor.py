@@ -490,6 +490,9 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
             if o.log is not None and not o.reused and o.log.exists():
                 index.add(o.log)
         index.save()
+    from .clean import record_use  # scitdog clean keeps what the latest results / report used
+
+    record_use(out_dir, [o.log for o in outcomes.values() if o.log is not None])
     result = []
     for i, r in enumerate(requests):
         o = outcomes.get(i) or outcomes[seen[r.config_hash]]

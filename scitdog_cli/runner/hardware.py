@@ -84,9 +84,10 @@ def open_can_log(path, *, flush_every_s: float = 0.25, fsync_every_s: float | No
     (:class:`~scitdog_cli.logs.async_writer.AsyncRunLogWriter`), so the control loop never
     waits for the disk; full queues drop log rows (with an event), never control cycles."""
     from ..logs.async_writer import AsyncRunLogWriter
+    from ..logs.writer import compression_options
 
     return AsyncRunLogWriter.open(path, flush_every_s=flush_every_s or 0.25, fsync_every_s=fsync_every_s,
-                                  time_base="host", queue_s=queue_s)
+                                  time_base="host", queue_s=queue_s, **compression_options())
 
 
 def plant_sim(backend):

@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
 from ..logs.schema import ChannelSpec, Field
-from ..logs.writer import RunLogWriter
+from ..logs.writer import RunLogWriter, compression_options
 from .versions import package_versions
 
 if TYPE_CHECKING:
@@ -367,7 +367,7 @@ class Recorder:
         if not self.enabled:
             return
         if self.writer is None:
-            self.writer = RunLogWriter(self.path, flush_every_s=self.flush_every_s)
+            self.writer = RunLogWriter(self.path, flush_every_s=self.flush_every_s, **compression_options())
         w = self.writer
         if self.live_port is not None:             # Foxglove WebSocket: the same channels, live
             from ..logs.live import start_live_server
