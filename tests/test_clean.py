@@ -150,3 +150,23 @@ def test_compression_setting_is_checked():
         compression_options("zstdd")
     with pytest.raises(BadInput, match="1 to 19"):
         compression_options("lz4:3")
+
+
+def test_bench_logs_measures_size_and_write_cost():
+    """`scitdog bench --logs` on a short run with two settings: the uncompressed log is the larger,
+    every figure is there, the repeats are interleaved and the environment is restored."""
+    from scitdog_cli.config import Project
+    from scitdog_cli.runner.bench import bench_logs
+
+    before = os.environ.get("SCITDOG_LOG_COMPRESSION")
+    short = (("duration_s", 0.3),)
+    res = bench_logs(Project.load(ROOT), experiment="pi_torque", controller=None, repeat=2,
+                     settings=(("lz4", short), ("none", short)))
+    assert os.environ.get("SCITDOG_LOG_COMPRESSION") == before
+    lz4, none = res["settings"]
+    assert res["default"] == "lz4" and lz4["size_vs_default"] == 1.0 and lz4["cost_vs_default"] == 1.0
+    assert none["size_MB"] > lz4["size_MB"] and none["size_vs_default"] == lz4["size_MB"] / none["size_MB"]
+    assert lz4["ticks"] == 300 and len(lz4["logging_us_per_tick_means"]) == 2
+    assert lz4["logging_us_per_tick_mean"] == min(lz4["logging_us_per_tick_means"]) > 0
+    assert 0 < res["zstd19_whole_streams_MB"] < sum(none["message_MB_by_topic"].values())
+    assert set(lz4["message_MB_by_topic"]) >= {"/outer", "/inner", "/truth", "/timing"}

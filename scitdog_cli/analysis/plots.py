@@ -76,11 +76,25 @@ def signal_series(channels: dict) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------ impact
 def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
-    """Paper Figs. 9-11 for one peak: knee load, COM deviation, K_vs, K_d around the landing."""
-    fig = _figure(11, 7.5)
+    """:func:`impact_figure`, saved as PNG at ``path``."""
+    return _save(impact_figure(series, title), path)
+
+
+def impact_figure(series: list[dict], title: str = ""):
+    """Paper Figs. 9-11 for one peak: knee load, COM deviation, K_vs, K_d around the landing.
+
+    Time 0 is each run's impact (all four feet down); the grey band is the window the landing
+    metrics are computed over (impact + ``inputs.impact_window_s``), named in the legend. One
+    legend below the panels (never over a curve) holds each run with its two headline metrics;
+    each y-axis is fitted to what is inside the plotted time range."""
+    from matplotlib.patches import Patch
+
+    fig = _figure(11, 8.2)
     axs = fig.subplots(2, 2, sharex=True)
     (a, b), (c, d) = axs
     t_hi = 1.0
+    t_lo = -0.25
+    handles, labels = [], []
     for i, s in enumerate(series):
         col = color_for(s["controller"], i)
         ti = s["t_impact"]
@@ -90,20 +104,23 @@ def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
         xo = s["t_outer"] - ti
         t_hi = min(t_hi, float(x[-1]))
         m = s["metrics"]
-        a.plot(x, s["knee_avg"], color=col, lw=1.2,
-               label=f"{s['label']}  (mean {m.get('knee_load_mean_Nm', np.nan):.2f} Nm)")
-        b.plot(x, 1e3 * s["com_dev"], color=col, lw=1.2,
-               label=f"{s['label']}  (max |dev| {1e3 * m.get('com_deviation_max_m', np.nan):.1f} mm)")
+        (ln,) = a.plot(x, s["knee_avg"], color=col, lw=1.2)
+        b.plot(x, 1e3 * s["com_dev"], color=col, lw=1.2)
         # constant gains of different controllers coincide: draw earlier ones wider so all show
         lw = max(3.2 - 0.5 * i, 1.2)
-        c.plot(xo, s["k_vs"], color=col, lw=lw, label=s["label"])
-        d.plot(xo, s["k_d"], color=col, lw=lw, label=s["label"])
+        c.plot(xo, s["k_vs"], color=col, lw=lw)
+        d.plot(xo, s["k_d"], color=col, lw=lw)
+        handles.append(ln)
+        labels.append(f"{s['label']}: knee load mean {m.get('knee_load_mean_Nm', np.nan):.2f} Nm, "
+                      f"max |COM dev| {1e3 * m.get('com_deviation_max_m', np.nan):.1f} mm")
     win = series[0]["window"] if series else 0.3
+    t_hi = max(t_hi, 0.1)
     for ax in (a, b, c, d):
         ax.axvspan(0.0, win, color="0.85", alpha=0.6, lw=0, zorder=0)
         ax.axvline(0.0, color="0.4", lw=0.8, ls="--")
         ax.grid(alpha=0.3)
-        ax.set_xlim(-0.25, max(t_hi, 0.1))
+        ax.set_xlim(t_lo, t_hi)
+        fit_ylim_to_view(ax)
     a.set_title("(a) average knee load (|wire torque|, mean of 4 knees)")
     a.set_ylabel("knee load [Nm]")
     b.set_title("(b) vertical COM deviation from standing height")
@@ -114,10 +131,33 @@ def fig_impact(series: list[dict], path: Path, title: str = "") -> Path:
     d.set_ylabel("K_d [N s/m]")
     for ax in (c, d):
         ax.set_xlabel("time since impact (all four feet down) [s]")
-    a.legend(fontsize=7, loc="upper right")
-    b.legend(fontsize=7, loc="lower right")
-    fig.suptitle(title or "impact: knee load, COM deviation and gains (grey: metric window)")
-    return _save(fig, path)
+    handles.append(Patch(facecolor="0.85", alpha=0.6, label="metric window"))
+    labels.append(f"grey: the metric window, impact to impact + {win:g} s (inputs.impact_window_s)")
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=7, frameon=False)
+    fig.suptitle(title or "impact: knee load, COM deviation and gains")
+    return fig
+
+
+def fit_ylim_to_view(ax, pad: float = 0.06) -> None:
+    """Set ``ax``'s y-range to the lines' values inside its x-range (matplotlib's autoscale
+    covers every sample, also those outside the plotted time: a push's 80 Nm squeezes a
+    landing's 40 Nm into half the panel), with ``pad`` of the span around it."""
+    x0, x1 = ax.get_xlim()
+    lo, hi = np.inf, -np.inf
+    for ln in ax.get_lines():
+        if ln.get_transform() != ax.transData:
+            continue                        # axvline and the like: y in axes fractions
+        x = np.asarray(ln.get_xdata(), float)
+        y = np.asarray(ln.get_ydata(), float)
+        if x.size != y.size:
+            continue
+        sel = (x >= x0) & (x <= x1) & np.isfinite(y)
+        if sel.any():
+            lo, hi = min(lo, float(y[sel].min())), max(hi, float(y[sel].max()))
+    if not np.isfinite(lo):
+        return
+    span = hi - lo if hi > lo else max(abs(hi), 1.0)
+    ax.set_ylim(lo - pad * span, hi + pad * span)
 
 
 def fig_impact_summary(rows: list[dict], path: Path, title: str = "") -> Path:

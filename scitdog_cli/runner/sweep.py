@@ -284,18 +284,27 @@ def _progress_line(i: int, n: int, p: SweepPoint) -> str:
 
 
 def pareto_plot(result: dict, path: Path, x: str = DEFAULT_X, y: str = DEFAULT_Y) -> Path | None:
-    """PNG: every grid point (colour: first grid parameter, marker size: second), the Pareto
-    front, and the named controllers labelled. Returns None if the metrics are missing."""
+    """:func:`pareto_figure` as PNG at ``path``; None if the metrics are missing."""
+    fig = pareto_figure(result, x, y)
+    if fig is None:
+        return None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def pareto_figure(result: dict, x: str = DEFAULT_X, y: str = DEFAULT_Y):
+    """Every grid point (colour: first grid parameter, marker size: second), the Pareto front,
+    and the named controllers labelled on the side towards the middle, inside the axes; the
+    legend below the axes (never over a point). None if the metrics are missing."""
     pts = [p for p in result["points"] if _finite(p.metrics.get(x)) and _finite(p.metrics.get(y))]
     if not pts:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     names = list(result["grid"])
-    fig, ax = plt.subplots(figsize=(7.5, 5.5), dpi=120)
+    fig = Figure(figsize=(7.5, 6.0), dpi=120, layout="constrained")
+    ax = fig.subplots()
     c = [p.params[names[0]] for p in pts]
     s: list[float] | float
     if len(names) > 1:
@@ -312,23 +321,27 @@ def pareto_plot(result: dict, path: Path, x: str = DEFAULT_X, y: str = DEFAULT_Y
     if front:
         ax.plot([p.metrics[x] for p in front], [p.metrics[y] for p in front], "-", color="tab:red", lw=1.2,
                 label="Pareto front")
-    for p in result["named"]:
-        if not (_finite(p.metrics.get(x)) and _finite(p.metrics.get(y))):
-            continue
+    named = [p for p in result["named"] if _finite(p.metrics.get(x)) and _finite(p.metrics.get(y))]
+    for p in named:
         ax.scatter([p.metrics[x]], [p.metrics[y]], marker="*", s=220, color="black" if "nonlinear" in p.label
                    else "tab:orange", edgecolors="k", zorder=5)
-        ax.annotate(p.label, (p.metrics[x], p.metrics[y]), textcoords="offset points", xytext=(6, 6), fontsize=8)
-    if len(names) > 1:
-        ax.text(0.99, 0.01, f"marker size: {names[1]}", transform=ax.transAxes, ha="right", va="bottom", fontsize=8)
-    ax.set_xlabel(x.replace("_", " "))
-    ax.set_ylabel(y.replace("_", " "))
-    agg = result["aggregate"]
-    ax.set_title(f"{result['experiment']}: {agg['runs']} runs, {agg['physics_steps_per_s']:.0f} physics steps/s "
-                 f"on {result['workers']} workers", fontsize=10)
+    # room for the labels inside the axes: a margin, then each label on the side towards the middle
+    ax.margins(x=0.18, y=0.12)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    for p in named:
+        px, py = p.metrics[x], p.metrics[y]
+        right, up = px < 0.5 * (x0 + x1), py < 0.5 * (y0 + y1)
+        ax.annotate(p.label, (px, py), textcoords="offset points", xytext=(8 if right else -8, 8 if up else -8),
+                    ha="left" if right else "right", va="bottom" if up else "top", fontsize=8)
+    from ..analysis.tables import metric_header
+
+    ax.set_xlabel(metric_header(x))
+    ax.set_ylabel(metric_header(y))
+    ax.set_title(f"{result['experiment']}: {len(result['points'])} grid points of {result['base']}, "
+                 f"{len(named)} named controllers (lower left is better)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    # the legend below the axes: never over a point
+    h, lab = ax.get_legend_handles_labels()
+    fig.legend(h, lab, loc="outside lower center", ncol=2, fontsize=8, frameon=False,
+               title=f"marker size: {names[1]}" if len(names) > 1 else None, title_fontsize=8)
+    return fig
