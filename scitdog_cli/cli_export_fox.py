@@ -29,7 +29,7 @@ def export_options(f):
     f = click.option("-o", "--output", "output", type=click.Path(dir_okay=False),
                      help="--merge: the output MCAP file")(f)
     f = click.option("--csv", "csv_dir", type=click.Path(file_okay=False), metavar="DIR",
-                     help="write one CSV per channel into DIR (columns log_t_s, log_time_ns, field[i]; units in row 2)")(f)
+                     help="write one CSV per channel into DIR (one header row: log_t_s [s], q_load[FL_knee] [rad], ...)")(f)
     f = click.option("--parquet", "parquet_dir", type=click.Path(file_okay=False), metavar="DIR",
                      help="write one Parquet file per channel into DIR (needs pandas + pyarrow: scitdog[data])")(f)
     return f
