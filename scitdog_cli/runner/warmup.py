@@ -78,9 +78,6 @@ def ensure_compiled(project, say: Callable[[str], None] | None = None) -> dict |
 
     if kernels_cached():
         return None
-    say = say or (lambda m: None)
-    say(f"compiling the numba kernels once before the workers start (first run on this machine only, "
-        f"~{EXPECTED_WAIT_S} s; cached for every later run)")
-    res = warmup(project, say)
-    say(f"kernels compiled in {res['wall_s']:.1f} s")
-    return res
+    # the command line's compile notice says that it compiles and how long it took; here only the
+    # progress of the warm-up runs
+    return warmup(project, say)
