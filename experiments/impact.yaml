@@ -49,5 +49,5 @@ inputs:
 criteria:
   upright: {min: 1, claim: "the robot lands on its feet and stays upright"}
   wire_intact_landing: {min: 1, requires: flight, claim: "the knee wires carry the landing below their breaking torque"}
-  wire_intact_flight: {min: 1, requires: flight, claim: "no knee wire breaks in flight (a wire peak in flight is a knee end-stop strike of the extending leg: knee_endstop_flight)"}
+  wire_intact_flight: {min: 1, requires: flight, claim: "no knee wire breaks in flight"}
   com_drop_from_ref_max_m: {max: 0.15, requires: flight, claim: "the COM (leg-kinematics estimate) stays within 15 cm below the commanded standing height after landing"}

@@ -21,6 +21,7 @@ from .base import (
     ExperimentType,
     Hooks,
     LogView,
+    Requirement,
     gravity_mps2,
     log_gravity_mps2,
     plain_ns,
@@ -612,6 +613,22 @@ class _Landing(ExperimentType):
     def metrics(self, log):
         return metrics_impact(log)
 
+    def explain(self, criterion: str, result: dict, metrics: dict) -> str:
+        """The wire criteria per phase: a flight peak is a knee end-stop strike of the extending
+        leg (when ``knee_endstop_flight`` says so), a landing peak the impact itself."""
+        if criterion == "wire_intact_flight":
+            peak = metrics.get("wire_torque_max_flight_Nm", float("nan"))
+            if metrics.get("knee_endstop_flight") == 1.0:
+                return (f"the {peak:.0f} Nm wire peak in flight is a knee end-stop strike: the extending leg "
+                        "reaches its joint limit and the still-turning knee rotor twists the wire against the stop "
+                        "(not a landing load; docs/RESULTS.md, 'The knee wire, by phase')")
+            return f"the wire peaks at {peak:.0f} Nm in flight, before the touch"
+        if criterion == "wire_intact_landing":
+            peak = metrics.get("wire_torque_max_landing_Nm", float("nan"))
+            v = metrics.get("touchdown_speed_mps", float("nan"))
+            return f"the landing at {v:.2f} m/s loads a knee wire to {peak:.0f} Nm"
+        return ""
+
     def series(self, view, metrics, label, controller):
         from ..analysis.impact import kinematic_height
 
@@ -753,6 +770,14 @@ class Impact(_Landing):
         "compare_peaks_N": List(item=Num(**POS, hi=5000.0, unit="N"), min_length=1, default=[200.0, 500.0, 800.0]),
     })
     key_metrics = IMPACT_KEYS
+    # the experiment happened: the robot settled and pushed, all four feet left the ground, and
+    # all four touched down again (each requirement needs the one before)
+    requirements = (
+        Requirement("no push", "the settled stand and the push", event="push start",
+                    voids=("t_push_start_s", "jump_height_m")),
+        Requirement("no flight", "a jump (all four feet off the ground)", metric="flight"),
+        Requirement("no landing", "a landing (all four feet down again)", metric="t_impact_s"),
+    )
 
     def check(self, exp, file):
         i = exp.inputs
@@ -808,6 +833,7 @@ class Drop(_Landing):
     key_metrics = ("touchdown_speed_mps", "knee_load_avg_peak_Nm", "knee_load_avg_peak_ratio", "knee_load_fluct_rms_Nm",
                    "knee_load_settle_time_s", "com_drop_from_ref_max_m", "com_dip_below_stand_m", "com_settle_time_s",
                    "wire_torque_max_landing_Nm", "touchdown_stagger_s", "upright")
+    requirements = (Requirement("no landing", "a landing (all four feet down)", metric="t_impact_s"),)
 
     def setup(self, exp, robot, seed=None):
         from ..backends.sim.mjcf import standing_height_m
