@@ -21,5 +21,6 @@ inputs:
   landing_window_s: 1.0   # the landing window's cap (first touch until settled)
   knee_settle_band_rel: 0.1
   com_settle_band_m: 0.005
+  body_weight_ff: 0.0     # paper: the springs carry the weight (1.0: a quarter of it per stance leg, feed-forward)
 criteria:
   upright: {min: 1, claim: "the robot lands on its feet and stays upright"}

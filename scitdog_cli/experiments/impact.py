@@ -448,6 +448,26 @@ class ImpactPush:
         return stance_body_forces(w, R, contact, self._body, self.f)
 
 
+class StanceWeightSupport:
+    """A share of the body weight through the feed-forward path for a drop (``inputs.body_weight_ff``):
+    each leg whose foot is down (the controller's contact) pushes ``-w m g / 4`` along the world
+    vertical, as every leg does in the impact experiment's stand before the push; a leg in the
+    air pushes nothing. ``w = 0`` is the paper's setting (the springs carry the weight)."""
+
+    def __init__(self, robot, fraction: float):
+        self.w_body = float(fraction) * float(robot.body.total_mass_kg) * gravity_mps2(robot)
+        self.f = np.zeros((N_LEGS, 3))
+        self._world = np.zeros((N_LEGS, 3))
+        self._world[:, 2] = -self.w_body / N_LEGS
+        self._body = np.zeros((N_LEGS, 3))
+
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
+        self.f.fill(0.0)
+        if not contact.any():
+            return self.f
+        return stance_body_forces(self._world, R, contact, self._body, self.f)
+
+
 def static_load_shares(x_des: np.ndarray, x: np.ndarray, k_vs: np.ndarray) -> np.ndarray:
     """Each leg's fraction of the vertical load in a quasi-static stance, from the virtual
     springs: ``F_z,i = K_vs,i (x_des,z,i - x_z,i)`` (the paper's eq. (9) spring at rest; the
@@ -826,7 +846,9 @@ class Drop(_Landing):
         "landing_window_s": Num(**POS, default=1.0, hi=10.0, unit="s"),
         "knee_settle_band_rel": Num(**POS, default=0.1, hi=1.0, doc="knee load band, fraction of the static load"),
         "com_settle_band_m": Num(**POS, default=0.005, hi=0.1, unit="m"),
-
+        # a share of the body weight through the feed-forward on the stance legs
+        # (StanceWeightSupport; 0: the paper's setting, the springs carry the weight)
+        "body_weight_ff": Num(lo=0.0, hi=1.0, default=0.0),
         # the heights `scitdog compare -e drop` runs every controller at (equal-energy landings)
         "compare_heights_m": List(item=Num(**POS, hi=1.0, unit="m"), min_length=1, default=[]),
     })
@@ -847,6 +869,10 @@ class Drop(_Landing):
         hs = given or [v for k, v in overrides if k == "inputs.drop_height_m"] or (
             (list(exp.inputs.compare_heights_m) or [exp.inputs.drop_height_m]) if compare else [exp.inputs.drop_height_m])
         return [Condition(overrides=(("inputs.drop_height_m", float(h)),)) for h in hs]
+
+    def task_force(self, exp, robot):
+        f = float(exp.inputs.body_weight_ff)
+        return StanceWeightSupport(robot, f) if f > 0 else None
 
     def hooks(self, exp, world, robot, *, ctrl, event, dt_s, label=""):
         return DropHooks(exp, event)

@@ -444,7 +444,7 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
             progress: bool = True, quiet: bool = False, code_version: str | None = None,
             note: Callable[[str], None] | None = None, executor: str = "local",
             scheduler: str | None = None, batch: int = DEFAULT_BATCH, threads: int = 1,
-            logs: bool = True) -> list[Outcome]:
+            logs: bool = True, on_outcome: Callable[[Outcome], None] | None = None) -> list[Outcome]:
     """A log for every request: reused when a complete one with the same config hash exists
     (and, if ``code_version`` is given, written by that code version), else run by the
     executor (``local`` process pool of ``jobs`` workers, or ``dask`` at ``scheduler``).
@@ -452,7 +452,9 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     ``batch``: the runs still missing go to the batched engine in groups of up to ``batch``
     robots per process (``threads`` threads each; :mod:`.batch`); ``batch=1`` is one process
     per run. ``logs=False`` (batched runs only): no MCAP, metrics from memory (``Outcome.log``
-    None), for a sweep that keeps no logs."""
+    None), for a sweep that keeps no logs. ``on_outcome``: called with each run's outcome as
+    it comes back (runs that are run, not reused), e.g. to store it at once so that a killed
+    study keeps what finished."""
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     index = LogIndex(out_dir).scan() if reuse else None
@@ -482,6 +484,8 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
         for i, res in ex.run(tasks, out_dir):
             r = requests[i]
             outcomes[i] = _outcome(r, res)
+            if on_outcome is not None:
+                on_outcome(outcomes[i])
             bar.done(r.label + f" [{r.experiment}]", res.get("wall_s"), res.get("error"))
     finally:
         bar.close()
