@@ -11,7 +11,7 @@ from .cli import emit_json, main
 from .errors import ScitdogError
 
 #: What ``init`` copies out of the packaged defaults.
-PROJECT_DIRS = ("configs", "experiments", "layouts")
+PROJECT_DIRS = ("configs", "experiments", "layouts", "studies")
 
 
 class InitError(ScitdogError):
@@ -19,7 +19,7 @@ class InitError(ScitdogError):
 
 
 def init_project(dest, force: bool = False) -> list[Path]:
-    """Copy the packaged configs/, experiments/ and layouts/ into ``dest``; refuses to overwrite
+    """Copy the packaged configs/, experiments/, layouts/ and studies/ into ``dest``; refuses to overwrite
     an existing file unless ``force``. Returns the files written."""
     from .config import packaged_defaults
 
@@ -43,7 +43,7 @@ def init_project(dest, force: bool = False) -> list[Path]:
 @click.option("--force", is_flag=True, help="overwrite files that exist")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def init_cmd(directory, force, as_json):
-    """Copy the default configs/, experiments/ and layouts/ into DIRECTORY to edit them.
+    """Copy the default configs/, experiments/, layouts/ and studies/ into DIRECTORY to edit them.
 
     scitdog then uses DIRECTORY's files whenever it runs there (or with --project DIRECTORY /
     $SCITDOG_PROJECT); outputs go to data/ in the current directory.

@@ -368,8 +368,8 @@ def load_experiment(path: str | Path):
 def kind_of(path: str | Path) -> str:
     data = read_yaml(path)
     kind = data.get("kind")
-    if kind not in ("robot", "controllers", "experiment", "can"):
-        raise ConfigError(str(path), "kind", f"expected one of robot, controllers, experiment, can, got {kind!r}")
+    if kind not in ("robot", "controllers", "experiment", "can", "study"):
+        raise ConfigError(str(path), "kind", f"expected one of robot, controllers, experiment, can, study, got {kind!r}")
     return kind
 
 
@@ -403,4 +403,9 @@ def check_file(path: str | Path) -> str:
         from .can_schema import load_can
 
         load_can(path)
+    elif kind == "study":
+        from . import Project
+        from .study import check_study_project, load_study
+
+        check_study_project(load_study(path), Project.load(), str(path))
     return kind

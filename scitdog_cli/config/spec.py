@@ -15,6 +15,8 @@ from typing import Any
 from ..errors import ConfigError, did_you_mean, known_list
 
 _MISSING = object()
+#: a spec's ``default`` when it has none (the key is required)
+MISSING = _MISSING
 
 
 class Spec:
