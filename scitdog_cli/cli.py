@@ -601,4 +601,5 @@ from . import cli_speed  # noqa: E402,F401
 from . import cli_export  # noqa: E402,F401  (registers export: --can, --merge, --csv, --parquet)
 from . import cli_project  # noqa: E402,F401  (registers init, completion)
 from . import cli_ablation  # noqa: E402,F401  (registers ablation)
+from . import cli_study  # noqa: E402,F401  (registers sensitivity, design, schema)
 # isort: on
