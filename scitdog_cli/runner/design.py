@@ -238,7 +238,7 @@ def design(project, name: str, *, storage: str | None = None, out_dir: Path | No
 
     from ..config.study import Bases, overrides_for, protocol_overrides, study_experiment
     from ..errors import ConfigError
-    from .sensitivity import _jsonable, load, study_dir
+    from .sensitivity import jsonable, load, study_dir
     from .study_runs import Job, RunStore, StudyRunner
 
     study, path = load(project, name)
@@ -299,7 +299,7 @@ def design(project, name: str, *, storage: str | None = None, out_dir: Path | No
         from ..analysis.study_plots import pareto_figure
 
         out["figures"] = [str(pareto_figure(out, d / "figures" / f"{study.name}_pareto.png"))]
-    (d / "design.json").write_text(json.dumps(_jsonable(out), indent=1) + "\n")
+    (d / "design.json").write_text(json.dumps(jsonable(out), indent=1) + "\n")
     out["result_file"] = str(d / "design.json")
     return out
 

@@ -315,7 +315,7 @@ def sensitivity(project, name: str, *, out_dir: Path | None = None, fresh: bool 
             res["figures"].append(str(morris_figure(res, fig_dir / f"{study.name}_morris.png")))
         if "sobol" in res:
             res["figures"].append(str(sobol_figure(res, fig_dir / f"{study.name}_sobol.png")))
-    (d / "sensitivity.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
+    (d / "sensitivity.json").write_text(json.dumps(jsonable(res), indent=1) + "\n")
     res["result_file"] = str(d / "sensitivity.json")
     return res
 
@@ -326,11 +326,11 @@ def _protocol_json(study) -> dict:
     return to_plain(study.protocol)
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (float, np.floating)):
         v = float(x)
         return v if math.isfinite(v) else None
