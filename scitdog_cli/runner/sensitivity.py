@@ -57,12 +57,24 @@ def quantity_names(study) -> list[str]:
 # ----------------------------------------------------------------------- one point
 def point_quantities(study, per_controller: dict[str, list[dict | None]]) -> dict[str, Any]:
     """The verdict quantities of one point from each controller's per-seed metrics (module
-    docstring). A metric a controller lacks on some seed (a failed run) makes the point's
-    quantities NaN (the analyses then leave it out and count it)."""
+    docstring), from the seed means; with several seeds also each seed's own (``per_seed``: the
+    spread the noise seeds make at one point). A metric a controller lacks on some seed (a failed
+    run) makes the point's quantities NaN (the analyses then leave it out and count it)."""
+    out = _quantities(study, per_controller)
+    failed = [c for c, ms in per_controller.items() if not ms or any(m is None for m in ms)]
+    if failed:
+        out["failed_controllers"] = failed
+    n = min((len(ms) for ms in per_controller.values()), default=0)
+    if n >= 2 and not failed:
+        each = [_quantities(study, {c: [ms[s]] for c, ms in per_controller.items()}) for s in range(n)]
+        out["per_seed"] = {q: [e[q] for e in each] for q in quantity_names(study)}
+    return out
+
+
+def _quantities(study, per_controller: dict[str, list[dict | None]]) -> dict[str, Any]:
     nl, lin = study.controllers.nonlinear, list(study.controllers.linear)
     out: dict[str, Any] = {"best_linear": {}, "nonlinear": {}, "linear_best": {}}
     rels = []
-    failed = [c for c, ms in per_controller.items() if not ms or any(m is None for m in ms)]
     for M in study.metrics:
         def mean_of(c: str, M: str = M) -> float:
             ms = per_controller.get(c) or []
@@ -84,8 +96,21 @@ def point_quantities(study, per_controller: dict[str, list[dict | None]]) -> dic
     margin = max(rels) + float(study.practical_rel) if all(math.isfinite(r) for r in rels) else math.nan
     out[C4_MARGIN] = margin
     out["c4"] = float(margin < 0) if math.isfinite(margin) else math.nan
-    if failed:
-        out["failed_controllers"] = failed
+    return out
+
+
+def seed_noise_share(q: list[dict], names: list[str], base: np.ndarray) -> dict[str, float]:
+    """Per quantity: the share of its variance over the space (the seed means at the ``base``
+    points) that the noise seeds make: the mean within-point variance between seeds over the
+    number of seeds, over the variance of the seed means (NaN with one seed)."""
+    out = {}
+    for k in names:
+        within = [float(np.var(x["per_seed"][k], ddof=1)) / len(x["per_seed"][k]) for x in q
+                  if "per_seed" in x and all(math.isfinite(v) for v in x["per_seed"][k])]
+        y = np.asarray([float(q[i].get(k, math.nan)) for i in base], float)
+        y = y[np.isfinite(y)]
+        tot = float(np.var(y, ddof=1)) if y.size > 1 else math.nan
+        out[k] = float(np.mean(within)) / tot if within and tot > 0 else math.nan
     return out
 
 
@@ -202,6 +227,7 @@ def sobol_phase(study, names: list[str], evaluate: Evaluate, nominal: dict[str, 
     keep = (*quants, *[f"rel_{M}" for M in study.metrics], "c4", "best_linear")
     return {"names": names, "base_samples": so.base_samples, "seeds": so.seeds, "points": len(U), "level": so.level,
             "indices": ind, "wall_s": wall, "c4_fraction": _fraction(c4[base], so.level),
+            "seed_noise_share": seed_noise_share(q, quants, base),
             "c4_fraction_all_points": _fraction(c4, so.level), "c4_by_parameter_third": region,
             "samples": _points_json(names, U, q, keep)}
 

@@ -111,12 +111,24 @@ class RunStats:
     wall_s: float = 0.0
     sim_s: float = 0.0
     run_wall_s: float = 0.0
+    #: CPU time of this process and its finished worker processes while the executor ran (what
+    #: the runs cost whatever else the machine runs: on n free cores, runs/s ~ n x ran / cpu_s)
+    cpu_s: float = 0.0
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
         d["runs_per_s"] = self.ran / self.wall_s if self.wall_s > 0 else None
         d["sim_s_per_wall_s"] = self.sim_s / self.wall_s if self.wall_s > 0 else None
+        d["runs_per_cpu_s"] = self.ran / self.cpu_s if self.cpu_s > 0 else None
         return d
+
+
+def cpu_now() -> float:
+    """CPU seconds of this process and of its children that have ended (the executor's pool)."""
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
 class StudyRunner:
@@ -185,10 +197,12 @@ class StudyRunner:
                 self.stats.sim_s += float(o.sim_s or 0.0)
                 self.stats.run_wall_s += float(o.wall_s or 0.0)
 
-            t0 = time.perf_counter()
-            execute(self.project, missing, self.log_dir, reuse=self.logs, progress=self.progress, quiet=True,
-                    note=None, batch=self.batch, logs=self.logs, on_outcome=keep, **self.exec_kw)
+            t0, c0 = time.perf_counter(), cpu_now()
+            execute(self.project, missing, self.log_dir, reuse=self.logs, progress=self.progress,
+                    quiet=not self.progress, note=None, batch=self.batch, logs=self.logs, on_outcome=keep,
+                    **self.exec_kw)
             self.stats.wall_s += time.perf_counter() - t0
+            self.stats.cpu_s += cpu_now() - c0
         return [self.store.get(r.config_hash) for r in reqs]
 
     def metrics(self, jobs: list[Job]) -> dict[Hashable, list[dict | None]]:
