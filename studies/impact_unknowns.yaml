@@ -147,7 +147,7 @@ sensitivity:
   sobol: {base_samples: 32, seeds: 2, bootstrap: 1000, level: 0.95, screen_top: 6}
 
 design:
-  budget: 64                 # trials per family: the same number of evaluations for each
+  budget: 96                 # trials per family: the same number of evaluations for each (6 NSGA-II generations)
   sampler: nsga2
   population: 16
   seeds: 3                   # the same three noise seeds for every trial (paired)

@@ -102,3 +102,36 @@ def test_design_on_the_simulator_end_to_end(tiny, tmp_path):
     again = CliRunner().invoke(main, ["design", str(tiny), "--out", str(out), "--storage", f"sqlite:///{db}",
                                       "--jobs", "1", "--no-figures", "--json"])
     assert again.exit_code == 0 and json.loads(again.stdout)["execution"]["ran"] == 0     # all stored, search done
+
+
+def test_matched_touchdown_speed_protocol_searches_each_point_and_controller(tmp_path, monkeypatch):
+    """The matched protocol through StudyRunner with a stand-in for the executor (touchdown speed
+    = peak / 400 m/s per N, a point's factor on top): each (point, controller) gets the peak that
+    lands it at the target on its first seed, and every seed runs at that peak."""
+    from types import SimpleNamespace
+
+    from scitdog_cli.runner.study_runs import Job, RunStore, StudyRunner
+
+    runner = StudyRunner(SimpleNamespace(root=ROOT), "impact", RunStore(tmp_path / "runs.jsonl"),
+                         protocol=SimpleNamespace(type="matched_touchdown_speed", touchdown_speed_mps=1.25,
+                                                  tolerance_rel=0.02))
+    asked: list = []
+
+    def request(controller, overrides, seed):
+        ov = dict(overrides)
+        return SimpleNamespace(controller=controller, seed=seed, peak=ov["inputs.peak_N"], f=ov["factor"])
+
+    def run_requests(reqs):
+        asked.extend(reqs)
+        return [{"metrics": {"touchdown_speed_mps": r.peak / 400.0 * r.f, "knee_load_avg_peak_Nm": 10.0 + r.seed},
+                 "error": None} for r in reqs]
+
+    monkeypatch.setattr(runner, "request", request)
+    monkeypatch.setattr(runner, "run_requests", run_requests)
+    jobs = [Job((0, "a"), "a", [("factor", 1.0)], [0, 1]), Job((1, "a"), "a", [("factor", 2.0)], [0, 1])]
+    out = runner.metrics(jobs)
+    for key, f in (((0, "a"), 1.0), ((1, "a"), 2.0)):
+        m0, m1 = out[key]
+        assert abs(m0["touchdown_speed_mps"] - 1.25) <= 0.025 and m0["matched_peak_N"] == pytest.approx(500 / f, abs=3)
+        assert m1["matched_peak_N"] == m0["matched_peak_N"] and m1["knee_load_avg_peak_Nm"] == 11.0   # seed 1
+    assert {r.seed for r in asked if r.f == 1.0 and r.peak != out[(0, "a")][0]["matched_peak_N"]} == {0}
