@@ -33,3 +33,10 @@ class UnknownName(ScitdogError):
     """An experiment, controller or group name that the configs do not define (bad input)."""
 
     exit_code = 2
+
+
+class OperatorStop(ScitdogError):
+    """The operator stopped the run (deadman released or unplugged, its heartbeat lost, or
+    never held when the motors were to be enabled); the motors were stopped."""
+
+    exit_code = 5

@@ -77,10 +77,10 @@ def same_metrics(a: dict, b: dict) -> bool:
 
 
 def mit_ranges():
-    """configs/can.yaml's MIT ranges (the motors of the simulated boards)."""
+    """configs/can.yaml's MIT ranges (its mini-cheetah preset: bgkatz T = +-I_MAX*KT*GR = +-40 Nm)."""
     from scitdog_cli.backends.can import mit
 
-    return mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
+    return mit.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -40.0, 40.0)
 
 
 def assert_bounded_stop(run, n_motors: int = 12):

@@ -80,6 +80,7 @@ def test_frame_bits_by_hand():
 
 def test_budget_refuses_over_window_naming_bus_and_numbers():
     d = _dict(reply_window_s=0.0008)
+    d["motor_defaults"]["reply_dlc"] = 8                       # a firmware with 8-byte replies
     # 3 motors x (135-bit command + 135-bit 8-byte reply) = 810 bits = 0.810 ms at 1 Mbit/s > 0.8 ms
     with pytest.raises(ConfigError) as e:
         can_config_from_dict(d)
@@ -100,9 +101,10 @@ def test_budget_counts_each_motors_declared_reply():
     d = _dict()
     d["motors"][0]["reply_dlc"] = 6                            # FL_span: 6-byte replies
     cfg = can_config_from_dict(d)
-    # (135 + 115) + 2 x (135 + 135) = 250 + 540 = 790 bits
-    assert bus_budget(cfg, 0).bits == 790
-    assert bus_budget(cfg, 1).bits == 810
+    # the mini-cheetah preset (bgkatz) replies with 7 bytes (can.c can_tx_init: DLC 7):
+    # (135 + 115) + 2 x (135 + 125) = 250 + 520 = 770 bits; bus FR: 3 x 260 = 780 bits
+    assert bus_budget(cfg, 0).bits == 770
+    assert bus_budget(cfg, 1).bits == 780
 
 
 # =========================================================================== SocketCAN link
@@ -156,7 +158,13 @@ def test_link_mismatches_refused_with_the_fixing_command():
     e[0]["linkinfo"]["info_data"]["berr_counter"] = {"tx": 136, "rx": 0}
     passive = parse_ip_details(json.dumps(e), "can0")
     assert "ERROR-PASSIVE (error counters tx 136, rx 0" in check_link(bus, passive)[0]
-    assert check_link(bus, parse_ip_details(_variant(state="ERROR-WARNING"), "can0")) == []   # still works
+    # ERROR-WARNING (TEC or REC >= 96): refused by default (can.yaml link.error_warning: refuse; it
+    # used to pass silently), a warning when link.error_warning is warn
+    e = json.loads(_variant(state="ERROR-WARNING"))
+    e[0]["linkinfo"]["info_data"]["berr_counter"] = {"tx": 100, "rx": 0}
+    warning = parse_ip_details(json.dumps(e), "can0")
+    assert "ERROR-WARNING (error counters tx 100, rx 0" in check_link(bus, warning)[0]
+    assert check_link(bus, warning, error_warning="warn") == []
     assert "interface not found" in check_link(bus, parse_ip_details("[]", "can0"))[0]
 
 

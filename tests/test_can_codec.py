@@ -207,12 +207,12 @@ def test_protocol_registry_and_mit_adapter():
     with pytest.raises(KeyError):
         get_protocol("no-such-protocol")
     cfg = load_can_config(str(CONFIGS / "can.yaml"))
-    m = cfg.motors[2]                                       # FL_knee, id 3, T +-36
+    m = cfg.motors[2]                                       # FL_knee, id 3, bgkatz T +-I_MAX*KT*GR = +-40
     proto = MitProtocol(m, cfg.master_id)
     frame, t_applied = proto.command(0.0, 0.0, 0.0, 0.0, 0.0)
     assert frame.arbitration_id == 3
-    assert frame.data == bytes.fromhex("7FFF7FF0000007FF")  # (36 * 4095) // 72 = 2047 too
-    assert t_applied == pytest.approx(float(F(2047 * 72, 4095) - 36))            # -0.0088 Nm
+    assert frame.data == bytes.fromhex("7FFF7FF0000007FF")  # (40 * 4095) // 80 = 2047 too
+    assert t_applied == pytest.approx(float(F(2047 * 80, 4095) - 40))            # -0.0098 Nm
     assert proto.enter().data == mit.ENTER_MOTOR_MODE and proto.exit().data == mit.EXIT_MOTOR_MODE
     assert proto.classify(mit.EXIT_MOTOR_MODE) == "exit" and proto.classify(frame.data) == "command"
     assert MitProtocol.reply_key(0, bytes.fromhex("037FFF7FF7FF"), 0) == 3

@@ -78,18 +78,15 @@ def test_silenced_motor_latches_fault_and_stops_everything(project, tmp_path):
 
 
 def test_no_motors_preflight_refuses_before_anything_moves(project, tmp_path):
-    with pytest.raises(HardwareFault, match="preflight"):
+    """python-can's virtual interface without simulated boards: no motor can be on it, so the run
+    is refused before any bus is opened (it used to be opened, queried and refused for the missing
+    replies); the log says why and holds no frame."""
+    with pytest.raises(HardwareFault, match=r"preflight failed: bus FL \(virtual can0\): python-can's virtual "
+                                            r"interface has no motors on it; add --simulate-motors"):
         run_experiment(project, "sine_tracking", "nonlinear-500-500", out_dir=tmp_path, progress=False,
                        overrides=[("duration_s", 1.0)],
                        backend_opts={"interface": "virtual", "simulate_motors": False})
     (log,) = tmp_path.glob("*.mcap")
     run = read_run(log)
-    bus, aid, dlc, data, _ = _frames(run, "/can/tx")
-    # nothing but torque-off frames was ever sent: exit-motor-mode and zero-gain zero-torque queries
-    for d in data:
-        d = bytes(d)
-        if d == mit.EXIT_MOTOR_MODE:
-            continue
-        assert d != mit.ENTER_MOTOR_MODE
-        p, v, kp, kd, t = mit.unpack_command(d, RANGES)
-        assert kp == 0 and kd == 0 and abs(t) < 0.01
+    assert any(e["level_name"] == "FATAL" and "virtual interface" in e["message"] for e in run.events)
+    assert len(run.channels.get("/can/tx", [])) == 0           # nothing was sent

@@ -83,24 +83,38 @@ def test_can_yaml_tree_values_and_defaults():
     assert [m.joint for m in tree.motors] == list(JOINT_NAMES)        # file order (= joint order here)
     fr_swing = tree.motors[4]
     assert (fr_swing.bus, fr_swing.id, fr_swing.direction, fr_swing.protocol) == ("FR", 2, -1, "mit")
+    # the mini-cheetah preset (bgkatz motorcontrol): ranges from its empty-flash defaults, T computed
+    # as +-I_MAX * KT * GR = +-40 x 1 x 1 Nm, 7-byte replies (can.c can_tx_init: DLC 7)
+    assert fr_swing.model == "mini-cheetah"
     assert fr_swing.ranges == {"p": (-12.5, 12.5), "v": (-65.0, 65.0), "kp": (0.0, 500.0),
-                               "kd": (0.0, 5.0), "t": (-36.0, 36.0)}
-    assert (fr_swing.reply_effort, fr_swing.reply_dlc, fr_swing.torque_limit_Nm) == ("torque", 8, 33.0)
+                               "kd": (0.0, 5.0), "t": (-40.0, 40.0)}
+    assert (fr_swing.reply_effort, fr_swing.reply_dlc, fr_swing.torque_limit_Nm) == ("torque", 7, 33.0)
 
 
 def test_inheritance_motor_over_bus_over_defaults_and_ranges_per_range():
     d = _d()
-    d["buses"][1]["protocol"] = "cubemars"
-    d["motors"][5]["protocol"] = "damiao"                      # FR_knee: its own wins over its bus
-    d["motors"][0].update(ranges={"t": [-10.0, 10.0]}, torque_limit_Nm=9.0)   # FL_span: only T overridden
-    del d["motor_defaults"]["reply_dlc"], d["motor_defaults"]["reply_effort"]
+    d["buses"][1]["model"] = "ak80-9"
+    d["motors"][5]["model"] = "dm-j4310"                       # FR_knee: its own wins over its bus
+    for m in d["motors"][3:6]:
+        m["torque_limit_Nm"] = 9.0                             # inside the AK80-9's and the DM-J4310's T
+    d["motors"][0].update(ranges={"p": [-6.0, 6.0]}, torque_limit_Nm=9.0)   # FL_span: only P overridden
+    d["motors"][1].update(model="none", protocol="mit", ranges={"p": [-12.5, 12.5], "kp": [0.0, 500.0],
+                                                                "kd": [0.0, 5.0], "t": [-36.0, 36.0]})   # no model
+    d["motor_defaults"]["ranges"] = {"v": [-60.0, 60.0]}       # over every model's V range
+    del d["motor_defaults"]["reply_effort"]
     tree = validate_can(d, "can.yaml")
     by = {m.joint: m for m in tree.motors}
     assert [by[j].protocol for j in ("FR_span", "FR_swing", "FR_knee", "FL_span")] == ["cubemars", "cubemars",
                                                                                      "damiao", "mit"]
-    assert by["FL_span"].ranges["t"] == (-10.0, 10.0) and by["FL_span"].ranges["p"] == (-12.5, 12.5)
-    assert by["FL_swing"].ranges["t"] == (-36.0, 36.0)
-    assert by["FL_span"].reply_effort == "torque" and by["FL_span"].reply_dlc is None   # unset -> protocol's
+    assert [by[j].model for j in ("FR_span", "FR_knee", "FL_span", "FL_swing")] == ["ak80-9", "dm-j4310",
+                                                                                  "mini-cheetah", None]
+    assert by["FL_span"].ranges["p"] == (-6.0, 6.0) and by["FL_span"].ranges["t"] == (-40.0, 40.0)
+    assert by["FR_span"].ranges["t"] == (-18.0, 18.0) and by["FR_knee"].ranges["t"] == (-10.0, 10.0)
+    assert {by[j].ranges["v"] for j in JOINT_NAMES if by[j].model is not None} == {(-60.0, 60.0)}
+    assert by["FL_swing"].ranges == {"v": (-60.0, 60.0), "p": (-12.5, 12.5), "kp": (0.0, 500.0),
+                                     "kd": (0.0, 5.0), "t": (-36.0, 36.0)}
+    assert by["FL_span"].reply_effort == "torque" and by["FL_span"].reply_dlc == 7      # the model's
+    assert by["FL_swing"].reply_dlc is None                    # no model: the protocol's default
     cfg = can_config_from_dict(d, "can.yaml")                   # the backend's dataclasses agree
     assert {m.joint: m.protocol for m in cfg.motors} == {j: by[j].protocol for j in JOINT_NAMES}
     assert dict(cfg.motors[0].ranges) == by["FL_span"].ranges
@@ -113,7 +127,7 @@ def test_a_key_set_nowhere_is_missing_at_the_motor():
     with pytest.raises(ConfigError) as e:
         validate_can(d, "can.yaml")
     assert str(e.value) == ("can.yaml: motors[0].direction: missing (expected one of 1, -1, "
-                            "in the motor or in motor_defaults)")
+                            "in the motor, in motor_defaults or in its model)")
 
 
 def test_config_layer_robot_checks_on_the_tree():
@@ -221,7 +235,7 @@ def test_check_command_runs_the_protocol_rules_too(tmp_path):
     from pathlib import Path
 
     d = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "can.yaml").read_text())
-    d["buses"][0]["protocol"] = "no-such-protocol"
+    d["models"]["mini-cheetah"]["protocol"] = "no-such-protocol"
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump(d))
     r = CliRunner().invoke(main, ["check", str(p)])

@@ -4,7 +4,6 @@ from __future__ import annotations
 import copy
 from pathlib import Path
 
-from ..config.schema import read_yaml
 from ..errors import ScitdogError
 
 
@@ -28,46 +27,75 @@ def _bus_assignments(values, option: str, names: list[str], allow_all: bool) -> 
 
 
 def can_config_for(path: str | Path | None, project_root: Path, interface: str | None = None,
-                   channels=(), protocols=()):
-    """Load and validate the CAN map with the command line's overrides.
+                   channels=(), protocols=(), models=()):
+    """Load and validate the CAN map (its calibration overlay merged) with the command line's
+    overrides.
 
     ``interface`` replaces every bus's python-can interface and nothing else (``virtual``
     keeps each bus's configured channel: buses on different channels stay apart);
-    ``channels`` (``['FL=can4', ...]``) move single buses; ``protocols`` (``['damiao']`` for
-    every bus or ``['FL=cubemars']``) set the protocol of every motor on the bus(es).
+    ``channels`` (``['FL=can4', ...]``) move single buses; ``models`` (``['dm-j4310']`` for
+    every bus or ``['FL=ak80-9']``) set the model (the firmware preset) of every motor on the
+    bus(es); ``protocols`` (``['damiao']``, ``['FL=cubemars']``) set the protocol alone: those
+    motors then have no model (no firmware facts) and keep the ranges they had.
     """
     from ..backends.can.config import can_config_from_dict
+    from ..config.can_schema import read_can_yaml, validate_can
 
     p = Path(path) if path else project_root / "configs" / "can.yaml"
-    data = copy.deepcopy(read_yaml(p))
+    data = copy.deepcopy(read_can_yaml(p))
     buses = [b for b in data.get("buses", []) if isinstance(b, dict)] if isinstance(data, dict) else []
     names = [str(b.get("name")) for b in buses]
     chan = _bus_assignments(channels, "--can-channel", names, allow_all=False)
     proto = _bus_assignments(protocols, "--protocol", names, allow_all=True)
+    model = _bus_assignments(models, "--model", names, allow_all=True)
+    resolved = None
+    if proto:                       # the ranges each motor has now (from its model), kept explicit
+        resolved = {m.joint: m for m in validate_can(copy.deepcopy(data), str(p)).motors}
     for b in buses:
         if interface:
             b["interface"] = interface
         if b.get("name") in chan:
             b["channel"] = chan[b["name"]]
+        mo = model.get(b.get("name"), model.get(None))
         pr = proto.get(b.get("name"), proto.get(None))
-        if pr is not None:
-            b["protocol"] = pr
-            for m in data.get("motors", []) or []:
-                if isinstance(m, dict) and m.get("bus") == b.get("name"):
-                    m["protocol"] = pr
+        for m in data.get("motors", []) or []:
+            if not (isinstance(m, dict) and m.get("bus") == b.get("name")):
+                continue
+            if mo is not None:
+                m["model"] = mo
+                m.pop("protocol", None)
+                b.pop("protocol", None)
+            if pr is not None:
+                b["protocol"] = pr
+                m["protocol"] = pr
+                if resolved is not None and m.get("joint") in resolved:
+                    m["ranges"] = {k: list(v) for k, v in resolved[m["joint"]].ranges.items()}
+                    dlc = m.get("reply_dlc", resolved[m["joint"]].reply_dlc) if pr == "mit" else None
+                    if dlc is None:
+                        m.pop("reply_dlc", None)
+                    else:
+                        m["reply_dlc"] = dlc
+                m["model"] = "none"
     return can_config_from_dict(data, str(p))
 
 
 def make_can_backend(project, *, can_config=None, interface=None, simulate_motors=False, plant="mujoco",
-                     setup=None, seed=0, logger=None, fault=None, channels=(), protocols=(), realtime=False):
+                     setup=None, seed=0, logger=None, fault=None, channels=(), protocols=(), models=(),
+                     realtime=False, **backend_kw):
     """The CAN backend for a run. ``simulate_motors``: False (real motors), True/'step_on_receive'
     (deterministic simulated boards) or 'thread'; ``plant``: 'mujoco' (the whole simulated robot
-    behind the boards, with the experiment's ``setup``) or 'paper' (per-joint motor-leg models)."""
+    behind the boards, with the experiment's ``setup``) or 'paper' (per-joint motor-leg models).
+    Lock-step boards (``True``) run unpaced: they wait for the host, there is no deadline to
+    keep (``'thread'`` boards run on wall time, paced). ``backend_kw`` go to the backend
+    (``torque_limit_Nm``, ``allow_no_watchdog``, ``deadman``, ``imu``, ``sim_options`` extras)."""
     from ..backends.can import create_can_backend
     from ..backends.can.mujoco_plant import mujoco_actuator_factory
 
-    cfg = can_config_for(can_config, project.root, interface, channels, protocols)
+    cfg = can_config_for(can_config, project.root, interface, channels, protocols, models)
+    if simulate_motors in (True, "step_on_receive") and cfg.timing.pace:
+        cfg = cfg.with_changes(timing={"pace": False})
     sim_options = None
+    extra_sim = dict(backend_kw.pop("sim_options", None) or {})
     if simulate_motors:
         if plant == "mujoco":
             sim_options = {"actuator": mujoco_actuator_factory(setup=setup, seed=seed), "seed": seed}
@@ -75,8 +103,9 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
             sim_options = {"actuator": "paper", "seed": seed}
         else:
             raise ScitdogError(f"--motor-plant {plant!r}: expected 'mujoco' or 'paper'")
+        sim_options.update(extra_sim)
     return create_can_backend(project.robot, cfg, simulate_motors=simulate_motors, logger=logger,
-                              sim_options=sim_options, fault=fault, realtime=bool(realtime))
+                              sim_options=sim_options, fault=fault, realtime=bool(realtime), **backend_kw)
 
 
 def open_can_log(path, *, flush_every_s: float = 0.25, fsync_every_s: float | None = 1.0, queue_s: float = 2.0):

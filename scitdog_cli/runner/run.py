@@ -217,9 +217,9 @@ def start_run(s: RunSetup, code_version: str | None = None) -> None:
     ``s.world``, ``s.obs``, ``s.hooks``."""
     exp, rec, backend, use_can = s.exp, s.rec, s.backend, s.use_can
     duration = s.resolved["duration_s"]
+    if use_can:           # the log exists before the buses are opened: a refused link is in it too
+        rec.open_for_hardware(bool(getattr(backend, "simulate_motors", False)))
     s.asm.open(exp)
-    if use_can:
-        rec.open_for_hardware(s.asm.world is not None)
     s.world = world = s.asm.world
     s.obs = obs = backend.initialize()
     s.ctrl.reset(obs)

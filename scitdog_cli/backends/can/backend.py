@@ -78,15 +78,17 @@ import can
 import numpy as np
 
 from ... import JOINT_NAMES, N_JOINTS
-from ...errors import HardwareFault, ScitdogError
+from ...errors import HardwareFault, OperatorStop, ScitdogError
 from ..base import Action, Backend, Observation, register_backend
+from . import damiao_registers as dreg
 from .bus import BusSet, ErrorFrameInfo, FrameLogger
 from .config import BusConfig, CanConfig, can_config_from_dict, frame_bits, load_can_config
 from .faults import FaultInjectingBus
-from .link import LinkReader, check_link, is_linux, read_link, restart_link
+from .link import LinkReader, assess_link, is_linux, read_link, restart_link
 from .node import SimulatedMotorNode, StepOnReceiveBus
 from .protocol import MotorProtocol, get_protocol
-from .timing import DeadlinePacer, RealtimeProcess, TimingRecorder
+from .telemetry import MotorTelemetry
+from .timing import MONOTONIC, Clock, DeadlinePacer, OverrunMonitor, RealtimeProcess, TimingRecorder
 
 __all__ = ["CanBackend", "create_can_backend", "sigterm_as_keyboard_interrupt", "STATS_KEYS"]
 
@@ -100,7 +102,13 @@ STATS_KEYS = (
     "decode_errors", "logger_errors", "missed_replies_total", "missed_replies",
     "max_consecutive_missed", "bus_errors", "limit_clamps", "soft_start_factor",
     "motor_mode", "fault", "faults_latched", "stop_acknowledged",
+    "late_fraction", "late_budget_fraction", "timing_ok", "timing_note", "max_consecutive_late", "worst_late_window_fraction",
+    "torque_limit_Nm", "watchdog_s", "watchdog_accepted", "imu",
 )
+
+#: the ``/imu`` vector: (field, count, unit)
+IMU_FIELDS = (("quat_wxyz", 4, "1 (unit quaternion, body -> world)"), ("gyro", 3, "rad/s"), ("acc", 3, "m/s^2"),
+              ("age", 1, "s"), ("rate", 1, "Hz"), ("dropouts", 1, "1 (count)"), ("samples", 1, "1 (count)"))
 
 
 def _as_config(c: CanConfig | Mapping[str, Any] | str | Path | None) -> CanConfig:
@@ -135,6 +143,16 @@ class CanBackend(Backend):
     ``realtime``        True or a :class:`~.timing.RealtimeProcess`: SCHED_FIFO, CPU affinity,
                         mlockall and a frozen GC from initialize() to shutdown() (each reported
                         as an event, a warning when it cannot be applied)
+    ``torque_limit_Nm`` bring-up mode: every joint's torque clamped to this (below each motor's
+                        ``torque_limit_Nm``), in the backend's clamp and in the packer
+    ``allow_no_watchdog`` enable motors whose firmware watchdog is off, unknown or longer than
+                        ``safety.watchdog_s`` (a WARNING event says so); default: refuse
+    ``deadman``         a :class:`~scitdog_cli.backends.operator.Deadman`: held before enabling
+                        (``operator.arm_timeout_s``), checked every cycle (an operator stop)
+    ``imu``             an :class:`~scitdog_cli.backends.imu.ImuSource` (started here, stopped at
+                        shutdown), ``None`` (can.yaml ``imu.plugin``; ``none``: behind simulated
+                        MuJoCo boards the simulated robot's IMU, else no IMU)
+    ``pacer_clock``     the pacer's clock (:class:`~.timing.FakeClock` in tests)
     """
 
     def __init__(self, robot, can_config: CanConfig | Mapping[str, Any] | str | Path | None = None, *,
@@ -143,7 +161,8 @@ class CanBackend(Backend):
                  fault: Mapping[Any, Any] | Callable[[int, can.BusABC], can.BusABC] | None = None,
                  logger: FrameLogger | None = None, sim_options: Mapping[str, Any] | None = None,
                  link_reader: LinkReader | None = None, check_links: bool | None = None,
-                 realtime: bool | RealtimeProcess = False):
+                 realtime: bool | RealtimeProcess = False, torque_limit_Nm: float | None = None,
+                 allow_no_watchdog: bool = False, deadman=None, imu=None, pacer_clock: Clock = MONOTONIC):
         cfg = _as_config(can_config)
         cfg.validate_for_robot(robot)
         if simulate_motors is True:
@@ -161,8 +180,8 @@ class CanBackend(Backend):
         self._logger = logger
         self._sim_options = dict(sim_options or {})
         self._link_reader = link_reader or read_link
-        self._check_links = ((is_linux() and not simulate_motors and bus_factory is None) if check_links is None
-                             else bool(check_links))
+        self._check_links = ((not simulate_motors and bus_factory is None) if check_links is None
+                             else bool(check_links))      # (socketcan links are read on Linux only)
         self._events: list[tuple[str, str]] = []
         self.realtime = (RealtimeProcess() if realtime is True else realtime) or None
         self._on_event: Callable[[str, str], None] | None = None
@@ -170,6 +189,16 @@ class CanBackend(Backend):
         self._s = s
         n = N_JOINTS
         self.protocols: list[MotorProtocol] = [get_protocol(m.protocol)(m, cfg.master_id) for m in cfg.motors]
+        if torque_limit_Nm is not None and not (0 < float(torque_limit_Nm) <= max(m.torque_limit_Nm for m in cfg.motors)):
+            raise ScitdogError(f"--torque-limit {torque_limit_Nm}: expected a number in (0, "
+                               f"{max(m.torque_limit_Nm for m in cfg.motors):g}] Nm (the motors' torque_limit_Nm)")
+        self.torque_limit_Nm = None if torque_limit_Nm is None else float(torque_limit_Nm)
+        if self.torque_limit_Nm is not None:       # the packer clamps too (motor units)
+            for p_, m_ in zip(self.protocols, cfg.motors, strict=True):
+                p_.set_torque_limit(min(self.torque_limit_Nm, m_.torque_limit_Nm) / m_.gear_ratio)
+        self.allow_no_watchdog = bool(allow_no_watchdog)
+        self.deadman = deadman
+        self._imu_arg = imu
         self._nb = len(cfg.buses)
         self._bus_motors = [[k for k, m in enumerate(cfg.motors) if m.bus == b] for b in range(self._nb)]
         self._routes: list[dict[tuple[type[MotorProtocol], int], int]] = []
@@ -196,6 +225,11 @@ class CanBackend(Backend):
         self._gear = np.array([x.gear_ratio for x in m])
         self._off = np.array([x.zero_offset_rad for x in m])
         self._tlim = np.array([x.torque_limit_Nm for x in m])
+        if self.torque_limit_Nm is not None:
+            np.minimum(self._tlim, self.torque_limit_Nm, out=self._tlim)
+        self._torque_per_amp = np.array([x.model.torque_per_amp if x.model is not None and x.model.torque_per_amp
+                                         else np.nan for x in m])
+        self._peak_effort = np.array([p_.effort_meaning == "peak_torque" for p_ in self.protocols])
         self._effort_is_current = np.array([x.reply_effort == "current" for x in m])
         self._qmin = _tile3(robot.leg.q_min_rad)
         self._qmax = _tile3(robot.leg.q_max_rad)
@@ -220,6 +254,14 @@ class CanBackend(Backend):
         self._raw = np.zeros((3, n))
         self._temp = np.full(n, np.nan)
         self._vbus = np.full(n, np.nan)
+        self._headroom = np.full(n, np.nan)
+        self._state = np.full(n, -1, dtype=int)        # Damiao state nibble (-1: not reported)
+        self._rx_ns = np.zeros(n, dtype=np.int64)      # perf_counter_ns of each motor's last reply
+        self._age_ns = np.zeros(n, dtype=np.int64)
+        self._reply_form: list[tuple[str, int] | None] = [None] * n   # (master | motor, dlc) seen
+        self.telemetry = MotorTelemetry()
+        self.watchdog_s = np.full(n, np.nan)           # each motor's firmware watchdog (preflight)
+        self._watchdog_notes: list[str] = []
         self._err = np.zeros(n, dtype=int)
         self._have_reading = np.zeros(n, dtype=bool)
         self._last_reply_cycle = np.zeros(n, dtype=int)
@@ -230,13 +272,24 @@ class CanBackend(Backend):
         self.fault_buses: dict[int, FaultInjectingBus] = {}
         self._initialized = False
         self._imu_source = None         # set at initialize (the simulated robot behind the boards)
+        self.imu = None                 # the IMU source (initialize)
+        self._own_imu = False
+        self.imu_vector = np.zeros(sum(c for _, c, _ in IMU_FIELDS))
+        self.imu_vector[0] = 1.0
+        self._imu_seen = False
         self._motor_mode = False
         self._fault: str | None = None
+        self._fault_kind = "hardware"
         self.last_preflight: dict | None = None
         t = cfg.timing
         self._pace = t.pace
+        # deadlines mean something when the motors run on their own clock (real buses, boards in
+        # a thread); lock-step boards wait for the host, so their runs are timed but not held to it
+        self._enforce_timing = t.pace and simulate_motors != "step_on_receive"
         self._pacer = DeadlinePacer(cfg.period_s, late_tolerance_s=t.late_tolerance_s, spin_s=t.spin_s,
-                                    capacity=t.stats_capacity)
+                                    capacity=t.stats_capacity, clock=pacer_clock)
+        self._overrun = OverrunMonitor(t.overrun_max_consecutive, t.overrun_max_fraction,
+                                       max(1, int(round(t.overrun_window_s * cfg.rate_hz))))
         self._cycle_rec = TimingRecorder(t.stats_capacity)
         self._reply_window_ns = int(round(s.reply_window_s * 1e9))
         self._period_ns = int(round(cfg.period_s * 1e9))
@@ -252,6 +305,8 @@ class CanBackend(Backend):
         self._max_consecutive = np.zeros(n, dtype=int)
         self._stale = self._unexpected = self._duplicates = self._decode_errors = 0
         self._limit_clamps = self._overruns = 0
+        self._late_cycles = 0
+        self._overrun.reset()
         self._faults_latched = getattr(self, "_faults_latched", 0)
         self._pacer.reset()
         self._cycle_rec.reset()
@@ -392,6 +447,7 @@ class CanBackend(Backend):
         if self._rx_count[k]:
             self._duplicates += 1
         self._rx_count[k] += 1
+        self._rx_ns[k] = time.perf_counter_ns()
         raw = self._raw
         raw[0, k] = r.position
         raw[1, k] = r.velocity
@@ -402,6 +458,12 @@ class CanBackend(Backend):
             self._err[k] = r.error
         if r.bus_voltage_V is not None:
             self._vbus[k] = r.bus_voltage_V
+        if r.voltage_headroom_V is not None:
+            self._headroom[k] = r.voltage_headroom_V
+        if r.state is not None:
+            self._state[k] = r.state
+        if self._reply_form[k] is None:              # how this motor answers (CubeMars: auto-detected)
+            self._reply_form[k] = ("master" if msg.arbitration_id == self.cfg.master_id else "motor", len(msg.data))
         return k
 
     def _collect(self, deadline_ns: int, expect: np.ndarray, unexpected: list | None = None) -> None:
@@ -466,6 +528,16 @@ class CanBackend(Backend):
         temp_ok = got & np.isfinite(self._temp)
         o.temperature_C[temp_ok] = self._temp[temp_ok]
         self._have_reading |= got
+        tl = self.telemetry.fields                  # /motors: as each firmware means its fields
+        tl["temperature"][got] = self._temp[got]
+        np.copyto(tl["current"], np.where(np.isfinite(self._torque_per_amp),
+                                          self._dir * self._raw[2] / self._torque_per_amp, cur), where=got)
+        t_motor = np.where(self._effort_is_current, self._K_I * self._dir * self._raw[2], self._dir_times_gear * self._raw[2])
+        tl["torque"][got] = t_motor[got]
+        tl["peak"][got] = self._peak_effort[got]
+        tl["error_code"][got] = self._err[got]
+        tl["bus_voltage"][got] = self._vbus[got]
+        tl["voltage_headroom"][got] = self._headroom[got]
         if self._have_reading.all():   # no foot sensors on the robot: contact from joint torques
             np.copyto(o.foot_contact, self._contact_est.update(o.q_motor, o.tau_measured_Nm))
 
@@ -484,7 +556,15 @@ class CanBackend(Backend):
             bad_j = np.zeros_like(got)
         bad_e = got & (self._err != 0)
         bad_t = got & (self._temp > s.max_temperature_C)    # NaN (6-byte replies) compares False
-        if not (bad_q.any() or bad_v.any() or bad_j.any() or bad_e.any() or bad_t.any()):
+        cur = self.telemetry.fields["current"]
+        bad_i = got & (np.abs(cur) > s.max_current_A)
+        vb = self._vbus
+        bad_vb = got & ((vb > s.max_bus_voltage_V) | ((s.min_bus_voltage_V > 0) & (vb < s.min_bus_voltage_V)))
+        # the polled headroom means something once motor mode ran (the enter reply is packed before)
+        bad_h = got & (self._motor_mode and check_jump) & (self._headroom < s.min_voltage_headroom_V)
+        bad_s = got & self._motor_mode & (self._state == 0)   # Damiao: disabled while it should run
+        if not (bad_q.any() or bad_v.any() or bad_j.any() or bad_e.any() or bad_t.any() or bad_i.any()
+                or bad_vb.any() or bad_h.any() or bad_s.any()):
             return []
         out = []
         for k in range(N_JOINTS):
@@ -500,6 +580,17 @@ class CanBackend(Backend):
                 out.append(f"{name}: {self.protocols[k].describe_error(int(self._err[k]))}")
             if bad_t[k]:
                 out.append(f"{name}: temperature {self._temp[k]:.0f} C above {s.max_temperature_C:g} C")
+            if bad_i[k]:
+                out.append(f"{name}: current {cur[k]:+.1f} A beyond {s.max_current_A:g} A")
+            if bad_vb[k]:
+                out.append(f"{name}: bus voltage {vb[k]:.1f} V outside [{s.min_bus_voltage_V:g}, "
+                           f"{s.max_bus_voltage_V:g}] V")
+            if bad_h[k]:
+                out.append(f"{name}: voltage headroom {self._headroom[k]:.2f} V below {s.min_voltage_headroom_V:g} V "
+                           "(the current loop is saturated)")
+            if bad_s[k]:
+                out.append(f"{name}: reports state 0 (disabled) in motor mode (it disabled itself, or it is not "
+                           "in MIT mode)")
         return out
 
     def _motor_label(self, k: int | np.integer) -> str:
@@ -563,10 +654,11 @@ class CanBackend(Backend):
         if interrupted is not None:
             raise interrupted
 
-    def _latch(self, reason: str) -> None:
+    def _latch(self, reason: str, kind: str = "hardware") -> None:
         if self._fault is not None:
             return
         self._fault = reason
+        self._fault_kind = kind
         self._faults_latched += 1
         self.obs.fault = True
         self._applied[:] = 0.0
@@ -592,6 +684,8 @@ class CanBackend(Backend):
         dup = np.zeros(n, dtype=bool)
         unexpected: list = []
         self._rx_count[:] = 0
+        self._reply_form = [None] * n
+        self._state[:] = -1
         self._drain_stale(count=False)
         # torque off first (a crashed earlier run may have left motors enabled)
         sent_ok = [0] * self._nb
@@ -623,11 +717,19 @@ class CanBackend(Backend):
         q, dq, tau = self.obs.q_motor, self.obs.dq_motor, self.obs.tau_measured_Nm
         problems: list[str] = []
         motors = {}
+        regs = self._read_damiao_registers(answered)
+        fw_problems, fw_info = self._firmware_checks(answered, regs)
         for k, mc in enumerate(self.cfg.motors):
             reason = ""
             plausible = False
             if not answered[k]:
                 reason = "no reply (power, wiring, CAN id or bus?)"
+                mst = regs.get(k, {}).get(dreg.MST_ID)
+                if mst is not None and int(mst) != self.cfg.master_id:
+                    bc = self.cfg.buses[mc.bus]
+                    reason = (f"no reply on master_id 0x{self.cfg.master_id:03X}: its MST_ID is 0x{int(mst):03X}; fix: "
+                              f"{dreg.cansend(bc.channel, dreg.write_frame(mc.can_id, dreg.MST_ID, self.cfg.master_id))}"
+                              f" && {dreg.cansend(bc.channel, dreg.save_frame(mc.can_id))}")
             elif dup[k]:
                 reason = "more than one reply per query (two motors with the same CAN id?)"
             elif not self._qmin[k] - pf.margin_rad <= q[k] <= self._qmax[k] + pf.margin_rad:
@@ -639,6 +741,8 @@ class CanBackend(Backend):
                 reason = self.protocols[k].describe_error(int(self._err[k]))
             elif np.isfinite(self._temp[k]) and self._temp[k] > self._s.max_temperature_C:
                 reason = f"temperature {self._temp[k]:.0f} C"
+            elif fw_problems[k]:
+                reason = "; ".join(fw_problems[k])
             else:
                 plausible = True
             if reason:
@@ -650,7 +754,7 @@ class CanBackend(Backend):
                 "torque_Nm": float(tau[k]) if answered[k] else None,
                 "temperature_C": float(self._temp[k]) if answered[k] and np.isfinite(self._temp[k]) else None,
                 "error": int(self._err[k]) if answered[k] else None,
-                "plausible": plausible, "reason": reason,
+                "plausible": plausible, "reason": reason, **fw_info[k],
             }
         for b in down:
             bc = self.cfg.buses[b]
@@ -658,6 +762,112 @@ class CanBackend(Backend):
                                f"({self.buses.counters[b].last_error}); is the interface up "
                                f"(`ip link set {bc.channel} up type can bitrate {bc.bitrate} restart-ms {bc.restart_ms}`)?")
         return self._report(problems, motors, unexpected, answered)
+
+    # ---------------------------------------------------------------- firmware checks
+    def _read_damiao_registers(self, answered: np.ndarray) -> dict[int, dict[int, float]]:
+        """Read CTRL_MODE, TIMEOUT, MST_ID, ESC_ID, PMAX, VMAX, TMAX of every Damiao motor that
+        answered (:mod:`.damiao_registers`). The answers come on each motor's MST_ID, so the
+        bus's receive filters are opened for the reads (a wrong MST_ID is then seen, not
+        missed) and restored after. ``{motor index: {RID: value}}``."""
+        assert self.buses is not None
+        out: dict[int, dict[int, float]] = {}
+        dm = [k for k in range(N_JOINTS) if self.cfg.motors[k].protocol == "damiao"]
+        if not dm:
+            return out
+        pf = self.cfg.preflight
+        buses = sorted({self.cfg.motors[k].bus for k in dm})
+        for b in buses:
+            self._set_filters(b, None)
+        try:
+            for b in buses:
+                self._drain_stale(count=False)
+                by_esc = {self.cfg.motors[k].can_id: k for k in dm if self.cfg.motors[k].bus == b}
+                for k in by_esc.values():
+                    out[k] = {}
+                for rid in dreg.CHECKED:
+                    for esc in by_esc:
+                        f = dreg.read_frame(esc, rid)
+                        self.buses.send(b, f.arbitration_id, f.data)
+                    end = time.perf_counter_ns() + int(pf.timeout_s * 1e9)
+                    want = set(by_esc)
+                    while want:
+                        left = (end - time.perf_counter_ns()) / 1e9
+                        msg = self.buses.recv(b, left if left > 0 else 0.0)
+                        if msg is None:
+                            break
+                        rr = dreg.decode_register_reply(bytes(msg.data))
+                        if rr is None or rr.rid != rid or rr.esc_id not in want:
+                            continue
+                        out[by_esc[rr.esc_id]][rid] = rr.value
+                        if rid == dreg.MST_ID:                 # the id it really answers on
+                            out[by_esc[rr.esc_id]][-1] = float(msg.arbitration_id)
+                        want.discard(rr.esc_id)
+        finally:
+            for b in buses:
+                self._set_filters(b, self._filters[b])
+        return out
+
+    def _set_filters(self, b: int, filters) -> None:
+        assert self.buses is not None
+        try:
+            self.buses.buses[b].set_filters(filters)
+        except (NotImplementedError, can.CanError, OSError):
+            pass
+
+    def _firmware_checks(self, answered: np.ndarray, regs: dict[int, dict[int, float]]):
+        """Per motor: the problems of its firmware facts (Damiao registers, the command
+        watchdog, CubeMars' reply form) and what preflight reports about them."""
+        s = self._s
+        problems: list[list[str]] = [[] for _ in range(N_JOINTS)]
+        info: list[dict] = [{} for _ in range(N_JOINTS)]
+        self._watchdog_notes = []
+        for k, m in enumerate(self.cfg.motors):
+            if not answered[k]:
+                continue
+            mo = m.model
+            bc = self.cfg.buses[m.bus]
+            wd_s: float | None = None
+            wd_problem: str | None = None
+            if m.protocol == "damiao":
+                r = regs.get(k, {})
+                info[k]["registers"] = {name: r.get(rid) for name, rid in dreg.RID.items()}
+                p_reg, wd_p, wd_s = dreg.check_registers(m, r, self.cfg.master_id, bc.channel, s.watchdog_s)
+                problems[k].extend(p_reg)
+                wd_problem = "; ".join(wd_p) or None
+                if wd_s is None and not wd_p:
+                    wd_problem = "command watchdog unknown (TIMEOUT not read)"
+            elif mo is not None and mo.watchdog == "declared":
+                wd_s = mo.watchdog_declared_s()
+                assert wd_s is not None
+                if wd_s <= 0:
+                    wd_problem = f"command watchdog off (model {mo.name}: watchdog_s 0)"
+                elif wd_s > s.watchdog_s + 1e-12:
+                    wd_problem = (f"command watchdog {wd_s * 1e3:g} ms (model {mo.name}) longer than "
+                                  f"safety.watchdog_s {s.watchdog_s * 1e3:g} ms")
+            else:
+                wd_problem = (f"no command watchdog known for {'model ' + mo.name if mo else 'protocol ' + m.protocol}"
+                              " (the motor would keep its last command if the host stopped)")
+            self.watchdog_s[k] = np.nan if wd_s is None else wd_s
+            info[k]["watchdog_s"] = wd_s
+            if wd_problem is not None:
+                if self.allow_no_watchdog:
+                    self._watchdog_notes.append(f"{self._motor_label(k)}: {wd_problem}")
+                else:
+                    problems[k].append(wd_problem + " (--allow-no-watchdog enables it anyway, logged)")
+            form = self._reply_form[k]
+            if form is not None:
+                info[k]["reply_id"], info[k]["reply_dlc"] = form
+                if m.protocol == "cubemars":
+                    want = mo.reply_id if mo is not None else "master"
+                    if want != "auto" and form[0] != want:
+                        problems[k].append(f"replies on the {form[0]} id, model says reply_id: {want} (set auto)")
+                    if form[1] == 6:
+                        self._emit("WARNING", f"{self._motor_label(k)}: 6-byte replies (no temperature, no error "
+                                              "code): the temperature limit and motor faults cannot be watched")
+        if self._watchdog_notes:
+            for note in self._watchdog_notes:
+                self._emit("WARNING", f"--allow-no-watchdog: enabling despite: {note}")
+        return problems, info
 
     def _unexpected_text(self, b: int, arb: int, data: bytes) -> str:
         bname = self.cfg.buses[b].name
@@ -686,6 +896,8 @@ class CanBackend(Backend):
             if mc.joint in motors:
                 motors[mc.joint]["bus_voltage_V"] = (float(self._vbus[k]) if answered[k] and np.isfinite(self._vbus[k])
                                                      else None)
+                motors[mc.joint]["voltage_headroom_V"] = (float(self._headroom[k]) if answered[k]
+                                                          and np.isfinite(self._headroom[k]) else None)
         report = {"ok": not problems, "problems": problems, "unexpected": unexp_txt, "motors": motors,
                   "buses": [{"name": bc.name, "interface": bc.interface, "channel": bc.channel,
                              "bitrate": bc.bitrate, **{k: getattr(buses.counters[b], k) if buses is not None else 0 for k in
@@ -696,14 +908,25 @@ class CanBackend(Backend):
         return report
 
     def check_links(self) -> list[str]:
-        """SocketCAN link problems of every bus (empty if fine or not checked), with fixes."""
+        """Link problems of every bus that refuse a run (empty if fine or not checked), with
+        fixes; warnings (error counters, errors since the link came up) become events. A bus on
+        python-can's ``virtual`` interface without simulated motors is refused: nothing but
+        this process is on it."""
         if not self._check_links:
             return []
         out = []
         for bc in self.cfg.buses:
-            if bc.interface != "socketcan":
+            if bc.interface == "virtual" and not self.simulate_motors and self._bus_factory is None:
+                out.append(f"bus {bc.name} (virtual {bc.channel}): python-can's virtual interface has no motors "
+                           "on it; add --simulate-motors, or use the adapter's interface (socketcan, pcan, ...)")
                 continue
-            out.extend(check_link(bc, self._link_reader(bc.channel)))
+            if bc.interface != "socketcan" or not is_linux():
+                continue
+            problems, warnings = assess_link(bc, self._link_reader(bc.channel), self.cfg.link,
+                                             simulated=bool(self.simulate_motors))
+            out.extend(problems)
+            for w in warnings:
+                self._emit("WARNING", w)
         return out
 
     def _scan_ids(self, answered: np.ndarray, unexpected: list) -> None:
@@ -750,6 +973,7 @@ class CanBackend(Backend):
         self.open()
         assert self.buses is not None
         self._fault = None
+        self._fault_kind = "hardware"
         self.obs.fault = False
         self._initialized = False
         self._reset_counters()
@@ -757,7 +981,18 @@ class CanBackend(Backend):
         if not report["ok"]:
             self._stop_motors(damping=False)
             raise HardwareFault("CAN preflight failed: " + "; ".join(report["problems"]))
-        # enable: enter motor mode (the firmware zeroes its command), every motor must answer
+        self._start_imu()
+        if self.deadman is not None:                 # hold-to-run: nothing is enabled before it is held
+            op = self.cfg.operator
+            why = self.deadman.wait_armed(op.arm_timeout_s, on_wait=lambda: self._emit(
+                "WARNING", f"waiting up to {op.arm_timeout_s:g} s for the operator to hold the deadman"))
+            if why is not None:
+                self._stop_motors(damping=False)
+                raise OperatorStop(f"not enabled: {why} (hold it within operator.arm_timeout_s "
+                                   f"{op.arm_timeout_s:g} s)")
+            self._emit("INFO", "deadman held: enabling the motors")
+        # enable: enter motor mode (bgkatz keeps the last command: preflight's were zero-torque
+        # queries), every motor must answer (Damiao: and say "enabled")
         n = N_JOINTS
         self._rx_count[:] = 0
         self._motor_mode = True
@@ -774,8 +1009,6 @@ class CanBackend(Backend):
             self._stop_motors(damping=False)
             raise HardwareFault("after enter-motor-mode: " + "; ".join(problems))
         self._update_obs(got)
-        sim = getattr(getattr(self.node, "actuator", None), "sim", None) if self.node is not None else None
-        self._imu_source = sim          # the simulated robot behind the boards, if any
         self._read_imu()
         self._applied[:] = 0.0
         self._last_reply_cycle[:] = 0
@@ -788,18 +1021,71 @@ class CanBackend(Backend):
         self._initialized = True
         return self.obs
 
-    def _read_imu(self) -> None:
-        """The robot's IMU is not on the motor buses. Behind simulated boards driving the MuJoCo
-        robot, that robot's simulated IMU (its noise, bias and rate as robot.yaml's sensors say)
-        fills the observation's IMU fields each cycle, as an IMU driver would on the robot; with
-        real motors (or the per-joint plant) they stay as initialised (level, at rest)."""
-        sim = self._imu_source
-        if sim is None:
+    def _start_imu(self) -> None:
+        """The IMU source: the one given, else can.yaml's ``imu.plugin`` (started here); with
+        ``none``, behind simulated MuJoCo boards the simulated robot's IMU is read directly.
+        A source must deliver its first sample before the motors are enabled."""
+        sim = getattr(getattr(self.node, "actuator", None), "sim", None) if self.node is not None else None
+        self._imu_source = None
+        self._imu_seen = False
+        if self.imu is None:
+            src = self._imu_arg
+            ic = self.cfg.imu
+            if src is None and ic.plugin != "none":
+                from ..imu import get_imu
+
+                try:
+                    cls = get_imu(ic.plugin)
+                except KeyError as e:
+                    raise ScitdogError(f"{self.cfg.file}: imu.plugin: {e.args[0]}") from None
+                src = cls(ic.options, rate_hz=ic.rate_hz, mounting_rpy_rad=ic.mounting_rpy_rad)
+                self._own_imu = True
+            self.imu = src
+            if src is not None:
+                src.start()
+                attach = getattr(getattr(self.node, "actuator", None), "attach_imu_feed", None)
+                if attach is not None and hasattr(src, "address"):
+                    attach(src.address)          # the simulated robot feeds the bridge
+        if self.imu is None:
+            self._imu_source = sim               # the simulated robot behind the boards, if any
             return
-        src = sim.get_latest_observation()
-        np.copyto(self.obs.imu_quat, src.imu_quat)
-        np.copyto(self.obs.imu_gyro, src.imu_gyro)
-        np.copyto(self.obs.imu_acc, src.imu_acc)
+        wait_s = max(0.5, 20.0 / self.cfg.imu.rate_hz)
+        end = time.perf_counter() + wait_s
+        while self.imu.poll() is None:
+            if time.perf_counter() > end:
+                raise HardwareFault(f"IMU ({self.imu.name}): no sample within {wait_s:g} s; nothing was enabled")
+            time.sleep(0.002)
+        self._imu_seen = True
+
+    def _read_imu(self) -> None:
+        """The robot's IMU is not on the motor buses. From the IMU source (a plugin: serial MIP,
+        the UDP bridge) when there is one: the newest sample fills the observation's IMU fields,
+        its age, rate and dropouts the ``/imu`` vector. Without one, behind simulated boards
+        driving the MuJoCo robot, that robot's simulated IMU (its noise, bias and rate as
+        robot.yaml's sensors say) fills them, as an IMU driver would; with real motors (or the
+        per-joint plant) they stay as initialised (level, at rest)."""
+        imu = self.imu
+        v = self.imu_vector
+        if imu is not None:
+            smp = imu.poll()
+            if smp is not None:
+                np.copyto(self.obs.imu_quat, smp.quat_wxyz)
+                np.copyto(self.obs.imu_gyro, smp.gyro_radps)
+                np.copyto(self.obs.imu_acc, smp.acc_mps2)
+            st = imu.stats
+            v[10] = st.age_s(imu.clock.now_ns())
+            v[11], v[12], v[13] = st.rate_hz, st.dropouts, st.samples
+        else:
+            sim = self._imu_source
+            if sim is None:
+                return
+            src = sim.get_latest_observation()
+            np.copyto(self.obs.imu_quat, src.imu_quat)
+            np.copyto(self.obs.imu_gyro, src.imu_gyro)
+            np.copyto(self.obs.imu_acc, src.imu_acc)
+        v[0:4] = self.obs.imu_quat
+        v[4:7] = self.obs.imu_gyro
+        v[7:10] = self.obs.imu_acc
 
     def soft_start_factor(self) -> float:
         T = self._s.soft_start_s
@@ -807,6 +1093,8 @@ class CanBackend(Backend):
 
     def _check_ready(self) -> None:
         if self._fault is not None:
+            if self._fault_kind == "operator":
+                raise OperatorStop(f"operator stop (motors stopped): {self._fault}")
             raise HardwareFault(f"CAN backend fault (latched; motors stopped): {self._fault}")
         if not self._initialized:
             raise HardwareFault("CAN backend not initialized (call initialize())")
@@ -836,8 +1124,17 @@ class CanBackend(Backend):
         if not np.all(np.isfinite(tau_in)) or (pd is not None and not all(np.all(np.isfinite(x)) for x in pd)):
             self._latch("non-finite value (NaN/inf) in the action")
             return Action(tau_ref_Nm=self._applied.copy())
+        late = False
         if self._pace:
-            self._pacer.wait()
+            skipped = self._pacer.wait()
+            late = self._pacer.late != self._late_cycles or skipped > 0
+            self._late_cycles = self._pacer.late
+        dm = self.deadman
+        if dm is not None:
+            why = dm.check()
+            if why is not None:                       # the operator's stop: damping, zero, exit
+                self._latch(why, kind="operator")
+                return Action(tau_ref_Nm=self._applied.copy())
         t_start = time.perf_counter_ns()
         deadline = t_start + self._reply_window_ns
         ramp = self.soft_start_factor()
@@ -898,6 +1195,11 @@ class CanBackend(Backend):
         problems = self._reading_problems(got, check_jump=True, readings=readings)
         self._update_obs(got, readings)
         self._read_imu()
+        if self.imu is not None and self.imu_vector[10] > self.cfg.imu.max_age_s:
+            problems.append(f"IMU ({self.imu.name}): newest sample {self.imu_vector[10] * 1e3:.0f} ms old "
+                            f"(imu.max_age_s {self.cfg.imu.max_age_s * 1e3:g} ms)")
+        np.subtract(time.perf_counter_ns(), self._rx_ns, out=self._age_ns)
+        np.multiply(self._age_ns, 1e-9, out=self.telemetry.fields["reply_age"])
         self._last_reply_cycle[got] = self._cycle
         for km in np.flatnonzero(self._consecutive >= s.max_missed_replies):
             problems.append(f"{self._motor_label(km)}: no reply for {self._consecutive[km]} consecutive cycles")
@@ -910,6 +1212,13 @@ class CanBackend(Backend):
         self._cycle_rec.record(work)
         if work > self._period_ns:
             self._overruns += 1
+            late = late or self._pace
+        if self._pace:                                # sustained overruns latch (paced runs)
+            why = self._overrun.record(late)
+            if why is not None and self._enforce_timing:
+                problems.append(f"sustained overrun: {why} (p99 wake-up lateness "
+                                f"{self._pacer.stats()['p99_us']:.0f} us, cycle work p99 "
+                                f"{self._cycle_rec.percentiles_us()['p99_us']:.0f} us)")
         if problems:
             self._latch("; ".join(problems))
             if off:
@@ -981,19 +1290,44 @@ class CanBackend(Backend):
     def get_latest_observation(self) -> Observation:
         return self.obs
 
+    def timing_verdict(self) -> dict[str, Any]:
+        """The run's timing against its deadline budget: the fraction of paced cycles that were
+        late (woke later than ``late_tolerance_s``, skipped a slot, or worked longer than the
+        period) against ``timing.late_budget_fraction``. ``timing_ok`` is None when no deadline
+        applied: the loop was not paced, or the boards were lock-step simulated (they wait for the
+        host: nothing physical happens late; ``timing_note`` says so)."""
+        n = self._overrun.seen
+        frac = self._overrun.late / n if n else 0.0
+        budget = self.cfg.timing.late_budget_fraction
+        note = ("" if self._enforce_timing else "not paced: no deadline" if not self._pace else
+                "lock-step simulated boards: deadlines measured, not enforced")
+        return {"late_fraction": frac, "late_budget_fraction": budget,
+                "timing_ok": (frac <= budget) if (self._enforce_timing and n) else None, "timing_note": note,
+                "max_consecutive_late": self._overrun.max_consecutive_seen,
+                "worst_late_window_fraction": self._overrun.worst_fraction}
+
     def shutdown(self) -> None:
         """Zero torque + exit motor mode to every motor, bounded in time; then close. Idempotent."""
         if self.buses is None or self.buses.closed:
             self._initialized = False
             if self.realtime is not None:
                 self.realtime.restore()
+            self._stop_imu()
             return
         try:
             self._stop_motors(damping=False)
         finally:
             if self.realtime is not None:
                 self.realtime.restore()
+            self._stop_imu()
             self._close()
+
+    def _stop_imu(self) -> None:
+        if self.imu is not None and self._own_imu:
+            try:
+                self.imu.stop()
+            except Exception:
+                pass
 
     def truth(self) -> dict[str, np.ndarray]:
         """Hardware: nothing. Simulated motors: the node's plant state (joint order, 12)."""
@@ -1041,6 +1375,12 @@ class CanBackend(Backend):
             "limit_clamps": self._limit_clamps, "soft_start_factor": self.soft_start_factor(),
             "motor_mode": self._motor_mode, "fault": self._fault, "faults_latched": self._faults_latched,
             "stop_acknowledged": {JOINT_NAMES[k]: bool(v) for k, v in enumerate(self._stop_acked)},
+            **self.timing_verdict(),
+            "torque_limit_Nm": self.torque_limit_Nm,
+            "watchdog_s": {JOINT_NAMES[k]: (None if not np.isfinite(v) else float(v)) for k, v in enumerate(self.watchdog_s)},
+            "watchdog_accepted": list(self._watchdog_notes),
+            "imu": (None if self.imu is None else {"plugin": self.imu.name,
+                                                     **self.imu.stats.as_dict(self.imu.clock.now_ns())}),
         }
         if self.fault_buses:
             out["injected"] = {self.cfg.buses[b].name: dict(fb.counts) for b, fb in self.fault_buses.items()}

@@ -27,11 +27,13 @@ from types import MappingProxyType
 from typing import Any
 
 from ... import JOINT_NAMES
-from ...config.can_schema import check_can_margins, check_can_robot, validate_can
+from ...config.can_schema import check_can_margins, check_can_robot, read_can_yaml, validate_can
 from ...errors import ConfigError
+from .models import FirmwareModel, models_from_tree
 
 __all__ = [
     "BusConfig", "MotorConfig", "SafetyConfig", "PreflightConfig", "TimingConfig", "CanConfig",
+    "LinkConfig", "OperatorConfig", "ImuConfig", "CalibrationConfig",
     "load_can_config", "can_config_from_dict", "frame_bits", "bus_load", "bus_budget", "BusBudget",
     "default_can_config_path", "check_protocols", "check_bus_budgets",
 ]
@@ -60,6 +62,7 @@ class BusConfig:
     protocol: str | None = None       # default protocol of this bus's motors (None: motor_defaults)
     restart_ms: int = 100             # SocketCAN: automatic restart after bus-off (preflight checks it)
     txqueuelen: int = 10              # SocketCAN: driver TX queue length (preflight checks it)
+    sample_point: tuple[float, float] = (0.7, 0.9)   # accepted controller sample point (when reported)
 
     def bus_kwargs(self, can_filters: list[dict] | None = None) -> dict[str, Any]:
         """Keyword arguments of ``can.Bus``; ``can_filters`` are python-can receive filters."""
@@ -85,6 +88,7 @@ class MotorConfig:
     ranges: Mapping[str, tuple[float, float]]   # firmware scaling ranges, motor units
     reply_effort: str = "torque"  # third reply field: "torque" [Nm] or "current" [A] (ranges.i)
     reply_dlc: int | None = None  # reply length the firmware sends (protocol default if None)
+    model: FirmwareModel | None = None   # the firmware facts (can.yaml models:), None: protocol defaults
 
     def motor_position(self, q_joint: float) -> float:
         return self.gear_ratio * self.direction * (q_joint - self.zero_offset_rad)
@@ -113,6 +117,10 @@ class SafetyConfig:
     max_velocity_radps: float      # |dq| reading above -> latched fault
     max_position_jump_rad: float   # reading jump beyond v_max * dt * cycles + this -> fault
     max_temperature_C: float       # temperature reading above -> latched fault (8-byte replies)
+    max_current_A: float           # |measured current| above -> latched fault
+    min_bus_voltage_V: float       # bus voltage reading below -> latched fault (0: off)
+    max_bus_voltage_V: float       # bus voltage reading above -> latched fault
+    min_voltage_headroom_V: float  # bgkatz polled headroom below (in motor mode) -> latched fault
     send_timeout_s: float          # python-can send timeout per frame
     shutdown_timeout_s: float      # overall bound of the stop sequence
     stop_repeats: int              # how many (zero torque, exit) rounds the stop sequence sends
@@ -136,6 +144,42 @@ class TimingConfig:
     spin_s: float                  # DeadlinePacer spin phase
     late_tolerance_s: float        # wake-up later than this counts as a late cycle
     stats_capacity: int            # cycles kept for the timing percentiles
+    overrun_max_consecutive: int = 10     # late cycles in a row -> latched fault
+    overrun_max_fraction: float = 0.05    # late cycles over overrun_window_s above this -> latched fault
+    overrun_window_s: float = 1.0
+    late_budget_fraction: float = 0.01    # a run with more late cycles is not "passed"
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    error_warning: str = "refuse"  # controller ERROR-WARNING at preflight: refuse | warn
+    warn_error_counter: int = 0    # TEC/REC above this: a warning
+    error_history: str = "warn"    # errors since the link came up: refuse | warn | ignore
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    heartbeat_timeout_s: float = 0.1   # no sign of the deadman's reader for this long -> stop
+    arm_timeout_s: float = 20.0        # hold the deadman within this after preflight
+    button: str = "BTN_TR"             # evdev key code name held to run
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    plugin: str = "none"
+    options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    rate_hz: float = 500.0
+    max_age_s: float = 0.05
+    mounting_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    jig_q_rad: tuple[float, float, float] = (0.0, 0.0, -1.5707963267948966)
+    overlay: str = "can.calibration.yaml"
+    samples: int = 20
+    max_spread_rad: float = 0.005
+    verify_tolerance_rad: float = 0.002
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +192,11 @@ class CanConfig:
     preflight: PreflightConfig
     timing: TimingConfig
     file: str = "<can config>"
+    link: LinkConfig = field(default_factory=LinkConfig)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    models: Mapping[str, FirmwareModel] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def period_s(self) -> float:
@@ -234,22 +283,45 @@ def can_config_from_dict(data: Mapping[str, Any], file: str = "<can config>") ->
     (:func:`scitdog_cli.config.can_schema.validate_can`, the project's one schema); this adds the
     checks that need each motor's protocol (:func:`check_protocols`) and builds the dataclasses."""
     tree = validate_can(data, file)
+    models = models_from_tree(tree.models)
     names = [b.name for b in tree.buses]
     buses = tuple(BusConfig(name=b.name, interface=b.interface, channel=str(b.channel), bitrate=b.bitrate,
                             options=MappingProxyType(dict(b.options)), protocol=b.protocol,
-                            restart_ms=b.restart_ms, txqueuelen=b.txqueuelen) for b in tree.buses)
+                            restart_ms=b.restart_ms, txqueuelen=b.txqueuelen,
+                            sample_point=(float(b.sample_point[0]), float(b.sample_point[1])))
+                  for b in tree.buses)
     motors = [MotorConfig(joint=m.joint, joint_index=JOINT_NAMES.index(m.joint), bus=names.index(m.bus),
                           can_id=m.id, protocol=m.protocol, direction=m.direction,
                           zero_offset_rad=m.zero_offset_rad, gear_ratio=m.gear_ratio,
                           torque_limit_Nm=m.torque_limit_Nm, ranges=MappingProxyType(dict(m.ranges)),
-                          reply_effort=m.reply_effort, reply_dlc=m.reply_dlc) for m in tree.motors]
+                          reply_effort=m.reply_effort, reply_dlc=m.reply_dlc,
+                          model=models[m.model] if m.model is not None else None) for m in tree.motors]
+    for name, mo in models.items():                             # every preset names a known protocol
+        from .protocol import get_protocol
+
+        try:
+            get_protocol(mo.protocol)
+        except KeyError as e:
+            raise ConfigError(file, f"models.{name}.protocol", str(e.args[0])) from None
     check_protocols(motors, [b.name for b in buses], file)      # file order: motors[i] as written
     motors.sort(key=lambda m: m.joint_index)
     safety = SafetyConfig(**dataclasses.asdict(tree.safety))
     preflight = PreflightConfig(**dataclasses.asdict(tree.preflight))
     timing = TimingConfig(**dataclasses.asdict(tree.timing))
+    im = tree.imu
     cfg = CanConfig(rate_hz=tree.rate_hz, master_id=tree.master_id, buses=buses, motors=tuple(motors),
-                    file=file, safety=safety, preflight=preflight, timing=timing)
+                    file=file, safety=safety, preflight=preflight, timing=timing,
+                    link=LinkConfig(**dataclasses.asdict(tree.link)),
+                    operator=OperatorConfig(**dataclasses.asdict(tree.operator)),
+                    imu=ImuConfig(plugin=im.plugin, options=MappingProxyType(dict(im.options)), rate_hz=im.rate_hz,
+                                  max_age_s=im.max_age_s,
+                                  mounting_rpy_rad=tuple(float(x) for x in im.mounting_rpy_rad)),  # type: ignore[arg-type]
+                    calibration=CalibrationConfig(
+                        jig_q_rad=tuple(float(x) for x in tree.calibration.jig_q_rad),  # type: ignore[arg-type]
+                        overlay=tree.calibration.overlay, samples=tree.calibration.samples,
+                        max_spread_rad=tree.calibration.max_spread_rad,
+                        verify_tolerance_rad=tree.calibration.verify_tolerance_rad),
+                    models=MappingProxyType(models))
     check_bus_budgets(cfg)
     return cfg
 
@@ -292,9 +364,8 @@ def check_bus_budgets(cfg: CanConfig) -> None:
 
 
 def load_can_config(path: str | Path | None = None) -> CanConfig:
-    """Read and validate configs/can.yaml (or ``path``). Raises ConfigError."""
-    from ...config.schema import read_yaml  # the project's YAML reader (1e-3 is a float)
-
+    """Read and validate configs/can.yaml (or ``path``), its calibration overlay merged
+    (:func:`scitdog_cli.config.can_schema.read_can_yaml`). Raises ConfigError."""
     p = Path(path) if path is not None else default_can_config_path()
-    return can_config_from_dict(read_yaml(p), str(p))
+    return can_config_from_dict(read_can_yaml(p), str(p))
 

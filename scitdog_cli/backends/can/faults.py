@@ -269,6 +269,9 @@ class FaultInjectingBus(can.BusABC):
                     return self._ready.popleft(), False
                 return None, False
 
+    def _apply_filters(self, filters) -> None:
+        self._inner.set_filters(filters)      # receive filters are the wrapped bus's
+
     def shutdown(self) -> None:
         super().shutdown()
         self._inner.shutdown()

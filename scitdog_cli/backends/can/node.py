@@ -1,16 +1,23 @@
 """Simulated MIT-protocol motor boards on python-can buses (for tests and hardware-free runs).
 
 :class:`SimulatedMotorNode` serves the motors of one or several buses of the CAN map with the
-firmware semantics of bgkatz ``motorcontrol`` (Mini Cheetah):
+firmware semantics of each motor's model, no kinder than the firmware (:mod:`.boards`; bgkatz
+``motorcontrol`` read from its source, CubeMars and Damiao strict where undocumented):
 
-* every frame addressed to a motor's CAN id is answered with a reply to the master id
-  (byte 0 = motor id) carrying the state *at reception* (position, velocity, measured torque;
-  8-byte replies add temperature and error code);
-* state machine: ``FF..FC`` enters motor mode (command zeroed), ``FF..FD`` exits (power stage
-  off), ``FF..FE`` re-zeroes the encoder; impedance commands are ignored and the torque is
-  zero unless in motor mode;
-* every frame resets the command watchdog; ``watchdog_s`` (25 ms) without a frame zeroes the
-  command (kp = kd = t_ff = 0) but stays in motor mode;
+* every frame addressed to a motor's CAN id is answered (bgkatz, CubeMars: to the master id,
+  byte 0 = motor id, or CubeMars' own id; Damiao: to its MST_ID register) with the state *at
+  reception*; what the reply fields mean is the firmware's (bgkatz polled: the largest torque
+  since the last command and the voltage headroom; interrupt: the torque and the bus voltage;
+  CubeMars: temperature with the firmware's offset and error code; Damiao: state nibble, two
+  temperatures);
+* state machine: ``FF..FC`` enters motor mode, keeping the last command (a command received
+  outside motor mode is stored and acts at once), ``FF..FD`` exits (power stage off, command
+  zeroed), ``FF..FE`` re-zeroes the encoder in menu mode only (and "writes flash"); no torque
+  flows outside motor mode;
+* the command watchdog counts only in motor mode and only commands reset it; when it expires
+  the command is zeroed (bgkatz, stays in motor mode) or the motor disables itself with state
+  0xD (Damiao, TIMEOUT register); CubeMars: none;
+* Damiao registers (``0x7FF``: read, write, save) answer on the MST_ID;
 * firmware torque ``kp (p_des - p) + kd (v_des - v) + t_ff`` evaluated at every inner-loop
   tick from the motor-side encoder, saturated to the motor's T range, then the paper's inner
   PI current loop (:class:`scitdog_cli.control.inner_loop.InnerLoop`, which saturates at the
@@ -49,15 +56,18 @@ process; use ``thread`` mode for plumbing and timing-robustness runs (with a lar
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 import numpy as np
 
+from . import damiao_registers as dreg
 from . import mit, vendors
+from .boards import BoardFirmware, board_firmware
 from .config import CanConfig
 
 __all__ = ["SimulatedMotorNode", "StepOnReceiveBus", "PaperActuator", "IdealActuator", "Actuator",
@@ -162,22 +172,26 @@ class SimulatedMotorNode:
     ``mode``       ``'step_on_receive'`` or ``'thread'``
     ``q0``         initial joint angles (12, joint order; default: the robot's stand pose)
     ``load_Nm``    constant load-side torque per joint (12,), default none (gravity-free)
-    ``reply_dlc``  MIT motors: 6 (old bgkatz), 7 (current bgkatz: bus voltage ``bus_voltage_V``)
-                   or 8 (temperature + error code). ``cubemars`` and ``damiao`` motors always
-                   answer with their own 8-byte layouts (:mod:`.vendors`); a Damiao reply's
-                   state nibble is 1/0 (enabled/disabled) or ``error_code``
+    ``reply_dlc``  MIT motors' reply length for every motor (default: each motor's model /
+                   config; 6 old bgkatz, 7 current bgkatz, 8 temperature + error code)
+    ``watchdog_s`` every motor's command watchdog (default: its model's; None in ``firmware``
+                   for none)
+    ``firmware``   :class:`~.boards.BoardFirmware` settings for every motor, or
+                   ``{joint_name: settings}`` per motor (``{'FL_span': {'damiao_control_mode':
+                   2}}``); ``{'legacy': True}`` is the kinder board of before
     ``actuator``   ``'paper'`` (default: InnerLoop + MotorLegPlant), ``'ideal'`` (rigid, exact
                    torque; cheap) or a factory ``(robot, joint_idx, dt_s, rng) -> Actuator``
     """
 
     def __init__(self, robot, can_config: CanConfig, buses: Mapping[int, can.BusABC], *,
                  mode: str = "step_on_receive", q0: Sequence[float] | np.ndarray | None = None,
-                 load_Nm: Sequence[float] | None = None, seed: int = 0, reply_dlc: int = 6,
+                 load_Nm: Sequence[float] | None = None, seed: int = 0, reply_dlc: int | None = None,
                  temperature_C: float = 35.0, watchdog_s: float | None = None, bus_voltage_V: float = 24.0,
-                 actuator: str | ActuatorFactory | None = None, max_catchup_steps: int = 25):
+                 actuator: str | ActuatorFactory | None = None, max_catchup_steps: int = 25,
+                 firmware: Mapping[str, Any] | None = None):
         if mode not in ("step_on_receive", "thread"):
             raise ValueError(f"mode must be 'step_on_receive' or 'thread', got {mode!r}")
-        if reply_dlc not in (6, 7, 8):
+        if reply_dlc is not None and reply_dlc not in (6, 7, 8):
             raise ValueError("reply_dlc must be 6, 7 or 8")
         self.mode = mode
         self.cfg = can_config
@@ -201,13 +215,30 @@ class SimulatedMotorNode:
         self._dir = np.array([float(m.direction) for m in motors])
         self._gear = np.array([m.gear_ratio for m in motors])
         self._off = np.array([m.zero_offset_rad for m in motors])
+        self._dir_over_gear = self._dir / self._gear
         self._t_lo = np.array([r.t_min for r in self._ranges])
         self._t_hi = np.array([r.t_max for r in self._ranges])
         self._ki_nm_per_a = float(robot.motor.K_I_NmPerA)
         self.dt_sub_s = 1.0 / float(robot.inner_loop.rate_hz)
         self.period_s = can_config.period_s
         self.substeps_per_cycle = max(1, int(round(self.period_s / self.dt_sub_s)))
-        self.watchdog_s = can_config.safety.watchdog_s if watchdog_s is None else float(watchdog_s)
+        fw_all: dict[str, Any] = {}
+        fw_per: dict[str, Any] = {}
+        for key, val in dict(firmware or {}).items():
+            (fw_per if isinstance(val, Mapping) else fw_all)[key] = val
+        unknown_joints = set(fw_per) - {m.joint for m in motors}
+        if unknown_joints:
+            raise ValueError(f"firmware settings for joints not on this node: {sorted(unknown_joints)}")
+        self.firmware: list[BoardFirmware] = []
+        for m in motors:
+            o = {**fw_all, **dict(fw_per.get(m.joint, {}))}
+            if reply_dlc is not None and m.protocol == "mit":
+                o.setdefault("reply_dlc", reply_dlc)
+            if watchdog_s is not None:
+                o.setdefault("watchdog_s", float(watchdog_s))
+            self.firmware.append(board_firmware(m, can_config.master_id, o))
+        self.watchdog = np.array([f.watchdog_s if f.watchdog_s is not None else math.inf for f in self.firmware])
+        self.watchdog_s = float(np.min(self.watchdog))
         self.reply_dlc = reply_dlc
         self.temperature_C = float(temperature_C)
         self.error_code = np.zeros(n, dtype=int)
@@ -215,13 +246,32 @@ class SimulatedMotorNode:
         # firmware state
         self.motor_mode = np.zeros(n, dtype=bool)
         self.cmd = np.zeros((5, n))             # p, v, kp, kd, t_ff (motor units)
-        self.last_frame_t = np.zeros(n)
+        self.wd_age = np.zeros(n)               # motor-mode time since the last command (watchdog)
         self.p_zero = np.zeros(n)               # encoder re-zero offset (motor units)
+        self.flash_zero_writes = np.zeros(n, dtype=int)
+        self.peak_tau = np.zeros(n)             # bgkatz polled: largest torque since the last command
+        self.headroom_V = np.zeros(n)           # bgkatz polled: v_max - v_ref (last motor-mode value)
+        self._polled = np.array([f.reply_variant == "polled" for f in self.firmware])
+        self._on = np.zeros(n, dtype=bool)
+        self._expired = np.zeros(n, dtype=bool)
+        self._wd_armed = np.zeros(n, dtype=bool)      # a command arrived since the watchdog last expired
+        self._ptmp = np.zeros(n)
+        self._any_polled = bool(self._polled.any())
+        self._R = float(robot.motor.winding_resistance_ohm)
+        self.damiao_regs: dict[int, dict[int, float]] = {}      # node index -> {RID: value}
+        for k, (m, f) in enumerate(zip(motors, self.firmware, strict=True)):
+            if f.kind == "damiao":
+                r = self._ranges[k]
+                self.damiao_regs[k] = {dreg.CTRL_MODE: f.damiao_control_mode, dreg.TIMEOUT: f.damiao_timeout,
+                                       dreg.MST_ID: float(f.damiao_mst_id if f.damiao_mst_id is not None
+                                                          else can_config.master_id), dreg.ESC_ID: m.can_id,
+                                       dreg.PMAX: r.p_max, dreg.VMAX: r.v_max, dreg.TMAX: r.t_max}
         self.t_s = 0.0
         self._seen: set[int] = set()
         self._load = None if load_Nm is None else np.asarray(load_Nm, float)[self.joint_idx].copy()
-        self.stats = {"frames": 0, "replies": 0, "commands": 0, "ignored_commands": 0,
-                      "watchdog_trips": 0, "substeps": 0, "dropped_substeps": 0, "reply_errors": 0}
+        self.stats = {"frames": 0, "replies": 0, "commands": 0, "ignored_commands": 0, "stored_commands": 0,
+                      "watchdog_trips": 0, "substeps": 0, "dropped_substeps": 0, "reply_errors": 0,
+                      "ignored_zero": 0, "register_reads": 0, "register_writes": 0, "register_saves": 0}
         self._rng = np.random.default_rng(seed)
         make = ACTUATORS[actuator] if isinstance(actuator, str) else (actuator or PaperActuator)
         self.actuator = make(robot, self.joint_idx, self.dt_sub_s, self._rng)
@@ -276,11 +326,13 @@ class SimulatedMotorNode:
     def _substep(self) -> None:
         """One firmware tick for every motor of the node (caller holds the lock)."""
         mm = self.motor_mode
-        if self.t_s - self.last_frame_t.min() > self.watchdog_s:      # cheap scalar test first
-            expired = mm & ((self.t_s - self.last_frame_t) > self.watchdog_s) & (self.cmd != 0.0).any(axis=0)
-            if expired.any():
-                self.cmd[:, expired] = 0.0
-                self.stats["watchdog_trips"] += int(expired.sum())
+        np.add(self.wd_age, self.dt_sub_s, out=self.wd_age, where=mm)   # counts in motor mode only
+        exp = self._expired
+        np.greater(self.wd_age, self.watchdog, out=exp)
+        np.logical_and(exp, self._wd_armed, out=exp)                    # once per command
+        if exp.any():
+            np.logical_and(exp, mm, out=exp)
+            self._watchdog_expired(exp)
         self._motor_state()
         p, v, kp, kd, tff = self.cmd
         tau, tmp = self._tau, self._tmp
@@ -298,8 +350,46 @@ class SimulatedMotorNode:
         tau *= self._enabled_f                      # no torque outside motor mode
         out = self.actuator.step(tau, self._load, self._enabled_f)
         np.copyto(self.tau_out, out)
+        if self._any_polled:
+            self._polled_tick(mm)
         self.t_s += self.dt_sub_s
         self.stats["substeps"] += 1
+
+    def _watchdog_expired(self, expired: np.ndarray) -> None:
+        for k in np.flatnonzero(expired):
+            self._wd_armed[k] = False
+            if self.firmware[k].kind == "damiao":         # protection: disabled, "communication lost"
+                self.motor_mode[k] = False
+                self.error_code[k] = 0xD
+                self.cmd[:, k] = 0.0
+                self.stats["watchdog_trips"] += 1
+            elif (self.cmd[:, k] != 0.0).any():             # bgkatz: zero_commands, stays in motor mode
+                self.cmd[:, k] = 0.0
+                self.stats["watchdog_trips"] += 1
+
+    def _polled_tick(self, mm: np.ndarray) -> None:
+        """bgkatz polled replies: the running maximum of i_q (as torque) since the last command,
+        only while motor mode runs (commutate() is not called in menu mode). The voltage
+        headroom ``v_max - v_ref`` (:meth:`_headroom`, at reply time) has ``v_max = V_bus
+        (DTC_MAX - DTC_MIN) / sqrt(3)`` (foc.c) and ``v_ref`` the winding voltage ``R i + K
+        omega`` of the motor (i = torque / K_I, the robot's constants)."""
+        on = self._on
+        np.logical_and(mm, self._polled, out=on)
+        if not on.any():
+            return
+        tm = self._ptmp
+        np.multiply(self.tau_out, self._dir_over_gear, out=tm)       # joint -> motor torque (the firmware's i_q)
+        np.maximum(self.peak_tau, tm, out=tm)
+        np.copyto(self.peak_tau, tm, where=on)
+
+    def _headroom(self, k: int) -> float:
+        """bgkatz polled byte 6 of motor ``k``: ``v_max - v_ref`` now (motor mode), else the
+        value motor mode last left (commutate() does not run in menu mode; 0 at power-up)."""
+        if self.motor_mode[k]:
+            v_ref = abs(self._R * float(self.tau_out[k]) / self._ki_nm_per_a) \
+                + self._ki_nm_per_a * abs(float(self.actuator.omega_m[k]))
+            self.headroom_V[k] = self.bus_voltage_V * 0.94 / math.sqrt(3.0) - v_ref
+        return float(self.headroom_V[k])
 
     def advance(self, dt_s: float) -> None:
         """Advance simulated time by ``dt_s`` (rounded to whole 0.2 ms sub-steps)."""
@@ -311,13 +401,22 @@ class SimulatedMotorNode:
 
     # ------------------------------------------------------------------ firmware frame handling
     def handle(self, bus: int, msg: can.Message) -> bytes | None:
-        """Process one received frame; returns the reply bytes (None: not for this node)."""
+        """Process one received frame; returns the reply bytes (None: not for this node).
+        The reply's arbitration id is :meth:`reply_id` of the motor the frame was for."""
+        out = self.handle_frame(bus, msg)
+        return None if out is None else out[1]
+
+    def handle_frame(self, bus: int, msg: can.Message) -> tuple[int, bytes] | None:
+        """Process one received frame; ``(reply arbitration id, reply bytes)`` or None."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return None
+        if msg.arbitration_id == dreg.REGISTER_ID:
+            return self._register_frame(bus, bytes(msg.data))
         k = self._index.get((bus, msg.arbitration_id))
         if k is None:
             return None
         data = bytes(msg.data)
+        fw = self.firmware[k]
         with self._lock:
             if self.mode == "step_on_receive":
                 if k in self._seen:                 # a new host cycle: advance one period
@@ -326,34 +425,93 @@ class SimulatedMotorNode:
                     self._seen.clear()
                 self._seen.add(k)
             self.stats["frames"] += 1
-            self.last_frame_t[k] = self.t_s         # any frame resets the watchdog (bgkatz)
-            if len(data) == 8:
-                kind = mit.special_name(data)
-                if kind == "enter":
+            reply = self._reply(k) if fw.reply_first else None    # bgkatz: packed before processing
+            kind = mit.special_name(data) if len(data) == 8 else None
+            if fw.watchdog_any_frame:
+                self.wd_age[k] = 0.0
+                self._wd_armed[k] = True
+            if kind == "enter":
+                if not (fw.kind == "damiao" and fw.damiao_enable_ignored):
                     self.motor_mode[k] = True
-                    self.cmd[:, k] = 0.0
-                elif kind == "exit":
-                    self.motor_mode[k] = False
-                    self.cmd[:, k] = 0.0
-                elif kind == "zero":
+                    if not fw.keep_on_enter:
+                        self.cmd[:, k] = 0.0
+            elif kind == "exit":
+                self.motor_mode[k] = False
+                self.cmd[:, k] = 0.0
+            elif kind == "zero":
+                if fw.set_zero == "any" or (fw.set_zero == "menu" and not self.motor_mode[k]):
                     self._motor_state()
                     self.p_zero[k] += self._pm[k]
-                elif self._proto[k] == "damiao" and data == vendors.DAMIAO_CLEAR_ERROR:
-                    self.error_code[k] = 0
-                elif self.motor_mode[k]:
+                    self.flash_zero_writes[k] += 1
+                else:
+                    self.stats["ignored_zero"] += 1
+            elif self._proto[k] == "damiao" and data == vendors.DAMIAO_CLEAR_ERROR:
+                self.error_code[k] = 0
+            elif len(data) == 8 and not (fw.kind == "damiao" and self.damiao_regs[k][dreg.CTRL_MODE] != 1):
+                if self.motor_mode[k] or fw.commands_in_menu:
                     self.cmd[:, k] = mit.unpack_command(data, self._ranges[k])
-                    self.stats["commands"] += 1
+                    self.wd_age[k] = 0.0             # only a command resets the watchdog
+                    self._wd_armed[k] = True
+                    self.stats["commands" if self.motor_mode[k] else "stored_commands"] += 1
+                    if self._polled[k]:                      # i_mag_max = i_q after the command
+                        self.peak_tau[k] = self.tau_out[k] * self._dir[k] / self._gear[k]
                 else:
                     self.stats["ignored_commands"] += 1
-            return self._reply(k)
+            else:
+                self.stats["ignored_commands"] += 1
+            if reply is None:
+                reply = self._reply(k)
+            return self.reply_id(k), reply
+
+    def reply_id(self, k: int) -> int:
+        """The arbitration id motor ``k`` answers on: the master id, its own id (CubeMars
+        ``reply_id: motor``) or its MST_ID register (Damiao)."""
+        fw = self.firmware[k]
+        if fw.kind == "damiao":
+            return int(self.damiao_regs[k][dreg.MST_ID])
+        if fw.kind == "cubemars" and fw.reply_id == "motor":
+            return int(self.motors[k].can_id)
+        return self.master_id
+
+    def _register_frame(self, bus: int, data: bytes) -> tuple[int, bytes] | None:
+        """A Damiao register request to 0x7FF: read / write answer on MST_ID, save answers nothing."""
+        if len(data) != 8:
+            return None
+        esc = data[0] | (data[1] << 8)
+        k = self._index.get((bus, esc))
+        if k is None or k not in self.damiao_regs:
+            return None
+        regs = self.damiao_regs[k]
+        op, rid = data[2], data[3]
+        with self._lock:
+            if op == dreg.OP_READ:
+                self.stats["register_reads"] += 1
+                if rid not in regs:
+                    return None
+                return int(regs[dreg.MST_ID]), dreg.register_reply(esc, rid, regs[rid])
+            if op == dreg.OP_WRITE:
+                self.stats["register_writes"] += 1
+                val = dreg.decode_register_reply(bytes(data[:2]) + bytes((dreg.OP_WRITE, rid)) + bytes(data[4:8]))
+                if val is None:
+                    return None
+                regs[rid] = val.value
+                if rid == dreg.TIMEOUT:
+                    self.watchdog[k] = val.value * dreg.TIMEOUT_UNIT_S if val.value > 0 else math.inf
+                return int(regs[dreg.MST_ID]), dreg.register_reply(esc, rid, regs[rid], dreg.OP_WRITE)
+            if op == dreg.OP_SAVE:
+                self.stats["register_saves"] += 1
+        return None
 
     def _reply(self, k: int) -> bytes:
         m = self.motors[k]
+        fw = self.firmware[k]
         g, d = m.gear_ratio, m.direction
         p = g * d * (float(self.actuator.theta_m[k]) - m.zero_offset_rad) - float(self.p_zero[k])
         v = g * d * float(self.actuator.omega_m[k])
         tau = float(self.tau_out[k])
         t_motor = tau / (g * d) if self._i_range[k] is None else tau / self._ki_nm_per_a * d
+        if self._polled[k]:                         # the largest i_q x KT x GR since the last command
+            t_motor = float(self.peak_tau[k])
         proto = self._proto[k]
         if proto == "damiao":
             state = int(self.error_code[k]) or (1 if self.motor_mode[k] else 0)
@@ -361,23 +519,27 @@ class SimulatedMotorNode:
                                              self.temperature_C, self.temperature_C + 5.0)
         if proto == "cubemars":
             return vendors.pack_cubemars_reply(m.can_id, p, v, t_motor, self._ranges[k], self.temperature_C,
-                                               int(self.error_code[k]), i_range=self._i_range[k])
-        if self.reply_dlc == 7:
-            vb = m.ranges.get("vb", mit.VB_RANGE_V)
+                                               int(self.error_code[k]), i_range=self._i_range[k],
+                                               temperature_offset_C=fw.temperature_offset_C, dlc=fw.reply_dlc)
+        dlc = fw.reply_dlc
+        if dlc == 7:
+            mo = m.model
+            vb = m.ranges.get("vb") or (mo.vb_range_V if mo is not None and mo.vb_range_V else mit.VB_RANGE_V)
+            b6 = self._headroom(k) if self._polled[k] else self.bus_voltage_V
             return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], i_range=self._i_range[k],
-                                  bus_voltage=self.bus_voltage_V, vb_range=(vb[0], vb[1]))
-        if self.reply_dlc == 8:
+                                  bus_voltage=b6, vb_range=(vb[0], vb[1]))
+        if dlc == 8:
             return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], self.temperature_C,
                                   int(self.error_code[k]), i_range=self._i_range[k])
         return mit.pack_reply(m.can_id, p, v, t_motor, self._ranges[k], i_range=self._i_range[k])
 
     def _serve(self, bus: int, msg: can.Message) -> None:
-        reply = self.handle(bus, msg)
-        if reply is None:
+        out = self.handle_frame(bus, msg)
+        if out is None:
             return
+        arb, reply = out
         try:
-            self.buses[bus].send(can.Message(arbitration_id=self.master_id, data=reply,
-                                             is_extended_id=False), timeout=0.01)
+            self.buses[bus].send(can.Message(arbitration_id=arb, data=reply, is_extended_id=False), timeout=0.01)
             self.stats["replies"] += 1
         except can.CanError:
             self.stats["reply_errors"] += 1
@@ -460,7 +622,8 @@ class SimulatedMotorNode:
 
 
 class StepOnReceiveBus(can.BusABC):
-    """Host-side bus wrapper: after every frame sent, the node handles it in this thread."""
+    """Host-side bus wrapper: after every frame sent, the node handles it in this thread.
+    Receive filters set on it (``set_filters``) go to the wrapped bus."""
 
     def __init__(self, inner: can.BusABC, node: SimulatedMotorNode, node_bus: int, **kwargs):
         self._inner = inner
@@ -472,6 +635,9 @@ class StepOnReceiveBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._inner.send(msg, timeout)
         self._node.poll(self._node_bus)
+
+    def _apply_filters(self, filters) -> None:
+        self._inner.set_filters(filters)
 
     def _recv_internal(self, timeout):
         return self._inner.recv(timeout), True

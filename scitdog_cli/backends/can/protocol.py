@@ -38,8 +38,10 @@ class MotorReply(NamedTuple):
 
     ``temperature_C`` is the hottest temperature the reply reports (Damiao: max of MOSFET and
     rotor); ``error`` is 0 when the motor reports no fault (None when the layout has no error
-    field); ``bus_voltage_V`` (7-byte bgkatz replies) and ``temperatures_C`` (every reported
-    temperature, e.g. ``(mos, rotor)``) are None when absent.
+    field); ``bus_voltage_V`` (7-byte bgkatz replies, interrupt variant), ``voltage_headroom_V``
+    (7-byte bgkatz replies, polled variant: ``v_max - v_ref``) and ``temperatures_C`` (every
+    reported temperature, e.g. ``(mos, rotor)``) are None when absent. What ``effort`` means
+    is the protocol instance's :attr:`MotorProtocol.effort_meaning`.
     """
 
     key: int
@@ -50,16 +52,33 @@ class MotorReply(NamedTuple):
     error: int | None
     bus_voltage_V: float | None = None
     temperatures_C: tuple[float, ...] | None = None
+    voltage_headroom_V: float | None = None
+    state: int | None = None                 # Damiao: the state nibble (0 disabled, 1 enabled, >= 8 errors)
 
 
 class MotorProtocol(abc.ABC):
-    """One motor's protocol: frames to send, replies to decode (motor units)."""
+    """One motor's protocol: frames to send, replies to decode (motor units).
+
+    ``effort_meaning``: what a reply's effort holds, ``torque`` (the motor's torque, or its
+    current with ``reply_effort: current``) or ``peak_torque`` (bgkatz polled replies: the
+    largest ``i_q x KT x GR`` since the previous command).
+    """
 
     name: ClassVar[str] = "abstract"
+    effort_meaning: str = "torque"
 
     def __init__(self, motor: MotorConfig, master_id: int):
         self.motor = motor
         self.master_id = int(master_id)
+        self.t_limit: float | None = None      # bring-up torque limit of the packer (motor Nm)
+
+    def set_torque_limit(self, t_motor_Nm: float | None) -> None:
+        """Bring-up mode: the packer clamps every command's feed-forward torque to
+        ``+-t_motor_Nm`` (motor units) before encoding it, below the firmware's T range
+        (None: the T range's own clamp only)."""
+        if t_motor_Nm is not None and not t_motor_Nm > 0:
+            raise ValueError(f"torque limit must be > 0 Nm, got {t_motor_Nm!r}")
+        self.t_limit = None if t_motor_Nm is None else float(t_motor_Nm)
 
     # ---- configuration ------------------------------------------------------------
     @classmethod
@@ -205,10 +224,14 @@ class MitProtocol(MotorProtocol):
     """MIT mini-cheetah protocol (codec in :mod:`.mit`), standard 11-bit IDs.
 
     Replies of 6 bytes (original bgkatz firmware), 7 bytes (current bgkatz ``motorcontrol``:
-    byte 6 = bus voltage, 8 bits over ``ranges.vb``, default 0..40 V as the firmware's
-    ``VB_MIN``/``VB_MAX``) and 8 bytes (CubeMars AK MIT mode: temperature + 40, error code; the
-    ``cubemars`` plugin names its error codes) are all accepted; ``reply_dlc`` in the motor's
-    config declares which one the firmware sends, for the bus budget (default 8, the worst case).
+    byte 6 is 8 bits over the model's ``vb_range_V`` (or ``ranges.vb``; default 0..40 V as the
+    firmware's ``VB_MIN``/``VB_MAX``) and holds, as the model's ``reply_variant`` says, the bus
+    voltage (interrupt) or the voltage headroom ``v_max - v_ref`` (polled); polled replies'
+    torque field is the largest ``i_q`` since the last command times ``KT x GR``,
+    :mod:`.models`) and 8 bytes (temperature + 40, error code: the layout the ``cubemars``
+    plugin decodes with its firmware's offset and error names) are all accepted; ``reply_dlc``
+    in the motor's config declares which one the firmware sends, for the bus budget (default 8,
+    the worst case). A motor without a model: 7-byte replies carry the bus voltage.
     """
 
     #: 8-bit bus-voltage scaling of 7-byte replies when ``ranges.vb`` is not configured
@@ -233,8 +256,12 @@ class MitProtocol(MotorProtocol):
         self.vel_map = (r.v_min, (r.v_max - r.v_min) / 4095.0)
         lo, hi = self.i_range if self.i_range is not None else (r.t_min, r.t_max)
         self.torque_map = (lo, (hi - lo) / 4095.0)
-        vb_lo, vb_hi = tuple(motor.ranges.get("vb", self.DEFAULT_VB_RANGE))
+        mo = motor.model
+        vb = motor.ranges.get("vb") or (mo.vb_range_V if mo is not None else None) or self.DEFAULT_VB_RANGE
+        vb_lo, vb_hi = tuple(vb)
         self._vb = (vb_lo, (vb_hi - vb_lo) / 255.0)
+        self._headroom = mo is not None and mo.byte6_meaning == "voltage_headroom"
+        self.effort_meaning = mo.effort_meaning if mo is not None else "torque"
 
     OPTIONAL_RANGES: ClassVar[tuple[str, ...]] = ("vb",)
 
@@ -272,6 +299,9 @@ class MitProtocol(MotorProtocol):
         return out
 
     def command(self, p, v, kp, kd, t_ff):
+        lim = self.t_limit
+        if lim is not None and t_ff == t_ff:
+            t_ff = -lim if t_ff < -lim else (lim if t_ff > lim else t_ff)
         data = mit.pack_command(p, v, kp, kd, t_ff, self.ranges)
         t_u = ((data[6] & 0xF) << 8) | data[7]
         return Frame(self.can_id, data), t_u * self._t_span / 4095.0 + self._t_lo
@@ -280,6 +310,9 @@ class MitProtocol(MotorProtocol):
         # same arithmetic as mit.float_to_uint + the 2-LSB clamp, for the t field only
         if not (t_ff == t_ff and abs(t_ff) != float("inf")):
             raise ValueError(f"torque command is not finite ({t_ff!r})")
+        lim = self.t_limit
+        if lim is not None:                 # bring-up limit: below the T range, before encoding
+            t_ff = -lim if t_ff < -lim else (lim if t_ff > lim else t_ff)
         x = self._t_lo if t_ff < self._t_lo else (self._t_hi if t_ff > self._t_hi else t_ff)
         t_u = int((x - self._t_lo) * 4095 / self._t_span)
         if t_u > self._t_cmd_max:
@@ -327,7 +360,10 @@ class MitProtocol(MotorProtocol):
             t = float(d[6] - mit.TEMPERATURE_OFFSET_C)
             return MotorReply(d[0], p, v, e, t, int(d[7]), None, (t,))
         if n == 7:
-            return MotorReply(d[0], p, v, e, None, None, d[6] * self._vb[1] + self._vb[0])
+            b6 = d[6] * self._vb[1] + self._vb[0]
+            if self._headroom:                  # bgkatz polled: v_max - v_ref, not a bus voltage
+                return MotorReply(d[0], p, v, e, None, None, None, None, b6)
+            return MotorReply(d[0], p, v, e, None, None, b6)
         return MotorReply(d[0], p, v, e, None, None)
 
     def classify(self, data) -> str:

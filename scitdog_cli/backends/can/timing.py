@@ -28,7 +28,8 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Clock", "MONOTONIC", "FakeClock", "TimingRecorder", "DeadlinePacer", "realtime_gc", "RealtimeProcess"]
+__all__ = ["Clock", "MONOTONIC", "FakeClock", "TimingRecorder", "DeadlinePacer", "realtime_gc", "RealtimeProcess",
+           "OverrunMonitor"]
 
 _NS = 1_000_000_000
 
@@ -190,6 +191,62 @@ class DeadlinePacer:
         d: dict[str, float] = {"cycles": self.cycles, "late": self.late, "skipped": self.skipped}
         d.update(self.lateness.percentiles_us())
         return d
+
+
+class OverrunMonitor:
+    """Sustained overruns latch: ``max_consecutive`` late cycles in a row, or more than
+    ``max_fraction`` of the last ``window`` cycles late (a sliding window over a preallocated
+    ring of 0/1, with a running sum: O(1) per cycle, no allocation).
+
+    :meth:`record` takes one cycle (late or not) and returns None, or the reason to latch a
+    fault. A cycle is late when it woke later than the pacer's tolerance or its work took
+    longer than the period (the backend decides; this only counts). The fraction rule only
+    applies once a whole window has been seen (a late first cycle is not 100 %)."""
+
+    def __init__(self, max_consecutive: int, max_fraction: float, window: int):
+        if max_consecutive < 1 or not 0.0 < max_fraction <= 1.0 or window < 1:
+            raise ValueError("max_consecutive >= 1, 0 < max_fraction <= 1, window >= 1")
+        self.max_consecutive = int(max_consecutive)
+        self.max_fraction = float(max_fraction)
+        self.window = int(window)
+        self._ring = np.zeros(self.window, dtype=np.int8)
+        self.reset()
+
+    def reset(self) -> None:
+        self._ring[:] = 0
+        self._i = 0
+        self._sum = 0
+        self.seen = 0
+        self.consecutive = 0
+        self.max_consecutive_seen = 0
+        self.late = 0
+        self.worst_fraction = 0.0
+
+    def record(self, late: bool) -> str | None:
+        j = self._i
+        old = int(self._ring[j])
+        new = 1 if late else 0
+        self._ring[j] = new
+        self._sum += new - old
+        self._i = (j + 1) % self.window
+        self.seen += 1
+        if late:
+            self.late += 1
+            self.consecutive += 1
+            if self.consecutive > self.max_consecutive_seen:
+                self.max_consecutive_seen = self.consecutive
+        else:
+            self.consecutive = 0
+        if self.consecutive >= self.max_consecutive:
+            return f"{self.consecutive} consecutive late cycles (limit {self.max_consecutive})"
+        if self.seen >= self.window:
+            frac = self._sum / self.window
+            if frac > self.worst_fraction:
+                self.worst_fraction = frac
+            if frac > self.max_fraction:
+                return (f"{self._sum} of the last {self.window} cycles late ({100 * frac:.1f} % > "
+                        f"{100 * self.max_fraction:g} %)")
+        return None
 
 
 @contextlib.contextmanager
