@@ -23,25 +23,31 @@ class SineTracking(ExperimentType):
 
     def metrics(self, log):
         """Radial tracking error of the suspended legs (paper Fig. 8), from half a period after
-        ``settle_s``: max and rms of r_des - r_true (true foot), and of r_des - r (encoders)."""
-        outer, truth = log.ch("/outer"), log.ch("/truth")
+        ``settle_s``: max and rms of r_des - r_true (true foot), and of r_des - r (encoders).
+        A log without ``/truth`` (the robot) has the encoder errors only (``measured_signals``
+        = 1; the true ones are NaN)."""
+        outer = log.ch("/outer")
+        truth = log.channels.get("/truth")
         traj = log.experiment["trajectory"]
         legs = list(traj["legs"])
         t = outer["t_s"].ravel()
         t0 = float(log.experiment["inputs"]["settle_s"]) + 0.5 / float(traj["freq_hz"])
         sel = after(t, t0)
         r_des = outer["r_des"][sel][:, legs]
-        e = r_des - truth["r_true"][sel][:, legs]
+        e = r_des - truth["r_true"][sel][:, legs] if truth is not None else np.full_like(r_des, np.nan)
         e_enc = r_des - outer["r"][sel][:, legs]
         if e.size == 0:   # run shorter than the metric window
             nan = float("nan")
             return {k: nan for k in ("tracking_err_max_m", "tracking_err_rms_m", "tracking_err_encoder_max_m",
                                      "tracking_err_encoder_rms_m", "k_vs_mean_Npm")}
-        return {"tracking_err_max_m": float(np.max(np.abs(e))),
-                "tracking_err_rms_m": float(np.sqrt(np.mean(e ** 2))),
-                "tracking_err_encoder_max_m": float(np.max(np.abs(e_enc))),
-                "tracking_err_encoder_rms_m": float(np.sqrt(np.mean(e_enc ** 2))),
-                "k_vs_mean_Npm": float(np.mean(outer["k_vs"][sel][:, legs]))}
+        out = {"tracking_err_max_m": float(np.max(np.abs(e))),
+               "tracking_err_rms_m": float(np.sqrt(np.mean(e ** 2))),
+               "tracking_err_encoder_max_m": float(np.max(np.abs(e_enc))),
+               "tracking_err_encoder_rms_m": float(np.sqrt(np.mean(e_enc ** 2))),
+               "k_vs_mean_Npm": float(np.mean(outer["k_vs"][sel][:, legs]))}
+        if truth is None:
+            out["measured_signals"] = 1.0
+        return out
 
     def series(self, view, metrics, label, controller):
         s = super().series(view, metrics, label, controller)
