@@ -45,7 +45,10 @@ def emit_json(obj: dict) -> None:
 
 
 def err(msg: str) -> None:
-    click.echo(f"scitdog: error: {msg}", err=True)
+    try:
+        click.echo(f"scitdog: error: {msg}", err=True)
+    except OSError:             # the terminal is gone (a hangup): the log says it all
+        pass
 
 
 def warn(msg: str) -> None:
@@ -310,10 +313,13 @@ def print_results_table(results, title="results") -> None:
         t.add_row("criteria", *["[green]pass[/]" if r.passed else "[red]FAIL[/]" for r in rs])
         con.print(t)
         for r in rs:
-            bad = [k for k, c in r.criteria.items() if not c["pass"]]
+            bad = [k for k, c in r.criteria.items() if not c["pass"] and k != "timing"]
             if bad:
                 con.print(f"  {r.controller}: failed " + ", ".join(
                     f"{k} = {_fmt_metric(r.criteria[k]['value'])} ({r.criteria[k]['claim']})" for k in bad))
+            tc = r.criteria.get("timing")
+            if tc is not None:             # a CAN run held to its deadlines: never "passed" past its budget
+                con.print(f"  {r.controller}: timing {'ok' if tc['pass'] else '[red]FAILED[/]'}: {tc['claim']}")
     click.echo("logs:", err=True)
     for r in results:
         click.echo(f"  {r.log}  ({r.duration_s:g} s sim in {r.wall_s:.1f} s wall)", err=True)

@@ -92,7 +92,7 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
     from ..backends.can.mujoco_plant import mujoco_actuator_factory
 
     cfg = can_config_for(can_config, project.root, interface, channels, protocols, models)
-    if simulate_motors in (True, "step_on_receive") and cfg.timing.pace:
+    if simulate_motors in (True, "step_on_receive") and cfg.timing.pace and not backend_kw.get("enforce_timing"):
         cfg = cfg.with_changes(timing={"pace": False})
     sim_options = None
     extra_sim = dict(backend_kw.pop("sim_options", None) or {})

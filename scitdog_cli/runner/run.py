@@ -19,17 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from ..config import Project, config_hash, to_plain
-from ..errors import HardwareFault, ScitdogError, SimulationDiverged
+from ..errors import HardwareFault, OperatorStop, ScitdogError, SimulationDiverged
 from ..experiments.base import LogView, evaluate_criteria
 from ..registry import experiment_type
 from .assembly import assemble
+from .guard import RunGuard, Terminated, ThreadFailed
 from .recorder import Recorder
 
-
-class Terminated(ScitdogError):
-    """SIGTERM received: the run stopped and its log was finished."""
-
-    exit_code = 143
+__all__ = ["Terminated", "ThreadFailed", "RunGuard", "run_experiment", "sigterm_raises", "tick_loop"]
 
 
 @contextlib.contextmanager
@@ -38,7 +35,7 @@ def sigterm_raises(what: str = "the log was finished"):
     <what>"``) so that the runs' ``finally`` clauses finish their logs; the previous handler is
     restored after. Outside the main thread (no signal handlers there) the block runs as is."""
     def _on_term(signum, frame):
-        raise Terminated(f"terminated by SIGTERM; {what}")
+        raise Terminated(f"terminated by SIGTERM; {what}", signal.SIGTERM)
 
     try:
         old = signal.signal(signal.SIGTERM, _on_term)
@@ -244,10 +241,14 @@ def record_failure(rec, e: BaseException) -> None:
         rec.fatal("FATAL", f"simulation diverged: {e}")
     elif isinstance(e, HardwareFault):
         rec.fatal("FATAL", f"hardware fault, motors stopped: {e}")
+    elif isinstance(e, OperatorStop):
+        rec.fatal("ERROR", f"operator stop, motors stopped: {e}")
     elif isinstance(e, KeyboardInterrupt):
         rec.fatal("ERROR", "interrupted (SIGINT): run stopped early")
     elif isinstance(e, Terminated):
-        rec.fatal("ERROR", "terminated (SIGTERM): run stopped early")
+        rec.fatal("ERROR", f"stopped early: {e}")
+    elif isinstance(e, ThreadFailed):
+        rec.fatal("FATAL", f"run failed: {e}")
     else:
         rec.fatal("FATAL", f"run failed: {type(e).__name__}: {e}")
 
@@ -298,18 +299,21 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     rec, backend, n_ticks = s.rec, s.backend, s.n_ticks
     t_wall0 = time.perf_counter()
     n_done = 0
-    with sigterm_raises("the log was finished"):
+    # every way out (SIGTERM/SIGHUP/SIGQUIT, a thread's exception, on hardware the parent or the
+    # terminal gone) is an exception here, so the finally stops the motors and finishes the log
+    with RunGuard("the log was finished", watch_parent=s.use_can) as guard:
         try:
             start_run(s, code_version)
             bar = _Progress(progress, f"{s.exp.name}/{s.cname}", n_ticks)
-            n_done = tick_loop(backend, s.world, s.ctrl, s.hooks, rec, s.obs, n_ticks, bar)
+            n_done = tick_loop(backend, s.world, s.ctrl, s.hooks, rec, s.obs, n_ticks, bar, poll=guard.poll)
             bar.close()
             rec.finish(n_done, n_ticks)
         except (Exception, KeyboardInterrupt) as e:
             record_failure(rec, e)
             raise
         finally:
-            close_run(s)
+            with guard.holding():
+                close_run(s)
     wall = time.perf_counter() - t_wall0
     if not log_enabled:
         return run_result(s, n_done, wall, events=False)
@@ -317,14 +321,17 @@ def run_experiment(project: Project, exp_name: str, controller: str | None, *, o
     return run_result(s, n_done, wall, metrics, crit)
 
 
-def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar) -> int:
+def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar, poll=None) -> int:
     """The run engine: :func:`engine_tick` for ``n_ticks`` ticks; returns the ticks run (the
-    hooks may end the run early)."""
+    hooks may end the run early). ``poll()`` (the :class:`RunGuard`'s) runs before every tick
+    and raises what ended the run from elsewhere (a thread's exception, the parent gone)."""
     dt = backend.dt_outer_s
     prof = getattr(backend, "profiler", None)          # scitdog bench instrumentation
     record = rec.ch is not None
     w_prev = time.perf_counter_ns()
     for k in range(n_ticks):
+        if poll is not None:
+            poll()
         obs, w_prev = engine_tick(k, k * dt, obs, backend, world, ctrl, hooks, rec, record, w_prev, prof)
         if k % 100 == 0:
             bar.update(k)
@@ -380,8 +387,32 @@ def log_view(run) -> LogView:
 
 
 def metrics_of_run(run):
-    """Metrics and criteria of a read log (``RunLog``), by the experiment type in its metadata."""
-    return metrics_of_view(log_view(run), run.path)
+    """Metrics and criteria of a read log (``RunLog``), by the experiment type in its metadata;
+    a CAN run held to its deadlines adds the ``timing`` criterion (:func:`timing_criterion`)."""
+    metrics, crit = metrics_of_view(log_view(run), run.path)
+    tc = timing_criterion(run.metadata.get("scitdog.can_stats", {}))
+    if tc is not None:
+        metrics["timing_late_fraction"] = tc["value"]
+        crit["timing"] = tc
+    return metrics, crit
+
+
+def timing_criterion(can_stats: dict) -> dict | None:
+    """A CAN run whose loop was held to its deadlines (real buses, boards in a thread) passes
+    only if at most ``timing.late_budget_fraction`` of its cycles were late; None when no
+    deadline applied (lock-step simulated boards, an unpaced loop) or the log has no timing."""
+    try:
+        ok = json.loads(can_stats["timing_ok"])
+        frac = float(json.loads(can_stats["late_fraction"]))
+        budget = float(json.loads(can_stats["late_budget_fraction"]))
+        worst = int(json.loads(can_stats.get("max_consecutive_late", "0")))
+    except (KeyError, ValueError, TypeError):
+        return None
+    if ok is None:
+        return None
+    return {"value": frac, "min": 0.0, "max": budget, "pass": bool(ok),
+            "claim": f"the 1 kHz loop met its deadline budget: {100 * frac:.2f} % of its cycles late "
+                     f"(budget {100 * budget:g} %, at most {worst} in a row)"}
 
 
 def metrics_of_view(view: LogView, where="log"):

@@ -152,7 +152,10 @@ class CanBackend(Backend):
     ``imu``             an :class:`~scitdog_cli.backends.imu.ImuSource` (started here, stopped at
                         shutdown), ``None`` (can.yaml ``imu.plugin``; ``none``: behind simulated
                         MuJoCo boards the simulated robot's IMU, else no IMU)
-    ``pacer_clock``     the pacer's clock (:class:`~.timing.FakeClock` in tests)
+    ``pacer_clock``     the pacer's and the cycle work's clock (:class:`~.timing.FakeClock` in tests)
+    ``enforce_timing``  hold a paced loop to its deadlines (sustained overruns latch, the run's
+                        timing verdict); default: on real buses and boards in a thread, not for
+                        lock-step simulated boards (they wait for the host)
     """
 
     def __init__(self, robot, can_config: CanConfig | Mapping[str, Any] | str | Path | None = None, *,
@@ -162,7 +165,8 @@ class CanBackend(Backend):
                  logger: FrameLogger | None = None, sim_options: Mapping[str, Any] | None = None,
                  link_reader: LinkReader | None = None, check_links: bool | None = None,
                  realtime: bool | RealtimeProcess = False, torque_limit_Nm: float | None = None,
-                 allow_no_watchdog: bool = False, deadman=None, imu=None, pacer_clock: Clock = MONOTONIC):
+                 allow_no_watchdog: bool = False, deadman=None, imu=None, pacer_clock: Clock = MONOTONIC,
+                 enforce_timing: bool | None = None):
         cfg = _as_config(can_config)
         cfg.validate_for_robot(robot)
         if simulate_motors is True:
@@ -285,7 +289,9 @@ class CanBackend(Backend):
         self._pace = t.pace
         # deadlines mean something when the motors run on their own clock (real buses, boards in
         # a thread); lock-step boards wait for the host, so their runs are timed but not held to it
-        self._enforce_timing = t.pace and simulate_motors != "step_on_receive"
+        self._enforce_timing = t.pace and (simulate_motors != "step_on_receive" if enforce_timing is None
+                                           else bool(enforce_timing))
+        self._clock = pacer_clock
         self._pacer = DeadlinePacer(cfg.period_s, late_tolerance_s=t.late_tolerance_s, spin_s=t.spin_s,
                                     capacity=t.stats_capacity, clock=pacer_clock)
         self._overrun = OverrunMonitor(t.overrun_max_consecutive, t.overrun_max_fraction,
@@ -1136,6 +1142,7 @@ class CanBackend(Backend):
                 self._latch(why, kind="operator")
                 return Action(tau_ref_Nm=self._applied.copy())
         t_start = time.perf_counter_ns()
+        w_start = self._clock.now_ns()
         deadline = t_start + self._reply_window_ns
         ramp = self.soft_start_factor()
         self._ramp_cycle += 1
@@ -1208,7 +1215,7 @@ class CanBackend(Backend):
             problems.append(f"bus {self.cfg.buses[b].name}: bus-off ({self.buses.counters[b].last_error})")
         self.obs.t_s = (t_start - self._t0_ns) / 1e9
         self._cycle += 1
-        work = time.perf_counter_ns() - t_start
+        work = self._clock.now_ns() - w_start
         self._cycle_rec.record(work)
         if work > self._period_ns:
             self._overruns += 1
