@@ -389,3 +389,75 @@ def test_backend_realtime_events_reach_the_log_sink():
         b.shutdown()
     import gc
     assert gc.isenabled() and not b.realtime.applied
+
+
+# =========================================================================== link: vcan, counters, sample point
+# recorded `ip -details -statistics -json link show dev can0` output (iproute2 6.x): a vcan named
+# can0 (no controller behind it), and a real controller with counts since the link came up
+VCAN = json.dumps([{"ifindex": 5, "ifname": "can0", "flags": ["NOARP", "UP", "LOWER_UP"], "mtu": 72,
+                    "qdisc": "noqueue", "operstate": "UNKNOWN", "linkmode": "DEFAULT", "group": "default",
+                    "txqlen": 10, "link_type": "can", "promiscuity": 0, "linkinfo": {"info_kind": "vcan"},
+                    "num_tx_queues": 1, "num_rx_queues": 1,
+                    "stats64": {"rx": {"bytes": 0, "packets": 0, "errors": 0, "dropped": 0},
+                                "tx": {"bytes": 0, "packets": 0, "errors": 0, "dropped": 0}}}])
+HISTORY = json.dumps([{"ifindex": 4, "ifname": "can0", "flags": ["NOARP", "UP", "LOWER_UP", "ECHO"], "mtu": 16,
+                       "operstate": "UP", "txqlen": 10, "link_type": "can",
+                       "linkinfo": {"info_kind": "can", "info_data": {
+                           "ctrlmode": [], "state": "ERROR-ACTIVE", "berr_counter": {"tx": 3, "rx": 0},
+                           "restart_ms": 100,
+                           "bittiming": {"bitrate": 1000000, "sample_point": 0.75, "tq": 12, "prop_seg": 29,
+                                         "phase_seg1": 30, "phase_seg2": 20, "sjw": 1, "brp": 1},
+                           "clock": 80000000},
+                           "info_xstats": {"restarts": 1, "bus_error": 12, "arbitration_lost": 0,
+                                           "error_warning": 2, "error_passive": 1, "bus_off": 1}},
+                       "stats64": {"rx": {"bytes": 8000, "packets": 1000, "errors": 12, "dropped": 0},
+                                   "tx": {"bytes": 8000, "packets": 1000, "errors": 0, "dropped": 0}}}])
+
+
+def test_a_vcan_named_can0_is_refused_unless_the_motors_are_simulated():
+    from scitdog_cli.backends.can.link import assess_link
+
+    bus = can_config_from_dict(_dict()).buses[0]
+    st = parse_ip_details(VCAN, "can0")
+    assert st.exists and st.info_kind == "vcan" and st.bitrate is None
+    (p,) = check_link(bus, st)
+    assert p.startswith("bus FL (socketcan can0): a virtual CAN interface (vcan): no motor is on it")
+    assert assess_link(bus, st, simulated=True) == ([], [])
+
+
+def test_error_counters_history_and_sample_point_from_recorded_output():
+    from scitdog_cli.backends.can.link import assess_link
+    from scitdog_cli.backends.can.config import LinkConfig
+
+    bus = can_config_from_dict(_dict()).buses[0]
+    st = parse_ip_details(HISTORY, "can0")
+    assert st.sample_point == 0.75 and st.tx_errors == 3
+    assert dict(st.history) == {"bus_error": 12, "error_warning": 2, "error_passive": 1, "bus_off": 1,
+                                "restarts": 1, "arbitration_lost": 0}
+    problems, warnings = assess_link(bus, st)                     # can.yaml's defaults
+    assert problems == []
+    assert warnings == ["bus FL (socketcan can0): error counters tx 3, rx 0 (recent bus errors)",
+                        "bus FL (socketcan can0): since the link came up: bus-error 12, error-warning 2, "
+                        "error-passive 1, bus-off 1, restarts 1"]
+    problems, _ = assess_link(bus, st, LinkConfig(error_history="refuse"))
+    assert len(problems) == 1 and "since the link came up: bus-error 12" in problems[0]
+    # the sample point checked when the driver reports it: 0.6 is outside the bus's [0.7, 0.9]
+    e = json.loads(HISTORY)
+    e[0]["linkinfo"]["info_data"]["bittiming"]["sample_point"] = "0.600"      # older iproute2: a string
+    (p,) = check_link(bus, parse_ip_details(json.dumps(e), "can0"))
+    assert "sample point 0.600 outside [0.7, 0.9] (buses[].sample_point)" in p
+    assert "ip link set can0 type can bitrate 1000000 sample-point 0.750 restart-ms 100" in p     # CiA 301 at 1 M
+
+
+def test_preflight_turns_link_warnings_into_events():
+    cfg = can_config_from_dict(_dict())
+    links = {f"can{i}": HISTORY.replace('"can0"', f'"can{i}"') for i in range(4)}
+    events = []
+    b = CanBackend(ROBOT, cfg, simulate_motors=True, check_links=True, sim_options={"actuator": "ideal"},
+                   link_reader=lambda dev: parse_ip_details(links[dev], dev))
+    b.on_event = lambda lv, m: events.append((lv, m))
+    try:
+        assert b.preflight()["ok"]
+        assert sum(lv == "WARNING" and "since the link came up" in m for lv, m in events) == 4
+    finally:
+        b.shutdown()
