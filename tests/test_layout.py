@@ -17,10 +17,22 @@ LAYOUT = json.loads((ROOT / "layouts" / "scitdog.json").read_text())
 SERIES = re.compile(r"^(?P<topic>/[a-z_/]+)\.(?P<field>[a-z_0-9]+)(?:\[(?P<i>\d+)\])?$")
 
 
+#: channels only a CAN run logs (the motors' telemetry, the IMU's timing)
+CAN_ONLY = {"/motors", "/imu"}
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     r = run_experiment(Project.load(ROOT), "impact", "nonlinear", out_dir=tmp_path_factory.mktemp("lay"), ci=True,
                        progress=False, overrides=[("duration_s", 0.5), ("ci_duration_s", 0.5)])
+    return read_run(r.log)
+
+
+@pytest.fixture(scope="module")
+def can_run(tmp_path_factory):
+    r = run_experiment(Project.load(ROOT), "sine_tracking", "nonlinear-500-500", out_dir=tmp_path_factory.mktemp("lc"),
+                       progress=False, overrides=[("duration_s", 0.2)],
+                       backend_opts={"interface": "virtual", "simulate_motors": True, "plant": "paper"})
     return read_run(r.log)
 
 
@@ -44,10 +56,10 @@ def test_every_panel_is_configured():
     kinds = {p.split("!")[0] for p in used}
     assert {"3D", "RosOut", "Tab", "Plot"} <= kinds
     titles = {t["title"] for t in cfg["Tab!plots"]["tabs"]}
-    assert {"Knee load", "COM height", "K_vs / K_d", "Inner torque loop", "Loop timing"} <= titles
+    assert {"Knee load", "COM height", "K_vs / K_d", "Inner torque loop", "Loop timing", "Motors", "IMU"} <= titles
 
 
-def test_every_series_exists_in_a_log_and_is_labelled_with_its_unit(run):
+def test_every_series_exists_in_a_log_and_is_labelled_with_its_unit(run, can_run):
     n = 0
     for pid, c in LAYOUT["configById"].items():
         if not pid.startswith("Plot!"):
@@ -55,7 +67,7 @@ def test_every_series_exists_in_a_log_and_is_labelled_with_its_unit(run):
         for p in c["paths"]:
             m = SERIES.match(p["value"])
             assert m, p["value"]
-            ch = run.channels[m["topic"]]
+            ch = (can_run if m["topic"] in CAN_ONLY else run).channels[m["topic"]]
             spec = {f.name: f for f in ch.field_specs}[m["field"]]
             i = m["i"]
             assert (i is None) == (spec.count == 1) and (i is None or int(i) < spec.count), p["value"]

@@ -248,6 +248,33 @@ def _write_timing(ch, tblock, k0, dt, writer, period_ns, host_time):
         ch.commit_rows(n, writer.tick_ns(k0, period_ns), period_ns)
 
 
+def _open_hardware_channels(writer, backend) -> list[tuple[Any, np.ndarray]]:
+    """The CAN backend's per-cycle vectors as channels: ``/motors`` (the motors' telemetry as
+    each firmware means it, :mod:`scitdog_cli.backends.can.telemetry`) and ``/imu`` (the IMU's
+    reading, age, rate, dropouts); each row is ``t_s`` then the vector, copied in one go."""
+    out = []
+    specs = []
+    tel = getattr(backend, "telemetry", None)
+    if tel is not None:
+        specs.append(("/motors", "scitdog_msgs/msg/MotorTelemetry", tel.field_specs, tel.vector,
+                      "per cycle and motor (joint order), as each firmware means its reply: temperature, "
+                      "measured current and torque (peak = 1: bgkatz polled, the largest since the last "
+                      "command), error code, bus voltage or voltage headroom, age of the last reply"))
+    imu_fields = getattr(backend, "imu_fields", None)
+    if imu_fields is not None:
+        specs.append(("/imu", "scitdog_msgs/msg/ImuSample", imu_fields, backend.imu_vector,
+                      "per cycle: the IMU reading the controller got (body frame), the age of the newest "
+                      "sample, the measured rate, dropouts and samples so far"))
+    for topic, schema, fields, vec, desc in specs:
+        flds = (Field("t_s", "float64"),) + tuple(Field(n, "float64", c) for n, c, _ in fields)
+        units = {"t_s": "s", **{n: u for n, _, u in fields}}
+        h = writer.add_channel(ChannelSpec(topic, schema, flds, 1000.0),
+                               metadata={"units": json.dumps(units), "joint_order": ",".join(JOINT_NAMES),
+                                         "description": desc})
+        out.append((h, vec))
+    return out
+
+
 CAN_FIELDS = (Field("stamp_ns", "int64"), Field("arbitration_id", "uint32"), Field("bus", "uint8"),
               Field("dlc", "uint8"), Field("flags", "uint8"), Field("data", "uint8", 8))
 
@@ -379,6 +406,7 @@ class Recorder:
         if self.can_ch is not None:
             self.ch["can"] = self.can_ch
             write_frames(self.can_ch, self.frames)
+            self.ch["vectors"] = _open_hardware_channels(w, backend)
         _write_metadata(w, project, exp, exp_raw, cname, spec, resolved, chash, seed, backend, variant, world,
                         code_version=code_version)
         if world is not None:                 # the robot in Foxglove: URDF, /tf, force arrows
@@ -400,6 +428,12 @@ class Recorder:
             return
         t_ns = time.time_ns() if self.use_can else self.writer.t0_epoch_ns + k * self.period_ns
         _write_rows(ch, ctrl.sig, truth, self.kin_true, world, t_ns, self.sub_ns, t)
+        for handle, vec in ch.get("vectors", ()):      # /motors, /imu: one slice copy each
+            i = handle.reserve(1)
+            row = handle.floats[i]
+            row[0] = t
+            row[1:] = vec
+            handle.commit_rows(1, t_ns)
         if self.frames:
             write_frames(ch["can"], self.frames)
         if self.view is not None and k % self.tf_every == 0:

@@ -278,6 +278,7 @@ class CanBackend(Backend):
         self._imu_source = None         # set at initialize (the simulated robot behind the boards)
         self.imu = None                 # the IMU source (initialize)
         self._own_imu = False
+        self.imu_fields = IMU_FIELDS
         self.imu_vector = np.zeros(sum(c for _, c, _ in IMU_FIELDS))
         self.imu_vector[0] = 1.0
         self._imu_seen = False
@@ -1082,6 +1083,7 @@ class CanBackend(Backend):
             v[10] = st.age_s(imu.clock.now_ns())
             v[11], v[12], v[13] = st.rate_hz, st.dropouts, st.samples
         else:
+            v[10:14] = np.nan                  # no IMU source: nothing to time
             sim = self._imu_source
             if sim is None:
                 return
