@@ -217,7 +217,8 @@ link:                          # SocketCAN link checks at preflight (ip -details
                                #   refuse | warn | ignore
 
 operator:                      # the operator's stop (--deadman evdev:DEVICE or keyboard)
-  heartbeat_timeout_s: 0.1     # no sign of life from the deadman's reader for this long -> stop
+  heartbeat_timeout_s: 0.25    # no sign of life from the deadman's reader for this long -> stop (it
+                               #   passes every 10 ms; a release is seen at once, not after this)
   arm_timeout_s: 20.0          # hold the deadman within this after preflight, or nothing is enabled
   button: BTN_TR               # the gamepad button held to run (linux/input-event-codes.h name)
 

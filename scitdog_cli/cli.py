@@ -352,7 +352,19 @@ def _fmt_metric(v):
               help="CAN: move one bus to another channel (repeatable), e.g. FL=can4")
 @click.option("--protocol", "protocols", multiple=True, metavar="[BUS=]NAME",
               help="CAN: motor protocol of every bus or of one bus (mit, cubemars, damiao)")
+@click.option("--model", "models", multiple=True, metavar="[BUS=]NAME",
+              help="CAN: motor model preset (can.yaml models:) of every bus or of one bus, e.g. FL=ak80-9")
 @click.option("--simulate-motors", is_flag=True, help="CAN: answer with simulated MIT boards (no hardware)")
+@click.option("--torque-limit", "torque_limit", type=float, metavar="NM",
+              help="CAN bring-up mode: every joint's torque clamped to NM (controller, backend and packer)")
+@click.option("--deadman", metavar="SPEC",
+              help="CAN: the operator's hold-to-run stop: evdev:/dev/input/eventN[:BUTTON] (a gamepad) or "
+                   "keyboard (bench: g arms, any key stops); required on real motors")
+@click.option("--no-deadman", is_flag=True, help="CAN: run real motors without a deadman (logged as a warning)")
+@click.option("--allow-no-watchdog", is_flag=True,
+              help="CAN: enable motors whose firmware watchdog is off, unknown or too long (logged)")
+@click.option("--imu", "imu_plugin", metavar="PLUGIN",
+              help="CAN: the IMU plugin (udp, mip; its options from can.yaml imu.options), instead of can.yaml's")
 @click.option("--realtime", is_flag=True,
               help="CAN: SCHED_FIFO, CPU pinning, mlockall, frozen GC for the run (each reported if it cannot be "
                    "applied); with --simulate-motors instead: the boards run in their own thread, paced at 1 kHz")
@@ -363,7 +375,8 @@ def _fmt_metric(v):
               help="--live: TCP port on localhost (0 = any free port)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, backend, can_config,
-            can_interface, can_channels, protocols, simulate_motors, realtime, motor_plant, live, port, as_json):
+            can_interface, can_channels, protocols, models, simulate_motors, torque_limit, deadman, no_deadman,
+            allow_no_watchdog, imu_plugin, realtime, motor_plant, live, port, as_json):
     """Run EXPERIMENT (a name from `scitdog experiments`, a YAML path, or `all`) in simulation.
 
     Writes one MCAP log per (controller, variant) under data/runs/ and prints the metrics.
@@ -375,15 +388,31 @@ def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_p
     ov = parse_overrides(sets, peak)
     project = load_project(ov)
     backend_opts = None
-    if backend == "can" or can_interface or simulate_motors or can_channels or protocols:
+    can_flags = (can_interface or simulate_motors or can_channels or protocols or models or torque_limit is not None
+                 or deadman or no_deadman or allow_no_watchdog or imu_plugin)
+    if backend == "can" or can_flags:
         if backend == "sim":
-            raise ScitdogError("--can-interface/--can-channel/--protocol/--simulate-motors need --backend can")
+            raise ScitdogError("--can-interface/--can-channel/--protocol/--model/--simulate-motors/--torque-limit/"
+                               "--deadman/--imu need --backend can")
+        if not simulate_motors and not deadman and not no_deadman:
+            from .errors import ConfigError
+
+            raise ConfigError("command line", "--deadman", "expected the operator's stop on real motors: --deadman "
+                              "evdev:/dev/input/eventN (a gamepad, hold to run), --deadman keyboard (bench), or "
+                              "--no-deadman (logged)")
         backend_opts = {"can_config": can_config, "interface": can_interface, "plant": motor_plant,
                         "simulate_motors": ("thread" if realtime else True) if simulate_motors else False,
-                        "channels": list(can_channels), "protocols": list(protocols),
+                        "channels": list(can_channels), "protocols": list(protocols), "models": list(models),
                         # SCHED_FIFO etc. on real buses only: simulated boards share the interpreter with
                         # the loop and answer later under it (docs/BENCHMARKS.md, issue 11)
-                        "realtime": realtime and not simulate_motors}
+                        "realtime": realtime and not simulate_motors,
+                        "allow_no_watchdog": allow_no_watchdog, "no_deadman": no_deadman}
+        if torque_limit is not None:
+            backend_opts["torque_limit_Nm"] = torque_limit
+        if deadman:
+            backend_opts["deadman"] = deadman
+        if imu_plugin:
+            backend_opts["imu"] = imu_plugin
     names = list(project.experiment_files()) if experiment == "all" else [experiment]
     plan = plan_runs(project, names, controllers, ov)
     results = []

@@ -171,7 +171,7 @@ OPERATOR = Obj(name="CanOperator", fields={
     "heartbeat_timeout_s": Num(**POS, hi=10.0, unit="s"),   # no sign of the deadman's reader -> stop
     "arm_timeout_s": Num(**POS, hi=600.0, unit="s"),        # hold the deadman within this to enable
     "button": Str(nonempty=True),                           # evdev key/button name (BTN_TR, KEY_SPACE)
-}, default={"heartbeat_timeout_s": 0.1, "arm_timeout_s": 20.0, "button": "BTN_TR"})
+}, default={"heartbeat_timeout_s": 0.25, "arm_timeout_s": 20.0, "button": "BTN_TR"})
 
 IMU = Obj(name="CanImu", fields={
     "plugin": Str(nonempty=True),                           # an IMU plugin name, or none

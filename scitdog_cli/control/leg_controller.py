@@ -188,6 +188,15 @@ class LegController:
         self._fz = self._fused_setup() if _fused.AVAILABLE else None
         self._fz_obs: tuple | None = None
 
+    def limit_torque(self, tau_max_Nm: float) -> None:
+        """Bring-up mode: every motor's torque reference clamped to ``+-tau_max_Nm`` (never above
+        the robot's limit); the clamp of step 5, in both the block path and the fused tick."""
+        if not tau_max_Nm > 0:
+            raise ValueError(f"torque limit must be > 0 Nm, got {tau_max_Nm!r}")
+        self.tau_max = min(self.tau_max, float(tau_max_Nm))
+        self._clamp_joint = np.inf if self.drive.coupled else self.tau_max
+        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+
     #: run the whole tick in :mod:`scitdog_cli._fused` (one numba call, two around a task-force
     #: callback) when available and the configuration is supported; the block-by-block path
     #: below is the reference and the fallback (same results to rounding, tests/test_kernels.py)
@@ -460,17 +469,23 @@ class TorqueSineController:
 
     def __init__(self, joint: int, freq_hz: float, amplitude_Nm: float, offset_Nm: float = 0.0):
         self.joint, self.freq_hz, self.amp, self.offset = joint, freq_hz, amplitude_Nm, offset_Nm
+        self.tau_max = float("inf")
         self.sig_vector, self.sig = _signal_vector()
         self._action = Action()
 
     def reset(self, obs: Observation) -> None:
         pass
 
+    def limit_torque(self, tau_max_Nm: float) -> None:
+        """Bring-up mode: the reference clamped to ``+-tau_max_Nm``."""
+        self.tau_max = min(self.tau_max, float(tau_max_Nm))
+
     def step(self, obs: Observation, t_s: float) -> Action:
         self.sig_vector.fill(0.0)
         self.sig["t_s"][0] = t_s
         self._action.tau_ref_Nm[:] = 0.0
-        self._action.tau_ref_Nm[self.joint] = self.offset + self.amp * np.sin(2 * np.pi * self.freq_hz * t_s)
+        tau = self.offset + self.amp * np.sin(2 * np.pi * self.freq_hz * t_s)
+        self._action.tau_ref_Nm[self.joint] = min(self.tau_max, max(-self.tau_max, tau))
         self.sig["tau_ref"][:] = self._action.tau_ref_Nm
         self.sig["q_motor"][:] = obs.q_motor
         self.sig["dq_motor"][:] = obs.dq_motor

@@ -51,7 +51,9 @@ def build_setup(exp, robot, seed: int | None = None):
 def assemble(project, exp, *, seed: int, backend_opts: dict | None, frame_logger=None, profiler=None) -> Assembly:
     """The backend of a run: ``backend_opts`` None = simulation; else the CAN backend
     (``{'can_config', 'interface', 'simulate_motors', 'plant', 'fault', 'channels', 'protocols',
-    'realtime'}``). ``profiler`` (``scitdog bench``) is handed to a simulation backend."""
+    'models', 'realtime', 'torque_limit_Nm', 'allow_no_watchdog', 'deadman', 'no_deadman', 'imu'}``;
+    see :func:`.hardware.make_can_backend`). ``profiler`` (``scitdog bench``) is handed to a
+    simulation backend."""
     from ..backends.base import make_backend
     from ..backends.sim import backend as _sim  # noqa: F401  (registers 'sim')
 
@@ -64,7 +66,9 @@ def assemble(project, exp, *, seed: int, backend_opts: dict | None, frame_logger
         backend = make_can_backend(project, can_config=o.get("can_config"), interface=o.get("interface"),
                                    simulate_motors=o.get("simulate_motors", False), plant=o.get("plant", "mujoco"),
                                    setup=setup, seed=seed, logger=frame_logger, fault=o.get("fault"),
-                                   **{k: o[k] for k in ("channels", "protocols", "realtime") if k in o})
+                                   **{k: o[k] for k in ("channels", "protocols", "models", "realtime", "torque_limit_Nm",
+                                                        "allow_no_watchdog", "deadman", "no_deadman", "imu",
+                                                        "enforce_timing", "pacer_clock", "sim_options") if k in o})
         return Assembly(backend, True)
     backend = make_backend("sim", robot=robot, setup=setup, seed=seed, profiler=profiler)
     return Assembly(backend, False)

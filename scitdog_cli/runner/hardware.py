@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 
 from ..errors import ScitdogError
@@ -87,7 +88,11 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
     behind the boards, with the experiment's ``setup``) or 'paper' (per-joint motor-leg models).
     Lock-step boards (``True``) run unpaced: they wait for the host, there is no deadline to
     keep (``'thread'`` boards run on wall time, paced). ``backend_kw`` go to the backend
-    (``torque_limit_Nm``, ``allow_no_watchdog``, ``deadman``, ``imu``, ``sim_options`` extras)."""
+    (``torque_limit_Nm``, ``allow_no_watchdog``, ``sim_options`` extras, ...), except:
+    ``deadman`` (a spec, ``evdev:DEVICE[:BUTTON]`` or ``keyboard``, opened here with can.yaml's
+    ``operator`` settings and closed with the backend, or a Deadman), ``no_deadman`` (run
+    without one: a WARNING event says so), ``imu`` (a plugin name overriding can.yaml's
+    ``imu.plugin``, with its options; or an ImuSource)."""
     from ..backends.can import create_can_backend
     from ..backends.can.mujoco_plant import mujoco_actuator_factory
 
@@ -96,6 +101,21 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
         cfg = cfg.with_changes(timing={"pace": False})
     sim_options = None
     extra_sim = dict(backend_kw.pop("sim_options", None) or {})
+    imu = backend_kw.pop("imu", None)
+    if isinstance(imu, str):
+        cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, plugin=imu))
+        imu = None                                 # the backend builds it from can.yaml's imu section
+    if imu is not None:
+        backend_kw["imu"] = imu
+    no_deadman = bool(backend_kw.pop("no_deadman", False))
+    deadman = backend_kw.pop("deadman", None)
+    if isinstance(deadman, str):
+        from ..backends.operator import open_deadman
+
+        deadman = open_deadman(deadman, heartbeat_timeout_s=cfg.operator.heartbeat_timeout_s, button=cfg.operator.button)
+        own = True
+    else:
+        own = False
     if simulate_motors:
         if plant == "mujoco":
             sim_options = {"actuator": mujoco_actuator_factory(setup=setup, seed=seed), "seed": seed}
@@ -104,8 +124,18 @@ def make_can_backend(project, *, can_config=None, interface=None, simulate_motor
         else:
             raise ScitdogError(f"--motor-plant {plant!r}: expected 'mujoco' or 'paper'")
         sim_options.update(extra_sim)
-    return create_can_backend(project.robot, cfg, simulate_motors=simulate_motors, logger=logger,
-                              sim_options=sim_options, fault=fault, realtime=bool(realtime), **backend_kw)
+    try:
+        b = create_can_backend(project.robot, cfg, simulate_motors=simulate_motors, logger=logger,
+                               sim_options=sim_options, fault=fault, realtime=bool(realtime), deadman=deadman,
+                               **backend_kw)
+    except BaseException:
+        if own and deadman is not None:
+            deadman.close()
+        raise
+    b.own_deadman = own
+    if no_deadman and deadman is None:
+        b.note("WARNING", "no deadman (--no-deadman): the operator's only stop is Ctrl-C or the motors' power")
+    return b
 
 
 def open_can_log(path, *, flush_every_s: float = 0.25, fsync_every_s: float | None = 1.0, queue_s: float = 2.0):

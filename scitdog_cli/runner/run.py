@@ -130,7 +130,7 @@ def resolve_run(project: Project, exp_name: str, controller: str | None, overrid
         resolved["backend"] = {k: (str(v) if k == "can_config" and v else v)
                                for k, v in (backend_opts or {}).items()
                                if k in ("can_config", "interface", "simulate_motors", "plant", "channels",
-                                        "protocols")}
+                                        "protocols", "models", "torque_limit_Nm", "imu")}
     return exp, exp_raw, spec, resolved, config_hash(resolved)
 
 
@@ -188,6 +188,9 @@ def build_run(project: Project, exp_name: str, controller: str | None, *, overri
     robot = project.robot
     duration, seed = resolved["duration_s"], resolved["seed"]
     ctrl = controller_from_configs(robot, exp, spec)
+    limit = (backend_opts or {}).get("torque_limit_Nm")
+    if limit is not None and hasattr(ctrl, "limit_torque"):    # bring-up: the controller clamps too
+        ctrl.limit_torque(float(limit))
     cname = controller or "none"
     variant = "" if wire_comp is None else ("wire-comp" if wire_comp else "no-wire-comp")
     params = run_params(exp, wire_comp)

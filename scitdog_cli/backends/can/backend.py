@@ -202,6 +202,7 @@ class CanBackend(Backend):
                 p_.set_torque_limit(min(self.torque_limit_Nm, m_.torque_limit_Nm) / m_.gear_ratio)
         self.allow_no_watchdog = bool(allow_no_watchdog)
         self.deadman = deadman
+        self.own_deadman = False        # close the deadman's reader at shutdown (it was opened for this backend)
         self._imu_arg = imu
         self._nb = len(cfg.buses)
         self._bus_motors = [[k for k, m in enumerate(cfg.motors) if m.bus == b] for b in range(self._nb)]
@@ -351,6 +352,10 @@ class CanBackend(Backend):
             fn(level, msg)
         except Exception:
             pass
+
+    def note(self, level: str, msg: str) -> None:
+        """An event for the run's log (kept until ``on_event`` is set)."""
+        self._emit(level, msg)
 
     def take_events(self) -> list[tuple[str, str]]:
         """Events not delivered to ``on_event`` (none is set): ``[(level, message)]``."""
@@ -1322,6 +1327,7 @@ class CanBackend(Backend):
             if self.realtime is not None:
                 self.realtime.restore()
             self._stop_imu()
+            self._close_deadman()
             return
         try:
             self._stop_motors(damping=False)
@@ -1329,7 +1335,15 @@ class CanBackend(Backend):
             if self.realtime is not None:
                 self.realtime.restore()
             self._stop_imu()
+            self._close_deadman()
             self._close()
+
+    def _close_deadman(self) -> None:
+        if self.deadman is not None and self.own_deadman:
+            try:
+                self.deadman.close()
+            except Exception:
+                pass
 
     def _stop_imu(self) -> None:
         if self.imu is not None and self._own_imu:

@@ -159,7 +159,7 @@ class LinkConfig:
 
 @dataclass(frozen=True)
 class OperatorConfig:
-    heartbeat_timeout_s: float = 0.1   # no sign of the deadman's reader for this long -> stop
+    heartbeat_timeout_s: float = 0.25  # no sign of the deadman's reader for this long -> stop
     arm_timeout_s: float = 20.0        # hold the deadman within this after preflight
     button: str = "BTN_TR"             # evdev key code name held to run
 
