@@ -88,7 +88,7 @@ from .link import LinkReader, assess_link, is_linux, read_link, restart_link
 from .node import SimulatedMotorNode, StepOnReceiveBus
 from .protocol import MotorProtocol, get_protocol
 from .telemetry import MotorTelemetry
-from .timing import MONOTONIC, Clock, DeadlinePacer, OverrunMonitor, RealtimeProcess, TimingRecorder
+from .timing import MONOTONIC, Clock, CycleClock, DeadlinePacer, OverrunMonitor, RealtimeProcess, TimingRecorder
 
 __all__ = ["CanBackend", "create_can_backend", "sigterm_as_keyboard_interrupt", "STATS_KEYS"]
 
@@ -1050,14 +1050,17 @@ class CanBackend(Backend):
                     cls = get_imu(ic.plugin)
                 except KeyError as e:
                     raise ScitdogError(f"{self.cfg.file}: imu.plugin: {e.args[0]}") from None
-                src = cls(ic.options, rate_hz=ic.rate_hz, mounting_rpy_rad=ic.mounting_rpy_rad)
+                # behind lock-step boards the IMU's arrivals are timed in the plant's time
+                clock: Clock = (CycleClock(lambda: self._cycle, self._period_ns)
+                                if self.simulate_motors == "step_on_receive" else MONOTONIC)
+                src = cls(ic.options, rate_hz=ic.rate_hz, mounting_rpy_rad=ic.mounting_rpy_rad, clock=clock)
                 self._own_imu = True
             self.imu = src
             if src is not None:
                 src.start()
                 attach = getattr(getattr(self.node, "actuator", None), "attach_imu_feed", None)
                 if attach is not None and hasattr(src, "address"):
-                    attach(src.address)          # the simulated robot feeds the bridge
+                    attach(src.address, self.cfg.imu.rate_hz)   # the simulated robot feeds the bridge
         if self.imu is None:
             self._imu_source = sim               # the simulated robot behind the boards, if any
             return

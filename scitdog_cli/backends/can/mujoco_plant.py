@@ -21,6 +21,7 @@ import numpy as np
 
 from ... import N_JOINTS
 from ..base import Action
+from ..imu.udp import UdpImuSender
 
 
 class MujocoActuator:
@@ -48,8 +49,30 @@ class MujocoActuator:
         self.omega_m = np.zeros(len(idx))
         self._applied = np.zeros(len(idx))
         self.hooks = hooks  # optional callable(sim, t_s) before each outer period (press plate, ...)
+        self._imu_feed: UdpImuSender | None = None
+        self._imu_every = 1
+        self._periods = 0
         self.sim.initialize()
         self._read()
+
+    def attach_imu_feed(self, address: tuple[str, int], rate_hz: float) -> None:
+        """Send the simulated robot's IMU to the IMU bridge at ``address`` (UDP, :mod:`..imu.udp`)
+        at ``rate_hz`` (every ``outer rate / rate_hz`` periods, from now on), as an IMU process
+        beside the control loop would: the controller then reads it through the bridge."""
+        self.close_imu_feed()
+        self._imu_feed = UdpImuSender(address)
+        self._imu_every = max(1, int(round(1.0 / (self.sim.dt_outer_s * rate_hz))))
+        self._send_imu()
+
+    def _send_imu(self) -> None:
+        o = self.sim.get_latest_observation()
+        assert self._imu_feed is not None
+        self._imu_feed.send(o.imu_quat, o.imu_gyro, o.imu_acc)
+
+    def close_imu_feed(self) -> None:
+        if self._imu_feed is not None:
+            self._imu_feed.close()
+            self._imu_feed = None
 
     def _read(self) -> None:
         last = self.sim.inner_buf[self.n_sub - 1]
@@ -75,6 +98,9 @@ class MujocoActuator:
             self.sim.apply_action(self._action)
             self._read()
             self._applied[:] = self.sim.inner_buf[self.n_sub - 1][self._sl_tau][self.idx]
+            self._periods += 1
+            if self._imu_feed is not None and self._periods % self._imu_every == 0:
+                self._send_imu()
         self._tick += 1
         return self._applied
 

@@ -612,8 +612,11 @@ class SimulatedMotorNode:
             time.sleep(rest if rest > 0 else 0)
 
     def close(self) -> None:
-        """Stop threads and shut the node's buses down."""
+        """Stop threads and shut the node's buses down (and the plant's IMU feed, if any)."""
         self.stop()
+        close_feed = getattr(self.actuator, "close_imu_feed", None)
+        if close_feed is not None:
+            close_feed()
         for nb in self.buses.values():
             try:
                 nb.shutdown()

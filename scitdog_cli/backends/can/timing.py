@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 
 __all__ = ["Clock", "MONOTONIC", "FakeClock", "TimingRecorder", "DeadlinePacer", "realtime_gc", "RealtimeProcess",
-           "OverrunMonitor"]
+           "OverrunMonitor", "CycleClock"]
 
 _NS = 1_000_000_000
 
@@ -69,6 +69,21 @@ class FakeClock:
 
     def advance(self, seconds: float) -> None:
         self.t_ns += int(round(seconds * _NS))
+
+
+class CycleClock:
+    """Simulated time of a lock-step loop: ``now_ns`` = ``cycles() x period`` (lock-step
+    simulated boards: the plant's time, not the host's). Sleeping does nothing."""
+
+    def __init__(self, cycles, period_ns: int):
+        self._cycles = cycles
+        self.period_ns = int(period_ns)
+
+    def now_ns(self) -> int:
+        return int(self._cycles()) * self.period_ns
+
+    def sleep(self, seconds: float) -> None:
+        pass
 
 
 class TimingRecorder:
