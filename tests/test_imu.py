@@ -193,3 +193,44 @@ def test_bound_over_can_with_the_imu_through_the_bridge(tmp_path):
     stats = run.metadata["scitdog.can_stats"]
     assert '"plugin": "udp"' in stats["imu"]
     assert_bounded_stop(run)
+
+
+def test_imu_command_listens_to_the_bridge(tmp_path):
+    """``scitdog imu``: samples, rate, dropouts of the configured IMU (here the bridge, fed by a
+    sender thread at ~500 Hz for the listening time)."""
+    import json
+    import threading
+    import time
+
+    import yaml
+    from click.testing import CliRunner
+
+    from helpers import CONFIGS
+    from scitdog_cli.cli import main
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    d = yaml.safe_load((CONFIGS / "can.yaml").read_text())
+    d["imu"].update(plugin="udp", options={"host": "127.0.0.1", "port": port})
+    (tmp_path / "can.yaml").write_text(yaml.safe_dump(d))
+    stop = threading.Event()
+
+    def feed():
+        tx = UdpImuSender(("127.0.0.1", port))
+        while not stop.is_set():
+            tx.send((1, 0, 0, 0), (0, 0, 0), (0, 0, 9.81))
+            time.sleep(0.002)
+        tx.close()
+
+    t = threading.Thread(target=feed)
+    t.start()
+    try:
+        res = CliRunner().invoke(main, ["imu", "--can-config", str(tmp_path / "can.yaml"), "--seconds", "0.5", "--json"])
+    finally:
+        stop.set()
+        t.join()
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["plugin"] == "udp" and out["samples"] > 20 and out["dropouts"] == 0 and out["acc_mps2"][2] == 9.81

@@ -66,6 +66,7 @@ Frames: ``logger(kind, t_ns, bus, arbitration_id, data)`` sees every frame, kind
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import signal
 import threading
@@ -675,6 +676,61 @@ class CanBackend(Backend):
         self.obs.fault = True
         self._applied[:] = 0.0
         self._stop_motors(damping=self._s.fault_mode == "damping")
+
+    # ================================================================== calibration
+    def read_motors(self, samples: int = 1) -> dict[str, np.ndarray]:
+        """Torque off (exit motor mode to every motor), then ``samples`` rounds of zero-gain
+        zero-torque queries: every motor's raw reading in its own units, without any
+        plausibility check (calibration reads motors whose offsets are not known yet).
+        ``{'p': (samples, 12), 'v': (samples, 12), 'answered': (12,) bool}`` (NaN where a motor
+        did not answer that round)."""
+        self.open()
+        assert self.buses is not None
+        n = N_JOINTS
+        self._drain_stale(count=False)
+        for b, k in self._send_order:
+            self._send(b, k, self.protocols[k].exit())
+        self._motor_mode = False
+        self._rx_count[:] = 0
+        self._collect(time.perf_counter_ns() + int(self.cfg.preflight.timeout_s * 1e9), np.ones(n, dtype=bool))
+        p = np.full((samples, n), np.nan)
+        v = np.full((samples, n), np.nan)
+        for i in range(samples):
+            self._rx_count[:] = 0
+            for b, k in self._send_order:
+                self._send(b, k, self.protocols[k].query())
+            self._collect(time.perf_counter_ns() + int(self.cfg.preflight.timeout_s * 1e9), np.ones(n, dtype=bool))
+            got = self._rx_count > 0
+            p[i, got] = self._raw[0, got]
+            v[i, got] = self._raw[1, got]
+        return {"p": p, "v": v, "answered": ~np.isnan(p).any(axis=0)}
+
+    def flash_zero(self, joints) -> list[str]:
+        """Send set-zero (``FF..FE``) to the named motors, torque off (bgkatz writes it to flash in
+        menu mode only). Only motors whose model says ``set_zero: flash``; returns the joints
+        done. Calibration only, behind the operator's confirmation."""
+        self.open()
+        assert self.buses is not None
+        done = []
+        for b, k in self._send_order:
+            self._send(b, k, self.protocols[k].exit())
+        self._motor_mode = False
+        for b, k in self._send_order:
+            m = self.cfg.motors[k]
+            if m.joint in joints and m.model is not None and m.model.set_zero == "flash":
+                self._send(b, k, self.protocols[k].set_zero())
+                done.append(m.joint)
+        self._collect(time.perf_counter_ns() + int(self.cfg.preflight.timeout_s * 1e9), np.ones(N_JOINTS, dtype=bool))
+        self._drain_stale(count=False)
+        return sorted(done, key=JOINT_NAMES.index)
+
+    def set_zero_offsets(self, offsets: Mapping[str, float]) -> None:
+        """Use new zero offsets (joint name -> rad, motor space as can.yaml's ``zero_offset_rad``)
+        from now on: the readings are mapped with them (a calibration's verification)."""
+        motors = tuple(dataclasses.replace(m, zero_offset_rad=float(offsets.get(m.joint, m.zero_offset_rad)))
+                       for m in self.cfg.motors)
+        self.cfg = dataclasses.replace(self.cfg, motors=motors)
+        self._off[:] = [m.zero_offset_rad for m in motors]
 
     # ================================================================== preflight
     def preflight(self) -> dict:
