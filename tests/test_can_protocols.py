@@ -463,3 +463,47 @@ def test_damiao_board_disables_itself_when_its_watchdog_expires():
         assert "communication lost" in b.fault
     finally:
         b.shutdown()
+
+
+@pytest.mark.parametrize("board, model_reply_id, expect", [
+    ({"reply_id": "master", "reply_dlc": 8}, "auto", ("master", 8)),
+    ({"reply_id": "motor", "reply_dlc": 6}, "auto", ("motor", 6)),
+    ({"reply_id": "motor", "reply_dlc": 8}, "master", None),          # filtered: the model rules it out
+])
+def test_cubemars_reply_id_and_length_detected_per_motor(board, model_reply_id, expect):
+    d = _dict(model="ak80-9", torque_limit_Nm=8.0)
+    d["models"]["ak80-9"]["reply_id"] = model_reply_id
+    cfg = can_config_from_dict(d)
+    b = CanBackend(ROBOT, cfg, simulate_motors=True, allow_no_watchdog=True,
+                   sim_options={"actuator": "ideal", "firmware": board})
+    events = []
+    b.on_event = lambda lv, m: events.append((lv, m))
+    try:
+        rep = b.preflight()
+    finally:
+        b.shutdown()
+    if expect is None:
+        assert not rep["ok"] and not any(m["answered"] for m in rep["motors"].values())
+        return
+    assert rep["ok"], rep["problems"]
+    assert {(m["reply_id"], m["reply_dlc"]) for m in rep["motors"].values()} == {expect}
+    if expect[1] == 6:        # no temperature, no error code: said once per motor
+        assert sum("6-byte replies (no temperature, no error code)" in m for _, m in events) == 12
+        assert all(m["temperature_C"] is None for m in rep["motors"].values())
+
+
+@pytest.mark.parametrize("watchdog_s, text", [
+    (0.0, "command watchdog off (model mini-cheetah: watchdog_s 0)"),
+    (0.05, "command watchdog 50 ms (model mini-cheetah) longer than safety.watchdog_s 25 ms"),
+])
+def test_a_declared_bgkatz_watchdog_off_or_too_long_refuses_to_enable(watchdog_s, text):
+    # bgkatz CAN_TIMEOUT cannot be read over CAN: what can.yaml declares is checked (0 = off; 2000
+    # cycles x 25 us = 50 ms > 25 ms)
+    d = _dict()
+    d["models"]["mini-cheetah"]["watchdog_s"] = watchdog_s
+    b = CanBackend(ROBOT, can_config_from_dict(d), simulate_motors=True, sim_options={"actuator": "ideal"})
+    try:
+        with pytest.raises(HardwareFault, match=text.replace("(", r"\(").replace(")", r"\)")):
+            b.initialize()
+    finally:
+        b.shutdown()

@@ -1479,8 +1479,10 @@ def create_can_backend(robot, can_config: CanConfig | Mapping[str, Any] | str | 
 
 @contextlib.contextmanager
 def sigterm_as_keyboard_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt (main thread only), so ``finally:
-    backend.shutdown()`` runs for ``kill`` as for Ctrl-C."""
+    """Within the block, SIGTERM, SIGHUP (a closed terminal) and SIGQUIT raise
+    KeyboardInterrupt (main thread only), so ``finally: backend.shutdown()`` runs for them as
+    for Ctrl-C. (``scitdog run`` uses :class:`scitdog_cli.runner.guard.RunGuard`, which also
+    watches threads, the parent and the terminal.)"""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -1488,8 +1490,10 @@ def sigterm_as_keyboard_interrupt() -> Iterator[None]:
     def _raise(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
-    old = signal.signal(signal.SIGTERM, _raise)
+    sigs = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+    old = {sig: signal.signal(sig, _raise) for sig in sigs}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)

@@ -92,6 +92,7 @@ class FaultInjectingBus(can.BusABC):
         self.counts: Counter[str] = Counter()
         super().__init__(channel=getattr(inner_bus, "channel_info", "fault"), **kwargs)
         self.channel_info = f"fault-injecting({getattr(inner_bus, 'channel_info', inner_bus)})"
+        self._filters_ready = True            # from now on set_filters goes to the wrapped bus
 
     # ------------------------------------------------------------------ control
     def silence(self, motor_id: int, after_n: int = 0) -> None:
@@ -270,7 +271,9 @@ class FaultInjectingBus(can.BusABC):
                 return None, False
 
     def _apply_filters(self, filters) -> None:
-        self._inner.set_filters(filters)      # receive filters are the wrapped bus's
+        # BusABC's constructor applies (no) filters too: that must not clear the wrapped bus's
+        if getattr(self, "_filters_ready", False):
+            self._inner.set_filters(filters)      # receive filters are the wrapped bus's
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -634,13 +634,16 @@ class StepOnReceiveBus(can.BusABC):
         self._node_bus = node_bus
         super().__init__(channel=getattr(inner, "channel_info", "sim"), **kwargs)
         self.channel_info = f"{getattr(inner, 'channel_info', inner)} + simulated motors (step on receive)"
+        self._filters_ready = True            # from now on set_filters goes to the wrapped bus
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._inner.send(msg, timeout)
         self._node.poll(self._node_bus)
 
     def _apply_filters(self, filters) -> None:
-        self._inner.set_filters(filters)
+        # BusABC's constructor applies (no) filters too: that must not clear the wrapped bus's
+        if getattr(self, "_filters_ready", False):
+            self._inner.set_filters(filters)
 
     def _recv_internal(self, timeout):
         return self._inner.recv(timeout), True
