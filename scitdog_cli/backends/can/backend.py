@@ -53,10 +53,28 @@ buses gets the stop sequence at once (bounded by ``fault_damping_s + shutdown_ti
 then the off bus is given ``safety.bus_restart_s`` to come back (the kernel restarts it after
 ``restart-ms``, or on ``ip link set DEV type can restart`` when restart-ms is 0; the bus is
 reopened) and, if it does, its motors get the stop sequence too;
-otherwise they are left to their firmware watchdog and the fault message says so.
+otherwise they are left to their firmware watchdog (checked at preflight: on and no longer than
+``safety.watchdog_s``, unless ``allow_no_watchdog``) and the fault message says so.
 Error-warning and error-passive transitions are events (:attr:`CanBackend.on_event`), as is
 the bus-off and its restart. The preflight ID scan is paced (bursts that fit the TX queue,
 each followed by its wire time; ENOBUFS retried) so no probe is lost.
+
+**Firmware facts** (each motor's model, :mod:`.models`): replies are decoded as the firmware
+means them (bgkatz polled/interrupt, CubeMars reply id and length detected per motor at
+preflight); Damiao registers are read at preflight (:mod:`.damiao_registers`); a motor whose
+command watchdog is off, unknown or longer than ``safety.watchdog_s`` is not enabled unless
+``allow_no_watchdog`` (a WARNING event); a Damiao reply with state 0 in motor mode is a fault.
+
+**Operator, IMU, telemetry, timing.** A ``deadman`` (:mod:`..operator`) must be held before
+motor mode is entered and is checked every cycle (release, unplug, a silent reader: an operator
+stop, :class:`~scitdog_cli.errors.OperatorStop`). The IMU comes from an IMU plugin
+(:mod:`..imu`; its first sample is required before enabling, a stale one latches) or, behind
+simulated MuJoCo boards, the simulated robot. :attr:`CanBackend.telemetry` (``/motors``) and
+:attr:`CanBackend.imu_vector` (``/imu``) are updated every cycle; current, bus-voltage and
+headroom thresholds latch. On a paced loop held to its deadlines (real buses, boards in a
+thread) sustained overruns latch (:class:`~.timing.OverrunMonitor`); :meth:`timing_verdict`
+says whether the run kept its late budget. ``torque_limit_Nm`` (bring-up) clamps in the backend
+and in the packer.
 
 Frames: ``logger(kind, t_ns, bus, arbitration_id, data)`` sees every frame, kinds ``tx``,
 ``tx_failed``, ``rx``, ``error`` (see :mod:`.bus`). Events: ``on_event(level, message)``
@@ -1353,8 +1371,11 @@ class CanBackend(Backend):
                 msg = f"bus {name} restarted after {dt * 1e3:.0f} ms, its motors were sent zero torque + exit"
                 self._emit("WARNING", msg)
             else:
+                wd = [self.watchdog_s[k] for k in motors]
+                wd_txt = ("watchdogs " + ", ".join("unknown" if not np.isfinite(w) else f"{w * 1e3:g} ms" for w in wd)
+                          + " as checked at preflight")
                 msg = (f"bus {name} did not come back within {s.bus_restart_s * 1e3:.0f} ms: its motors are left "
-                       f"to their firmware watchdog ({s.watchdog_s * 1e3:.0f} ms)")
+                       f"to their firmware watchdog ({wd_txt})")
                 self._emit("ERROR", msg)
             notes.append(msg)
         if notes and self._fault is not None:

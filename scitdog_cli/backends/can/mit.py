@@ -25,16 +25,19 @@ Command frame, 8 bytes to CAN ID = motor ID, big-endian bit packing
 Reply, to the master ID (default 0), for every frame the motor receives::
 
     byte0 motor ID; byte1-2 p(16); byte3 v[11:4]; byte4 v[3:0]|i[11:8]; byte5 i[7:0]
-    7 bytes (current bgkatz motorcontrol): byte6 bus voltage, 8 bits over [VB_MIN, VB_MAX]
-        (the firmware's ``float_to_uint(v_bus, VB_MIN, VB_MAX, 8)``, 0..40 V by default)
-    8 bytes (CubeMars AK MIT mode): byte6 temperature + 40 degC, byte7 error code
+    7 bytes (bgkatz motorcontrol): byte6 8 bits over [VB_MIN, VB_MAX] (0..40 V): the bus voltage
+        in the interrupt variant, the voltage headroom v_max - v_ref in the polled one (the
+        current firmware; its torque field is then the largest i_q since the last command:
+        :mod:`.models`)
+    8 bytes: byte6 temperature + an offset, byte7 error code (this codec: + 40; the CubeMars
+        plugin uses its firmware's offset, 0 per the AK manual V1.0.8 and TMotorCANControl)
     (Damiao DM replies are NOT this layout: their byte 0 holds id and state nibbles and bytes
     6-7 two temperatures without offset; see :mod:`.vendors`)
 
 The third reply field is the measured torque (bgkatz: ``i_q * KT``) on most firmware, scaled
 with the T range; some firmware sends the phase current in A with its own range (``i_range``).
-The 8-byte temperature byte is ``temperature_C + TEMPERATURE_OFFSET_C`` (CubeMars' convention,
--40..215 degC); firmware with other conventions needs its own protocol plugin.
+The 8-byte temperature byte is ``temperature_C + TEMPERATURE_OFFSET_C`` here (-40..215 degC);
+the ``cubemars`` plugin takes the offset from the motor's model (``temperature_offset_C``).
 
 Special frames (8 bytes): ``FF FF FF FF FF FF FF FC`` enter motor mode, ``...FD`` exit,
 ``...FE`` set the current position as zero.
