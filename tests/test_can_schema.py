@@ -240,3 +240,30 @@ def test_check_command_runs_the_protocol_rules_too(tmp_path):
     p.write_text(yaml.safe_dump(d))
     r = CliRunner().invoke(main, ["check", str(p)])
     assert r.exit_code == 2 and "expected a registered motor protocol" in r.output and "Traceback" not in r.output
+
+
+def test_a_jig_pose_outside_the_joint_limits_is_refused_against_the_robot():
+    d = _d()
+    d["calibration"]["jig_q_rad"] = [0.0, 0.0, 0.5]
+    with pytest.raises(ConfigError) as e:
+        check_can_robot(validate_can(d, "can.yaml"), robot_ns(), "can.yaml")
+    assert str(e.value) == ("can.yaml: calibration.jig_q_rad[2]: expected the knee joint's jig angle inside its "
+                            "limits [-2.7, -0.25] rad (robot.yaml), got 0.5")
+
+
+@pytest.mark.parametrize("mutate, line", [
+    (lambda d: d["imu"].update(plugin="no-such-imu"), "imu.plugin: expected a registered IMU plugin (mip, udp) or none"),
+    (lambda d: d["motor_defaults"].update(model="ak99"), "motor_defaults.model: expected one of the models: section's "
+                                                          "presets (ak10-9, ak60-6, ak80-9, dm-j4310, dm-j8009, "
+                                                          "mini-cheetah) or none, got 'ak99'"),
+    (lambda d: d["models"]["mini-cheetah"].pop("i_max_A"), "models.mini-cheetah.i_max_A: missing (bgkatz firmware"),
+])
+def test_cli_check_refuses_new_sections_in_one_line(tmp_path, mutate, line):
+    d = _d()
+    mutate(d)
+    f = tmp_path / "can.yaml"
+    f.write_text(yaml.safe_dump(d))
+    res = CliRunner().invoke(main, ["check", str(f)])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and f"{f}: {line}" in lines[0], lines

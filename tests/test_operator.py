@@ -226,7 +226,7 @@ def test_a_run_stopped_by_the_deadman_logs_why_and_stops_every_motor(tmp_path, m
     from scitdog_cli.runner.run import run_experiment
 
     dev = SimulatedInputDevice(held_keys=(BTN_TR,))
-    dm = Deadman(0.1)
+    dm = Deadman(_cfg().operator.heartbeat_timeout_s)          # can.yaml's 0.25 s, as scitdog run opens it
     reader = EvdevDeadman(dm, dev, BTN_TR)
     reader.start()
     real = CanBackend.apply_action
@@ -250,7 +250,7 @@ def test_a_run_stopped_by_the_deadman_logs_why_and_stops_every_motor(tmp_path, m
         reader.stop()
     run = read_run(next(tmp_path.glob("*.mcap")))
     assert any(e["level_name"] == "ERROR" and "operator stop" in e["message"] and "deadman released" in e["message"]
-               for e in run.events)
+               for e in run.events), [e["message"] for e in run.events]
     assert 99 <= len(run.channels["/outer"]) <= 101
     assert_bounded_stop(run)
 

@@ -270,11 +270,14 @@ def _resolve_motor(m, i: int, defaults, buses: Mapping[str, Any], models: Mappin
     mo = None
     if model_name is not None:
         if model_name not in models:
-            where = "model" if m.model else ("buses" if bus is not None and bus.model else "motor_defaults.model")
-            key = f"motors[{i}].model" if where == "model" else (f"{where}" if where != "buses" else
-                                                                   f"buses[{list(buses).index(m.bus)}].model")
+            if m.model:
+                key = f"motors[{i}].model"
+            elif bus is not None and bus.model:
+                key = f"buses[{list(buses).index(m.bus)}].model"
+            else:
+                key = "motor_defaults.model"
             raise ConfigError(file, key, f"expected one of the models: section's presets "
-                              f"({', '.join(models) or 'none defined'}), got {model_name!r}")
+                              f"({', '.join(models) or 'none defined'}) or none, got {model_name!r}")
         mo = models[model_name]
     out: dict[str, Any] = {"model": model_name}
     for k in MOTOR_KEYS:
@@ -405,6 +408,13 @@ def check_can_robot(cfg, robot, file: str) -> None:
     rate = float(robot.outer_loop.rate_hz)
     if abs(rate - cfg.rate_hz) > 1e-9:
         raise ConfigError(file, "rate_hz", f"expected the robot's outer-loop rate {rate:g} Hz, got {cfg.rate_hz:g}")
+    jig = getattr(getattr(cfg, "calibration", None), "jig_q_rad", None)
+    if jig is not None:                # a jig pose preflight could never pass in is refused
+        for j, name in enumerate(("span", "swing", "knee")):
+            lo, hi = float(robot.leg.q_min_rad[j]), float(robot.leg.q_max_rad[j])
+            if not lo <= float(jig[j]) <= hi:
+                raise ConfigError(file, f"calibration.jig_q_rad[{j}]", f"expected the {name} joint's jig angle inside "
+                                  f"its limits [{lo:g}, {hi:g}] rad (robot.yaml), got {float(jig[j]):g}")
     tmax = float(robot.motor.max_torque_Nm)
     qmin, qmax = robot.leg.q_min_rad, robot.leg.q_max_rad
     for i, m in enumerate(cfg.motors):

@@ -304,6 +304,13 @@ def can_config_from_dict(data: Mapping[str, Any], file: str = "<can config>") ->
         except KeyError as e:
             raise ConfigError(file, f"models.{name}.protocol", str(e.args[0])) from None
     check_protocols(motors, [b.name for b in buses], file)      # file order: motors[i] as written
+    if tree.imu.plugin != "none":                               # a registered IMU plugin
+        from ..imu import get_imu
+
+        try:
+            get_imu(tree.imu.plugin)
+        except KeyError as e:
+            raise ConfigError(file, "imu.plugin", str(e.args[0])) from None
     motors.sort(key=lambda m: m.joint_index)
     safety = SafetyConfig(**dataclasses.asdict(tree.safety))
     preflight = PreflightConfig(**dataclasses.asdict(tree.preflight))

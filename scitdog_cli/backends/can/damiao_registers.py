@@ -113,7 +113,6 @@ def check_registers(motor, regs: Mapping[int, float], master_id: int, channel: s
     watchdog's (off, or longer than ``watchdog_limit_s``; separate because an explicit flag may
     accept them), and the watchdog in seconds (None if TIMEOUT was not read; 0 = off)."""
     esc = int(motor.can_id)
-    fixes: list[str] = []
     problems: list[str] = []
 
     def fix(rid: int, value: float | int) -> str:
@@ -153,4 +152,4 @@ def check_registers(motor, regs: Mapping[int, float], master_id: int, channel: s
         elif wd_s > watchdog_limit_s + 1e-12:
             wd_problems.append(f"command watchdog {wd_s * 1e3:g} ms (TIMEOUT {int(wd)} x 50 us) longer than "
                                f"safety.watchdog_s {watchdog_limit_s * 1e3:g} ms; fix: {fix(TIMEOUT, target)}")
-    return problems + fixes, wd_problems, wd_s
+    return problems, wd_problems, wd_s
