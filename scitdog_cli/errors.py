@@ -64,3 +64,10 @@ def did_you_mean(name: str, choices, n: int = 3) -> str:
 def known_list(choices) -> str:
     """The distinct choices, in order, comma-separated."""
     return ", ".join(dict.fromkeys(str(c) for c in choices))
+
+
+class OperatorStop(ScitdogError):
+    """The operator stopped the run (deadman released or unplugged, its heartbeat lost, or
+    never held when the motors were to be enabled); the motors were stopped."""
+
+    exit_code = 5

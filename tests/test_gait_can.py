@@ -40,11 +40,23 @@ def test_bound_over_can_walks_after_the_soft_start(project, tmp_path):
 def test_a_fall_over_can_ends_in_the_bounded_stop(project, tmp_path):
     """A forced fall: a 5 m/s bound (0.4 m steps at a 0.2 s period) from the settled stand pitches
     the trunk over within half a second; the fall detector (the IMU's tilt, here the simulated
-    robot's IMU read beside the motor buses) ends the run early and every motor gets zero
-    torque, then exit-motor-mode."""
-    r = run_experiment(project, "bound", "nonlinear", out_dir=tmp_path, progress=False,
-                       overrides=[("duration_s", 3.0), ("trajectory.step_length_m", 0.4),
-                                  ("trajectory.period_s", 0.2)], backend_opts=SIM_CAN)
+    robot's IMU read beside the motor buses) ends the run early, or a tumbling leg's knee
+    exceeds the motors' velocity limit first and the backend latches that fault; either way
+    every motor gets zero torque, then exit-motor-mode."""
+    from scitdog_cli.errors import HardwareFault
+
+    try:
+        r = run_experiment(project, "bound", "nonlinear", out_dir=tmp_path, progress=False,
+                           overrides=[("duration_s", 3.0), ("trajectory.step_length_m", 0.4),
+                                      ("trajectory.period_s", 0.2)], backend_opts=SIM_CAN)
+    except HardwareFault as e:                   # the velocity limit latched before the tilt did
+        assert "velocity" in str(e) and "beyond" in str(e)
+        (log,) = sorted(tmp_path.glob("*.mcap"))
+        run = read_run(log)
+        assert any("hardware fault, motors stopped" in ev["message"] and "velocity" in ev["message"]
+                   for ev in run.events)
+        assert_bounded_stop(run)
+        return
     m = r.metrics
     assert m["fell"] == 1.0 and m["t_gait_start_s"] < m["t_fall_s"] < 3.0
     assert r.duration_s == pytest.approx(m["t_fall_s"] + 0.001, abs=1e-6)      # stopped at the fall
