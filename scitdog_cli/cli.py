@@ -181,6 +181,25 @@ def _project_option(ctx, param, value):
     return value
 
 
+def _robot_overlay_option(ctx, param, value):
+    if value:   # like --project: an environment variable, so compare's worker processes see it too
+        from .config import ROBOT_OVERLAY_ENV, apply_robot_overlay, project_root
+        from .config.schema import read_yaml
+
+        from .errors import ConfigError, ScitdogError
+
+        p = Path(value).resolve()
+        try:
+            if not p.is_file():
+                raise ConfigError(str(value), "<file>", "expected an existing robot overlay YAML file (not found)")
+            apply_robot_overlay(read_yaml(project_root() / "configs" / "robot.yaml"), p)   # checked now: exit 2
+        except ScitdogError as e:
+            err(str(e))
+            ctx.exit(2)
+        os.environ[ROBOT_OVERLAY_ENV] = str(p)
+    return value
+
+
 def _complete_experiments(ctx, param, incomplete):
     """Shell completion: experiment names of the current project (and `all`)."""
     try:
@@ -211,6 +230,9 @@ def _complete_controllers(ctx, param, incomplete):
               callback=_project_option, metavar="DIR",
               help="project directory with configs/ and experiments/ (default: $SCITDOG_PROJECT, the current "
                    "directory if it has configs/, else the packaged defaults)")
+@click.option("--robot-overlay", type=click.Path(dir_okay=False), expose_value=False, callback=_robot_overlay_option,
+              metavar="FILE", help="apply this robot.yaml overlay (scitdog identify --write) on top of configs/robot.yaml "
+                                   "for every run, comparison, report and result")
 def main():
     """scitdog: run SCIT Dog compliant-leg experiments in MuJoCo or on CAN motors, log to MCAP.
 
@@ -599,6 +621,7 @@ from . import cli_analysis  # noqa: E402,F401  (registers replay, compare, repor
 from . import cli_hw  # noqa: E402,F401  (registers preflight)
 from . import cli_speed  # noqa: E402,F401
 from . import cli_export  # noqa: E402,F401  (registers export: --can, --merge, --csv, --parquet)
+from . import cli_identify  # noqa: E402,F401  (registers identify)
 from . import cli_project  # noqa: E402,F401  (registers init, completion)
 from . import cli_ablation  # noqa: E402,F401  (registers ablation)
 # isort: on

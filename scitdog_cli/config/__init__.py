@@ -31,6 +31,9 @@ from .schema import (
 PROJECT_ENV = "SCITDOG_PROJECT"
 LEGACY_PROJECT_ENV = "SCITDOG_HOME"   # the older name, still honoured
 DATA_ENV = "SCITDOG_DATA"
+#: a robot.yaml overlay (``scitdog --robot-overlay FILE``, ``scitdog identify --write``) applied on
+#: top of configs/robot.yaml by every command (and every worker process) that loads the project
+ROBOT_OVERLAY_ENV = "SCITDOG_ROBOT_OVERLAY"
 
 
 class NotAProject(ScitdogError):
@@ -122,6 +125,44 @@ def apply_override(data: dict, key: str, value: Any, file: str) -> None:
     node[parts[-1]] = value
 
 
+def apply_robot_overlay(robot_raw: dict, path: str | os.PathLike[str]) -> list[str]:
+    """Merge the ``robot:`` mapping of an overlay file (``scitdog identify --write``) into
+    ``robot_raw`` in place; returns the keys it set. Every key must be one robot.yaml has (an
+    overlay changes values, it adds nothing): a bad file or key is one line naming both."""
+    where = str(path)
+    doc = read_yaml(path)
+    if not isinstance(doc, dict) or not isinstance(doc.get("robot"), dict):
+        raise ConfigError(where, "robot", "expected a robot.yaml overlay: a mapping with the key robot: {section: "
+                          "{key: value}} (written by scitdog identify --write)")
+    if doc.get("kind", "robot_overlay") != "robot_overlay":
+        raise ConfigError(where, "kind", f"expected robot_overlay, got {doc.get('kind')!r}")
+    known = set(key_paths(robot_raw))
+    leaves: list[str] = []
+
+    def walk(node: dict, prefix: str) -> None:
+        for k, v in node.items():
+            key = f"{prefix}{k}"
+            if key not in known:
+                raise ConfigError(where, f"robot.{key}", "expected a key of robot.yaml"
+                                  f"{did_you_mean(key, sorted(known))}")
+            if isinstance(v, dict):
+                walk(v, key + ".")
+            else:
+                leaves.append(key)
+
+    walk(doc["robot"], "")
+    for k in leaves:
+        node = robot_raw
+        *parents, last = k.split(".")
+        for q in parents:
+            node = node[q]
+        val = doc["robot"]
+        for q in k.split("."):
+            val = val[q]
+        node[last] = val
+    return leaves
+
+
 def key_paths(d: Any, prefix: str = "") -> list[str]:
     """Every dotted key path of a nested mapping (``inputs``, ``inputs.peak_N``, ...)."""
     out: list[str] = []
@@ -191,6 +232,10 @@ class Project:
         robot_raw, ctrl_raw = read_yaml(rpath), read_yaml(cpath)
         base_robot = robot_raw
         robot_raw = copy.deepcopy(robot_raw)
+        ov_path = os.environ.get(ROBOT_OVERLAY_ENV)
+        ov_keys: list[str] = []
+        if ov_path:
+            ov_keys = apply_robot_overlay(robot_raw, ov_path)
         mine = [(k, v) for k, v in overrides if k.startswith("robot.")]
         for k, v in mine:
             apply_override(robot_raw, k[len("robot."):], v, f"--set {k}")
@@ -198,6 +243,8 @@ class Project:
             robot = ROBOT.check(robot_raw, "", str(rpath))
         except ConfigError as e:
             hit = next(((k, v) for k, v in mine if _relates("robot." + e.key, k)), None)
+            if hit is None and ov_path and any(_relates(e.key, k) for k in ov_keys):
+                raise ConfigError(str(ov_path), f"robot.{e.key}", e.expected) from None
             if hit is None:
                 raise
             parent = hit[0].split(".")[1:-1]
