@@ -21,6 +21,36 @@ def _note(as_json: bool):
 
 
 # ---------------------------------------------------------------------------------- replay
+def _replay_sim(file, loop, merge_out, as_json):
+    """``replay LOG --sim``: the log against its simulation (runner/sim_compare.py)."""
+    from .runner import replay as rp
+    from .runner.sim_compare import sim_against_log
+
+    rp.load_log(file)                       # missing, not an MCAP, cut: one line, exit 2
+    project = load_project()
+    out = Path(merge_out) if merge_out else Path(file).with_suffix(".sim-merged.mcap")
+    res = sim_against_log(project, file, loop=loop, merged_out=out if loop == "closed" else None)
+    if as_json:
+        emit_json(res)
+        return
+    from rich.table import Table
+
+    from .cli import console
+
+    t = Table(title=f"{res['experiment']}: log against the model ({res['loop']} loop)")
+    for col in ("signal", "worst element", "RMS", "peak", "lag [s]", "median lag [s]"):
+        t.add_column(col)
+    for r in res["signals"]:
+        t.add_row(r["signal"], r["element"], f"{r['rms']:.3g}", f"{r['peak']:.3g}", f"{r['lag_s']:+.4f}",
+                  f"{r['lag_s_median']:+.4f}")
+    console().print(t)
+    if res.get("sim_log"):
+        click.echo(f"simulation log: {res['sim_log']}", err=True)
+    if res.get("merged"):
+        click.echo(f"both in one file: {res['merged']} (Foxglove: /robot/outer.q_motor[2] over /sim/outer.q_motor[2])",
+                   err=True)
+
+
 @main.command("replay")
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), metavar="DIR",
@@ -42,8 +72,17 @@ def _note(as_json: bool):
               help="render the run offscreen from the log alone (MuJoCo, camera on the trunk) to an mp4")
 @click.option("--slow", type=click.FloatRange(min=0.01), default=1.0, show_default=True,
               help="--video: slow-motion factor (4 = four times slower than real time)")
+@click.option("--sim", "sim", is_flag=True,
+              help="run the same experiment on the model (configs/robot.yaml + --robot-overlay) and report per-signal "
+                   "differences (RMS, peak, lag) of the measured signals")
+@click.option("--loop", type=click.Choice(["closed", "open"]), default="closed", show_default=True,
+              help="--sim: with the log's controller (closed), or the log's own torques (open, fixed base)")
+@click.option("--merge-out", "merge_out", type=click.Path(dir_okay=False), metavar="OUT.mcap",
+              help="--sim --loop closed: both runs in one MCAP (/robot/..., /sim/...) to scrub in Foxglove "
+                   "(default: <log>.sim-merged.mcap beside the log)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, salvage_flag, video, slow, as_json):
+def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, salvage_flag, video, slow, sim, loop,
+               merge_out, as_json):
     """Show what the run in FILE was and recompute its metrics from the logged signals.
 
     Prints the experiment, controller, resolved config, duration, channels and events, then the
@@ -59,6 +98,9 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
     """
     from .runner import replay as rp
 
+    if sim:
+        _replay_sim(file, loop, merge_out, as_json)
+        return
     if video:
         from .runner.video import headless_gl
 

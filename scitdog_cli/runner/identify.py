@@ -49,7 +49,9 @@ white residuals; ours are not (input noise through a lightly damped wire mode, t
 velocity filter), so the reported interval is the **segment-robust** one: the sandwich
 covariance ``H^-1 (sum_s g_s g_s^T) H^-1`` with ``g_s = J_s^T r_s`` summed over ``--segments``
 consecutive pieces of each log (a cluster-robust, analytic block bootstrap), with Student-t
-quantiles of ``segments - 1`` degrees of freedom.
+quantiles of ``segments - 1`` degrees of freedom. The reported interval is the wider of that and
+the white-residual one (``s^2 (J^T J)^-1``): ten segments make a noisy meat that can come out
+narrow, coloured residuals make the white one narrow.
 
 **Identifiability.** A parameter is *identified* when its robust interval's half-width is
 below ``--rel-tol`` (0.5) of its estimate; else it is reported as not identified, with what
@@ -479,7 +481,7 @@ def _scaled_robots(base_raw: dict, keys: list[str], nominal: np.ndarray, X: np.n
 
 def identify(paths: Sequence[str | Path], keys: list[str] | None = None, *, model: str = "auto",
              input: str = "tau_out", segments: int = 10, level: float = 0.95, rel_tol: float = 0.5,
-             t_from_s: float = 0.2, start: dict[str, float] | None = None, max_nfev: int = 30) -> IdentifyResult:
+             t_from_s: float = 0.2, start: dict[str, float] | None = None, max_nfev: int = 100) -> IdentifyResult:
     """Fit ``keys`` (robot.yaml keys; ``None``: every parameter the logs' models see) to the logs.
 
     Every log shares the parameters; each log's residuals are its measured minus model motor
@@ -588,11 +590,17 @@ def identify(paths: Sequence[str | Path], keys: list[str] | None = None, *, mode
     cov = Hi @ meat @ Hi
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     tq = float(scipy.special.stdtrit(max(nseg - 1, 1), 0.5 + level / 2))
+    dh = np.sqrt(np.maximum(np.diag(Hi), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sd, sd)
-    corr = np.nan_to_num(corr)
+        corr = np.nan_to_num(Hi / np.outer(dh, dh))       # the estimates' (Fisher) correlation
+    # the white-residual interval beside it (the larger one is reported: with few segments the
+    # robust meat is itself noisy and can come out small; with coloured residuals the iid one does)
+    dof = max(r.size - p, 1)
+    s2 = float(r @ r) / dof
+    sd_iid = np.sqrt(np.maximum(np.diag(Hi) * s2, 0.0))
+    t_iid = float(scipy.special.stdtrit(dof, 0.5 + level / 2))
     est = x * nominal
-    half = tq * sd * nominal
+    half = np.maximum(tq * sd, t_iid * sd_iid) * nominal
     colnorm = np.sqrt(np.diag(H))
     identified, reasons = [], []
     for i, k in enumerate(keys):
