@@ -185,7 +185,6 @@ def _robot_overlay_option(ctx, param, value):
     if value:   # like --project: an environment variable, so compare's worker processes see it too
         from .config import ROBOT_OVERLAY_ENV, apply_robot_overlay, project_root
         from .config.schema import read_yaml
-
         from .errors import ConfigError, ScitdogError
 
         p = Path(value).resolve()
@@ -193,10 +192,12 @@ def _robot_overlay_option(ctx, param, value):
             if not p.is_file():
                 raise ConfigError(str(value), "<file>", "expected an existing robot overlay YAML file (not found)")
             apply_robot_overlay(read_yaml(project_root() / "configs" / "robot.yaml"), p)   # checked now: exit 2
+            os.environ[ROBOT_OVERLAY_ENV] = str(p)
+            load_project()                                      # its values through the robot schema
         except ScitdogError as e:
+            os.environ.pop(ROBOT_OVERLAY_ENV, None)
             err(str(e))
             ctx.exit(2)
-        os.environ[ROBOT_OVERLAY_ENV] = str(p)
     return value
 
 

@@ -130,7 +130,7 @@ def apply_robot_overlay(robot_raw: dict, path: str | os.PathLike[str]) -> list[s
     ``robot_raw`` in place; returns the keys it set. Every key must be one robot.yaml has (an
     overlay changes values, it adds nothing): a bad file or key is one line naming both."""
     where = str(path)
-    doc = read_yaml(path)
+    doc = read_yaml(Path(path))
     if not isinstance(doc, dict) or not isinstance(doc.get("robot"), dict):
         raise ConfigError(where, "robot", "expected a robot.yaml overlay: a mapping with the key robot: {section: "
                           "{key: value}} (written by scitdog identify --write)")

@@ -271,7 +271,7 @@ def _robot_from_raw(raw: dict, where: str):
     return r
 
 
-def _sigma_meas(robot_raw: dict) -> float:
+def sigma_meas(robot_raw: dict) -> float:
     """Per-sample standard deviation of the encoder reading: noise and quantisation [rad]."""
     se = robot_raw.get("sensors", {})
     if str(se.get("mode", "robot")) == "ideal":
@@ -296,7 +296,7 @@ class _Model:
         rows = np.arange(k0, log.q_meas.shape[0])
         rows = rows[(log.row_tick[rows] >= 0) & (log.row_tick[rows] < log.tau_tick.shape[0])]
         self.rows = rows
-        self.sigma = _sigma_meas(log.robot_raw)
+        self.sigma = sigma_meas(log.robot_raw)
 
     def simulate(self, robots: list) -> np.ndarray:           # (len(robots), rows, joints)
         raise NotImplementedError
@@ -319,7 +319,8 @@ class LockedKneeModel(_Model):
         self.j = j
         self.sees = tuple(k for k, d in PARAMS.items() if "locked" in d.models)
         # the locked load's angle: the rotor's at rest before the torque (zero twist, no gravity torque)
-        self.theta0 = float(np.mean(log.q_meas[: max(log.row_tick.searchsorted(0), 1) + 1, j]))
+        n0 = int(np.searchsorted(log.row_tick, 0)) + 1
+        self.theta0 = float(np.mean(log.q_meas[:n0, j]))
 
     def measured(self) -> np.ndarray:
         return self.log.q_meas[self.rows][:, [self.j]]
@@ -567,7 +568,7 @@ def identify(paths: Sequence[str | Path], keys: list[str] | None = None, *, mode
         # not reachable through optimize's keyword arguments): kept off the command's stdout
         with contextlib.redirect_stdout(io.StringIO()):
             opt, res = sysid.optimize(params, residual_fn, optimizer="scipy", verbose=False, jac=jac,
-                                      x_scale="jac", max_iters=max_nfev, xtol=1e-6, ftol=1e-6, gtol=1e-8)
+                                      x_scale=1.0, max_iters=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10)
     finally:
         absl_logger.setLevel(prev)
     x = np.asarray(opt.as_vector(), float)
@@ -575,8 +576,8 @@ def identify(paths: Sequence[str | Path], keys: list[str] | None = None, *, mode
     J = jac(x)
     _, half_iid = sysid.calculate_intervals([r], J, alpha=1 - level)
     # segment-robust covariance
-    seg_ids = []
-    for m, y in zip(models, meas, strict=True):
+    seg_ids: list[np.ndarray] = []
+    for y in meas:
         nrow, nj = y.shape
         s = np.minimum((np.arange(nrow) * segments) // nrow, segments - 1)
         seg_ids.append(np.repeat(s[:, None], nj, axis=1).ravel() + (len(seg_ids) * segments))
@@ -603,7 +604,7 @@ def identify(paths: Sequence[str | Path], keys: list[str] | None = None, *, mode
     half = np.maximum(tq * sd, t_iid * sd_iid) * nominal
     colnorm = np.sqrt(np.diag(H))
     identified, reasons = [], []
-    for i, k in enumerate(keys):
+    for i in range(p):
         rel = half[i] / abs(est[i]) if est[i] != 0 else np.inf
         if colnorm[i] < 1e-6 * max(colnorm.max(), 1e-300):
             identified.append(False)

@@ -81,16 +81,19 @@ class StudyCase:
 def run_identify_study(project, seeds: int = 3, out_dir: Path | None = None, experiments=STUDY) -> list[StudyCase]:
     """Simulate every experiment of ``experiments`` on the study's true robot with ``seeds`` noise
     seeds and identify its parameters from each log, starting from the project's robot.yaml."""
+    from ..config import Project
     from .run import run_experiment
 
     truth_ov = study_truth_overrides(project.robot_raw)
+    true_robot = Project.load(project.root, overrides=truth_ov)     # robot.* overrides act when loading
+    out_dir = Path(out_dir) if out_dir is not None else project.data_dir / "runs"
     cases = []
-    for e in experiments:
+    for n, e in enumerate(experiments):
         ctrl = None if e.experiment == "pi_torque" else "linear-750"
         case = StudyCase(e, {})
         for seed in range(seeds):
-            res = run_experiment(project, e.experiment, ctrl, overrides=list(e.overrides) + truth_ov, seed=seed,
-                                 out_dir=out_dir, progress=False)
+            res = run_experiment(true_robot, e.experiment, ctrl, overrides=list(e.overrides) + truth_ov, seed=seed,
+                                 out_path=out_dir / f"identify-study-{n}-{e.experiment}-seed{seed}.mcap", progress=False)
             case.logs.append(str(res.log))
             start = {k: get_value(project.robot_raw, k) for k in e.params}
             r = identify([res.log], list(e.params), start=start)

@@ -11,7 +11,7 @@ identification's replay), so any difference is the model's alone.
 Every measured signal both have (``/outer`` ``q_motor``, ``dq_motor``, ``tau_measured``,
 ``imu_quat``, ``imu_gyro``: what the robot measures, never ``/truth``) is compared per element
 on the log's clock: RMS and peak of the difference and the lag that best aligns the two
-(cross-correlation within +-50 ms; positive: the model is late); each signal's worst element
+(the Pearson correlation over the overlap, within +-50 ms; positive: the model is late); each signal's worst element
 is reported. Closed loop also writes both runs into one MCAP (:func:`~scitdog_cli.logs.merge.merge_runs`,
 prefixes ``/robot/...`` and ``/sim/...``) that Foxglove plots over one another.
 """
@@ -40,7 +40,9 @@ def signal_difference(t_s: np.ndarray, ref: np.ndarray, model: np.ndarray, max_l
     kmax = min(int(round(max_lag_s / dt)), n // 2)
     best, lag = -np.inf, 0
     for k in range(-kmax, kmax + 1):
-        c = float(np.dot(a[max(0, -k):n - max(0, k)], b[max(0, k):n - max(0, -k)])) / (n - abs(k))
+        x, y = a[max(0, -k):n - max(0, k)], b[max(0, k):n - max(0, -k)]
+        den = float(np.sqrt(np.dot(x, x) * np.dot(y, y)))
+        c = float(np.dot(x, y)) / den if den > 0 else -np.inf           # Pearson over the overlap
         if c > best:
             best, lag = c, k
     out["lag_s"] = lag * dt
