@@ -565,15 +565,26 @@ class SimulatedMotorNode:
         if self._threads:
             return
         self._stop.clear()
-        self._wall0 = time.perf_counter() - self.t_s
+        with self._lock:
+            self._substep()        # the first tick here: loading compiled kernels (seconds, once)
+        self._wall0 = time.perf_counter() - self.t_s          # must not count as the boards' wall time
         self._threads = [threading.Thread(target=self._run, name="motor-node", daemon=True)]
         self._threads[0].start()
 
     def stop(self, timeout: float = 1.0) -> None:
+        """Stop the firmware thread, then answer every frame already on the buses: a frame the
+        host has sent reaches a real motor however late its loop runs (the stop frames of a
+        shutdown on a loaded machine included)."""
         self._stop.set()
         for t in self._threads:
             t.join(timeout)
+        was_running = bool(self._threads)
         self._threads = []
+        if was_running:
+            try:
+                self.poll()
+            except can.CanError:
+                pass                                   # a bus already closed: nothing queued
 
     @property
     def running(self) -> bool:
