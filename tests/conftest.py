@@ -1,6 +1,13 @@
 """The test report names which goldens ran exactly and which fell back to version-independent checks."""
 from __future__ import annotations
 
+from hypothesis import settings
+
+# property tests (tests/test_properties.py): the same examples every run (derandomized) and no
+# deadline, so that no test depends on how fast the machine is
+settings.register_profile("scitdog", deadline=None, derandomize=True, max_examples=150, database=None)
+settings.load_profile("scitdog")
+
 
 def _golden_line() -> str:
     from test_speed_invariance import golden_mode
