@@ -1,0 +1,234 @@
+"""Known answers of the gait, speed-ramp and terrain metrics on a hand-built log (issue 27).
+
+``_gait_log`` is a 100 Hz log whose every metric is computed by hand in the comments below: no
+simulation, nothing computed by the code under test a second way.
+
+The log (samples k = 0..99, t = k / 100 s; gait start 0.1 s, period 0.2 s, so the measured gait
+starts at 0.3 s, k = 30):
+
+* contacts (truth): FL and RR down k 0-4, then stance k [10, 20), [30, 40), [50, 60), [70, 80),
+  [90, 100) (the last one still on at the end: incomplete); FR and RL down k 0-9, then stance
+  [20, 30), [40, 50), [60, 70), [80, 90); FR bounces off the ground at k 44-45 (20 ms, under the
+  30 ms merge gap: one contact). Measured contacts (touchdown at k >= 30): FL 30 50 70 90,
+  RR 30 50 70 90, FR 40 60 80, RL 40 60 80: 14.
+* knee load |tau_wire|: 10 Nm in every stance sample, 0 in swing, a peak at touchdown + 2 of
+  20 Nm, except FL's at 70 (25 Nm) and RR's at 90 (30 Nm); a 50 Nm spike in FL's swing at k 45.
+* feet: at touchdown x = 0.9 t, y 0, z 0; in stance they slide 4 mm in x linearly to the
+  contact's last sample, and (``sink``) sink 3 mm in z (a 3-D travel of 5 mm); the sample before
+  each touchdown is 3 mm behind and 4 mm above (5 mm in 10 ms: 0.5 m/s), RL's 6 mm aside and
+  8 mm above (1.0 m/s).
+* COM: x = 0.9 t; z = 0.20 m except 0.21 at k 40, 0.23 at k 60, 0.19 at k 80.
+* attitude: pitch 0.02 rad at k 45, 0.05 at k 65, -0.01 at k 85; roll 0.03 at k 50; else level.
+* /inner (energy): one motor at 2 A, 10 rad/s until k 59, -30 rad/s (braking) from k 60;
+  R = 0.5 ohm, K_I = 0.1 Nm/A: P = R i^2 + K_I w i = 2 + 2 = 4 W, then 2 - 6 = -4 W.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from scitdog_cli.experiments.base import LogView
+from scitdog_cli.experiments.gait import (Gait, Terrain, contact_knee_peaks, gait_metrics, protocol_metrics,
+                                         terrain_metrics)
+
+N, DT = 100, 0.01
+FL, FR, RL, RR = range(4)
+STANCES = {FL: [(10, 20), (30, 40), (50, 60), (70, 80), (90, 100)],
+           RR: [(10, 20), (30, 40), (50, 60), (70, 80), (90, 100)],
+           FR: [(20, 30), (40, 50), (60, 70), (80, 90)], RL: [(20, 30), (40, 50), (60, 70), (80, 90)]}
+PEAK = {(FL, 70): 25.0, (RR, 90): 30.0}
+MASS, G = 10.0, 9.81
+
+
+def _quat_roll(a):
+    return [math.cos(a / 2), math.sin(a / 2), 0.0, 0.0]
+
+
+def _quat_pitch(b):
+    return [math.cos(b / 2), 0.0, math.sin(b / 2), 0.0]
+
+
+def _gait_log(*, sink=True, fall_s=None, ramp=False, inner=True):
+    t = np.arange(N) * DT
+    contact = np.zeros((N, 4), bool)
+    contact[0:5, [FL, RR]] = True
+    contact[0:10, [FR, RL]] = True
+    knee = np.zeros((N, 4))
+    feet = np.zeros((N, 4, 3))
+    for leg, runs in STANCES.items():
+        for i0, i1 in runs:
+            contact[i0:i1, leg] = True
+            knee[i0:i1, leg] = 10.0
+            knee[i0 + 2, leg] = PEAK.get((leg, i0), 20.0)
+            x0 = 0.9 * t[i0]
+            for k in range(i0, i1):
+                s = (k - i0) / (i1 - 1 - i0)
+                feet[k, leg] = (x0 + 0.004 * s, 0.0, -0.003 * s if sink else 0.0)
+            approach = (0.0, 0.006, 0.008) if leg == RL else (-0.003, 0.0, 0.004)
+            feet[i0 - 1, leg] = feet[i0, leg] + np.array(approach)
+    contact[44:46, FR] = False                                # the bounce, merged
+    knee[45, FL] = 50.0                                       # FL's swing after its k-30 stance
+    com = np.stack([0.9 * t, np.zeros(N), np.full(N, 0.20)], axis=1)
+    com[40, 2], com[60, 2], com[80, 2] = 0.21, 0.23, 0.19
+    quat = np.tile([1.0, 0, 0, 0], (N, 1))
+    quat[45], quat[65], quat[85] = _quat_pitch(0.02), _quat_pitch(0.05), _quat_pitch(-0.01)
+    quat[50] = _quat_roll(0.03)
+    truth = {"t_s": t[:, None], "contact": contact.astype(float), "tau_wire": -knee, "com": com,
+             "trunk_quat_wxyz": quat, "foot_pos_world": feet.reshape(N, 12)}
+    channels = {"/truth": truth}
+    if inner:
+        i_out = np.zeros((N, 12))
+        w = np.zeros((N, 12))
+        i_out[:, 2] = 2.0
+        w[:, 2] = np.where(np.arange(N) < 60, 10.0, -30.0)
+        channels["/inner"] = {"t_s": t[:, None], "i_out": i_out, "dq_motor": w}
+    inputs = {"settle_s": 0.1, "contact_merge_s": 0.03, "terrain_x_m": 0.6, "recovery_height_band_m": 0.005,
+              "recovery_pitch_band_rad": 0.02}
+    if ramp:
+        inputs.update(ramp_step_mps=0.5, ramp_stage_s=0.4, ramp_max_mps=2.0, stable_tilt_rad=0.3,
+                      stable_speed_ratio=0.8)
+    exp = {"type": "terrain", "inputs": inputs,
+           "trajectory": {"period_s": 0.2, "duty_factor": 0.5, "step_length_m": 0.1}}
+    robot = {"motor": {"winding_resistance_ohm": 0.5, "K_I_NmPerA": 0.1}, "body": {"total_mass_kg": MASS},
+             "sim": {"gravity_mps2": G}}
+    protocol = {"t_gait_start_s": 0.1, "settled": 1.0}
+    if fall_s is not None:
+        protocol["t_fall_s"] = fall_s
+    return LogView(channels, exp, None, robot, protocol=protocol)
+
+
+def test_gait_metrics_known_answers():
+    m = gait_metrics(_gait_log())
+    assert m["t_gait_start_s"] == 0.1 and m["settled"] == 1.0
+    assert m["fell"] == 0.0 and math.isnan(m["t_fall_s"]) and m["upright"] == 1.0
+    assert m["roll_max_rad"] == pytest.approx(0.03) and m["pitch_max_rad"] == pytest.approx(0.05)
+    # command: step 0.1 m over the stance beta T = 0.5 x 0.2 s: 1.0 m/s; COM x = 0.9 t
+    assert m["speed_cmd_mps"] == pytest.approx(1.0)
+    assert m["speed_mps"] == pytest.approx(0.9, rel=1e-12)
+    assert m["speed_ratio"] == pytest.approx(0.9, rel=1e-12)
+    assert m["n_contacts"] == 14.0                           # the FR bounce merged: not 15
+    # knee load peaks: 12 x 20, 25, 30 Nm; numpy's p95 of 14 sorted values is at index 0.95 x 13
+    # = 12.35: v12 + 0.35 (v13 - v12) = 25 + 0.35 x 5
+    assert m["knee_load_peak_median_Nm"] == pytest.approx(20.0)
+    assert m["knee_load_peak_p95_Nm"] == pytest.approx(26.75)
+    assert m["knee_load_peak_max_Nm"] == pytest.approx(30.0)
+    # impulse over a 10-sample stance of 10 Nm with an interior peak P: 9 intervals x 10 Nm x 10 ms
+    # + (P - 10) x 10 ms = 0.9 + 0.01 (P - 10): 12 x 1.0, 1.05, 1.1 N m s
+    assert m["knee_impulse_median_Nms"] == pytest.approx(1.0)
+    assert m["knee_impulse_p95_Nms"] == pytest.approx(1.05 + 0.35 * 0.05)
+    assert m["knee_impulse_max_Nms"] == pytest.approx(1.1)
+    # wire peak over the stance and the swing after it: FL k30 sees its 50 Nm swing spike; FL k70
+    # 25, RR k90 30, the other 11 contacts 20: sorted v11 = 25, v12 = 30, v13 = 50
+    assert m["wire_peak_median_Nm"] == pytest.approx(20.0)
+    assert m["wire_peak_p95_Nm"] == pytest.approx(30.0 + 0.35 * 20.0)
+    assert m["wire_peak_max_Nm"] == pytest.approx(50.0)
+    # touchdown foot speed: 11 x 0.5 m/s (3-4-5 mm over 10 ms), RL's 3 x 1.0 (6-8-10 mm)
+    assert m["touchdown_speed_median_mps"] == pytest.approx(0.5)
+    assert m["touchdown_speed_p95_mps"] == pytest.approx(1.0)
+    assert m["touchdown_speed_max_mps"] == pytest.approx(1.0)
+    # FL's and RR's k30 strides [30, 50), [50, 70), [70, 90): COM z peak-to-peak 0.01, 0.03, 0.01 m;
+    # pitch 0.02, 0.05, 0.01 rad; p95 of 3 at index 1.9: v1 + 0.9 (v2 - v1)
+    assert m["trunk_z_osc_median_m"] == pytest.approx(0.01)
+    assert m["trunk_z_osc_p95_m"] == pytest.approx(0.01 + 0.9 * 0.02)
+    assert m["trunk_z_osc_max_m"] == pytest.approx(0.03)
+    assert m["pitch_osc_median_rad"] == pytest.approx(0.02)
+    assert m["pitch_osc_p95_rad"] == pytest.approx(0.02 + 0.9 * 0.03)
+    assert m["pitch_osc_max_rad"] == pytest.approx(0.05)
+
+
+def test_gait_slip_is_horizontal():
+    """Every complete contact slides 4 mm in x while it sinks 3 mm: slip 4 mm, not the 3-D 5 mm
+    (the incomplete last stances of FL and RR have none)."""
+    m = gait_metrics(_gait_log(sink=True))
+    for k in ("slip_median_m", "slip_p95_m", "slip_max_m"):
+        assert m[k] == pytest.approx(0.004, rel=1e-9), k
+    assert gait_metrics(_gait_log(sink=False))["slip_max_m"] == pytest.approx(0.004, rel=1e-9)
+
+
+def test_cost_of_transport_with_and_without_regeneration():
+    """Over the measured gait k 30..99 (trapezoid, 10 ms): without regeneration the braking
+    motor's -4 W counts as 0: 29 intervals x 4 W + one 4 -> 0 W interval = 1.16 + 0.02 = 1.18 J;
+    with it 1.16 + 0 (4 -> -4) - 39 x 0.04 = -0.40 J. Distance 0.9 x (0.99 - 0.30) = 0.621 m."""
+    m = gait_metrics(_gait_log())
+    mgd = MASS * G * 0.9 * 0.69
+    assert m["cost_of_transport"] == pytest.approx(1.18 / mgd, rel=1e-9)
+    assert m["cost_of_transport_regen"] == pytest.approx(-0.40 / mgd, rel=1e-9)
+    assert m["cost_of_transport_regen"] < m["cost_of_transport"]
+    # ended by a fall at 0.8 s: energy and distance up to the fall (k 30..80)
+    f = gait_metrics(_gait_log(fall_s=0.8))
+    assert f["fell"] == 1.0 and f["t_fall_s"] == 0.8 and f["upright"] == 0.0
+    mgd = MASS * G * 0.9 * 0.5
+    assert f["cost_of_transport"] == pytest.approx(1.18 / mgd, rel=1e-9)
+    assert f["cost_of_transport_regen"] == pytest.approx((1.16 - 20 * 0.04) / mgd, rel=1e-9)
+    # no /inner: NaN, not 0
+    n = gait_metrics(_gait_log(inner=False))
+    assert math.isnan(n["cost_of_transport"]) and math.isnan(n["cost_of_transport_regen"])
+
+
+def test_speed_ramp_stages_known_answers():
+    """Ramp 1.0 m/s + 0.5 m/s every 0.4 s from the gait start 0.1 s: stage 0 [0.1, 0.5) and
+    stage 1 [0.5, 0.9) complete before the end (1.0 s: the last tick lasts 10 ms), stage 2 would
+    end at 1.3 s. Each reaches 0.9 m/s over its second half; stage 0 is stable (tilt 0.02 rad,
+    0.9 >= 0.8 x 1.0), stage 1 is not (0.9 < 0.8 x 1.5) although upright (tilt 0.05 rad)."""
+    m = gait_metrics(_gait_log(ramp=True))
+    assert (m["stage0_cmd_mps"], m["stage1_cmd_mps"]) == (pytest.approx(1.0), pytest.approx(1.5))
+    assert m["stage0_speed_mps"] == pytest.approx(0.9) and m["stage1_speed_mps"] == pytest.approx(0.9)
+    assert m["stage0_tilt_max_rad"] == pytest.approx(0.02) and m["stage1_tilt_max_rad"] == pytest.approx(0.05)
+    assert "stage2_cmd_mps" not in m
+    assert m["stages_completed"] == 2.0 and m["stages_stable"] == 1.0
+    assert m["speed_top_mps"] == pytest.approx(0.9) and m["speed_cmd_top_mps"] == pytest.approx(1.5)
+    assert m["speed_cmd_stable_mps"] == pytest.approx(1.0) and m["speed_stable_mps"] == pytest.approx(0.9)
+    # the stable stage's contacts (touchdown before 0.5 s): FL 30, RR 30, FR 40, RL 40, all 20 Nm
+    assert m["knee_load_peak_p95_stable_Nm"] == pytest.approx(20.0)
+    # a fall at 0.6 s: only stage 0 completes
+    f = gait_metrics(_gait_log(ramp=True, fall_s=0.6))
+    assert f["stages_completed"] == 1.0 and "stage1_cmd_mps" not in f
+
+
+def test_terrain_metrics_known_answers():
+    """The unplanned ground starts at x = 0.6 m: the first touchdown there is FL's at k 70
+    (x = 0.63; k 60 lands at 0.54). Feet at z = 0 (``sink`` off), so the trunk height above the
+    stance feet is the COM z. Before the event (k 30..69): mean 0.20 + (0.01 + 0.03) / 40 =
+    0.201; after: 0.20 and 0.19 at k 80 -> deviation 0.011. Roll: 0.03 at k 50 only, mean
+    before 0.03 / 40, none after: 0.00075. Pitch: before 0.02 + 0.05 over 40 samples (mean
+    0.00175), after -0.01: 0.01175. Recovery: height envelope [0.20 - 0.005, 0.23 + 0.005] is
+    left at k 80 (0.19) and re-entered at k 81: 0.11 s; pitch envelope [-0.02, 0.07] never left."""
+    log = _gait_log(sink=False)
+    m = terrain_metrics(log, gait_metrics(log))
+    assert m["reached_terrain"] == 1.0
+    assert m["t_unplanned_s"] == pytest.approx(0.70)
+    assert m["knee_load_unplanned_Nm"] == pytest.approx(25.0)              # FL's k-70 peak (before RR's 20)
+    assert m["knee_load_terrain_max_Nm"] == pytest.approx(30.0)            # RR's at k 90
+    assert m["height_dev_max_m"] == pytest.approx(0.011, abs=1e-12)
+    assert m["roll_dev_max_rad"] == pytest.approx(0.03 / 40, rel=1e-6)
+    assert m["pitch_dev_max_rad"] == pytest.approx(0.01 + 0.07 / 40, rel=1e-6)
+    assert m["recovery_time_s"] == pytest.approx(0.11)
+    # a fall: no recovery time; no contact beyond the line: nothing but reached_terrain = 0
+    assert math.isnan(terrain_metrics(log, {"fell": 1.0})["recovery_time_s"])
+    log.experiment["inputs"]["terrain_x_m"] = 5.0
+    none = terrain_metrics(log, {})
+    assert none["reached_terrain"] == 0.0
+    assert all(math.isnan(v) for k, v in none.items() if k != "reached_terrain")
+
+
+def test_gait_type_metrics_dispatch_on_truth():
+    """With /truth the gait and terrain types compute the per-step metrics (terrain adds its
+    own); a hardware log (no /truth) gets the protocol's record only."""
+    log = _gait_log(sink=False)
+    g, tm = Gait().metrics(log), Terrain().metrics(log)
+    assert g["n_contacts"] == 14.0 and "t_unplanned_s" not in g
+    assert tm["n_contacts"] == 14.0 and tm["t_unplanned_s"] == pytest.approx(0.70)
+    hw = LogView({"/outer": {"t_s": np.zeros((3, 1))}}, log.experiment, None, log.robot,
+                 protocol={"t_gait_start_s": 0.4, "settled": 0.0, "t_fall_s": 2.5, "imu_missing": 1.0})
+    want = {"t_gait_start_s": 0.4, "settled": 0.0, "fell": 1.0, "t_fall_s": 2.5, "imu_missing": 1.0,
+            "measured_signals": 1.0}
+    assert Gait().metrics(hw) == want and Terrain().metrics(hw) == want
+    assert protocol_metrics(LogView({}, log.experiment, None, log.robot)) == pytest.approx(
+        {"t_gait_start_s": math.nan, "settled": math.nan, "fell": 0.0, "t_fall_s": math.nan, "imu_missing": 0.0,
+         "measured_signals": 1.0}, nan_ok=True)
+
+
+def test_contact_knee_peaks_are_the_measured_contacts():
+    # the 14 measured contacts in (touchdown, leg) order: k30 FL RR, k40 FR RL, k50 FL RR, k60 FR
+    # RL, k70 FL (25) RR, k80 FR RL, k90 FL RR (30)
+    np.testing.assert_allclose(contact_knee_peaks(_gait_log()), [20] * 8 + [25, 20, 20, 20, 20, 30])
