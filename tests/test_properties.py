@@ -165,7 +165,8 @@ def test_verdict_less_mirror(pairs):
     a = {i: x for i, (x, _) in enumerate(pairs)}
     b = {i: y for i, (_, y) in enumerate(pairs)}
     mirror = {stats.PASS: stats.FAIL, stats.FAIL: stats.PASS, stats.INCONCLUSIVE: stats.INCONCLUSIVE}
-    assert stats.verdict_less(stats.paired_difference(b, a)) == mirror[stats.verdict_less(stats.paired_difference(a, b))]
+    ab, ba = stats.paired_difference(a, b), stats.paired_difference(b, a)
+    assert stats.verdict_less(ba) == mirror[stats.verdict_less(ab)]
 
 
 @given(intervals(), st.floats(-10, 10, allow_nan=False), st.sampled_from([0.05, 0.1]))
