@@ -1,12 +1,18 @@
 """The test report names which goldens ran exactly and which fell back to version-independent checks."""
 from __future__ import annotations
 
-from hypothesis import settings
+import os
+
+from hypothesis import Phase, settings
 
 # property tests (tests/test_properties.py): the same examples every run (derandomized) and no
 # deadline, so that no test depends on how fast the machine is
 settings.register_profile("scitdog", deadline=None, derandomize=True, max_examples=150, database=None)
-settings.load_profile("scitdog")
+# under mutation testing (.ci/mutation: mutmut sets MUTANT_UNDER_TEST) a failing example is
+# enough: no shrinking of it
+settings.register_profile("mutation", parent=settings.get_profile("scitdog"),
+                          phases=(Phase.explicit, Phase.reuse, Phase.generate))
+settings.load_profile("mutation" if os.environ.get("MUTANT_UNDER_TEST") else "scitdog")
 
 
 def _golden_line() -> str:
