@@ -1,0 +1,205 @@
+"""Known answers of the metrics of the locomotion, pi_torque, sine_tracking and
+spring_characteristic experiment types, and of the landing types' dispatch, on hand-built logs
+(issue 27). Every expected number is worked out in the comments from the signals the test
+writes; none comes from the code under test.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from scitdog_cli.experiments.base import LogView
+from scitdog_cli.experiments.impact import Drop, Impact
+from scitdog_cli.experiments.locomotion import Locomotion
+from scitdog_cli.experiments.pi_torque import PiTorque
+from scitdog_cli.experiments.sine_tracking import SineTracking
+from scitdog_cli.experiments.spring import SpringCharacteristic, desired_spring_force
+
+
+# ------------------------------------------------------------------------------ pi_torque
+def _pi_log(joint=2, n=1000):
+    """1 kHz, 1 s. Reference: offset 1 Nm + 2 sin(2 pi 10 t) (i_des = tau / K_I, K_I = 0.1); the
+    motor: offset + 0.9 x 2 sin(w t - 30 deg) from 0.2 s on, 0 before (the start-up transient the
+    metric leaves out); the knee's wire: offset + 0.8 x 2 sin(w t - 45 deg)."""
+    t = np.arange(n) * 1e-3
+    w = 2 * math.pi * 10.0
+    ref = 1.0 + 2.0 * np.sin(w * t)
+    out = np.where(t >= 0.2 - 1e-12, 1.0 + 1.8 * np.sin(w * t - math.radians(30)), 0.0)
+    i_des = np.zeros((n, 12))
+    tau_out = np.zeros((n, 12))
+    i_des[:, joint] = ref / 0.1
+    tau_out[:, joint] = out
+    tau_wire = np.zeros((n, 4))
+    tau_wire[:, joint // 3] = 1.0 + 1.6 * np.sin(w * t - math.radians(45))
+    inner = {"t_s": t[:, None], "i_des": i_des, "tau_out": tau_out, "tau_wire": tau_wire}
+    exp = {"type": "pi_torque", "inputs": {"joint": joint, "freq_hz": 10.0, "amplitude_Nm": 2.0, "offset_Nm": 1.0}}
+    return LogView({"/inner": inner}, exp, None, {"motor": {"K_I_NmPerA": 0.1}})
+
+
+def test_pi_torque_metrics_known_answers():
+    m = PiTorque().metrics(_pi_log())
+    # over 0.2..0.999 s: 8 whole periods of exact sines: the fit is exact
+    assert m["torque_gain"] == pytest.approx(0.9, rel=1e-9)
+    assert m["torque_phase_deg"] == pytest.approx(-30.0, abs=1e-7)
+    # error 1.8 sin(wt - 30 deg) - 2 sin(wt): amplitude |0.9 e^{-j30} - 1| x 2; RMS over whole
+    # periods = amplitude / sqrt 2; the max of 100 samples per period lies within cos(pi/100)
+    # of the amplitude (the nearest sample is at most half a sample step, pi/100, from the peak)
+    amp = abs(0.9 * np.exp(-1j * math.radians(30)) - 1) * 2.0
+    assert m["torque_err_rms_Nm"] == pytest.approx(amp / math.sqrt(2), rel=1e-9)
+    assert amp * math.cos(math.pi / 100) <= m["torque_err_max_Nm"] <= amp * (1 + 1e-12)
+    # the knee's wire against the reference (no offset removed: both carry it and it cancels)
+    assert m["joint_torque_gain"] == pytest.approx(0.8, rel=1e-9)
+    assert m["joint_torque_phase_deg"] == pytest.approx(-45.0, abs=1e-7)
+    amp_w = abs(0.8 * np.exp(-1j * math.radians(45)) - 1) * 2.0
+    assert m["joint_torque_err_rms_Nm"] == pytest.approx(amp_w / math.sqrt(2), rel=1e-9)
+    # a hip joint has no wire: no joint-side metrics
+    hip = PiTorque().metrics(_pi_log(joint=1))
+    assert hip["torque_gain"] == pytest.approx(0.9, rel=1e-9)
+    assert "joint_torque_gain" not in hip and "joint_torque_err_rms_Nm" not in hip
+
+
+# -------------------------------------------------------------------------- sine_tracking
+def _sine_log(n=101):
+    """100 Hz, t = 0..1 s; legs 0 and 2 tracked at 2 Hz after settle 0.5 s: the metric starts
+    half a period later, at 0.75 s (samples 75..100: 26). r_des 0.30 m; true r: leg 0 0.29 (error
+    10 mm), leg 2 0.30 but 0.27 at 1.0 s (30 mm); before 0.75 s and on the untracked legs 1 and 3
+    the error is 0.3 m (excluded); encoders read 5 mm short of r_des on every leg. K_vs: 600 and
+    800 N/m on the tracked legs, 5000 on the others."""
+    t = np.arange(n) * 0.01
+    r_des = np.full((n, 4), 0.30)
+    r_true = np.zeros((n, 4))
+    late = t >= 0.75 - 1e-12
+    r_true[late, 0] = 0.29
+    r_true[late, 2] = 0.30
+    if n > 100:
+        r_true[100, 2] = 0.27
+    k_vs = np.tile([600.0, 5000.0, 800.0, 5000.0], (n, 1))
+    outer = {"t_s": t[:, None], "r_des": r_des, "r": r_des - 0.005, "k_vs": k_vs}
+    exp = {"type": "sine_tracking", "inputs": {"settle_s": 0.5}, "trajectory": {"legs": [0, 2], "freq_hz": 2.0}}
+    return LogView({"/outer": outer, "/truth": {"t_s": t[:, None], "r_true": r_true}}, exp, None, {})
+
+
+def test_sine_tracking_metrics_known_answers():
+    m = SineTracking().metrics(_sine_log())
+    assert m["tracking_err_max_m"] == pytest.approx(0.03)
+    # 26 samples of 10 mm on leg 0, one of 30 mm on leg 2, over 52 samples
+    assert m["tracking_err_rms_m"] == pytest.approx(math.sqrt((26 * 0.01 ** 2 + 0.03 ** 2) / 52))
+    assert m["tracking_err_encoder_max_m"] == pytest.approx(0.005)
+    assert m["tracking_err_encoder_rms_m"] == pytest.approx(0.005)
+    assert m["k_vs_mean_Npm"] == pytest.approx(700.0)
+    # a run that ends before the window: every metric NaN
+    short = SineTracking().metrics(_sine_log(n=70))
+    assert set(short) == set(m) and all(math.isnan(v) for v in short.values())
+
+
+# ------------------------------------------------------------------ spring_characteristic
+def _spring_log(leg=1, n=50, hold_force=30.0):
+    """Samples at t = (k + 0.5) x 10 ms (no sample on a threshold). The plate rises at 0.1 m/s
+    from settle 0.1 s by compression 20 mm + 5 mm: the sweep ends at 0.35 s. True deviation
+    e = 0.1 (t - 0.1) m during it (then held at 25 mm), the encoders read 1 mm more; the plate
+    force is 1100 e (10 % stiffer than the controller's constant 1000 N/m) in the sweep and
+    ``hold_force`` in the hold. Measured samples: force > 0.2 N, e > 5 mm, t <= 0.35 s: k 15..34
+    (e = 5.5 .. 24.5 mm), 20 samples."""
+    t = (np.arange(n) + 0.5) * 0.01
+    e = np.clip(0.1 * (t - 0.1), 0.0, 0.025)
+    f = np.where(t <= 0.35, 1100.0 * e, hold_force)
+    grf = np.full((n, 12), 999.0)                      # other legs and axes: not read
+    grf[:, 3 * leg + 2] = f
+    r_des = np.full((n, 4), 0.3)
+    r_true = np.full((n, 4), 0.1)
+    r_true[:, leg] = 0.3 - e
+    e_r = np.full((n, 4), 0.5)
+    e_r[:, leg] = e + 0.001
+    exp = {"type": "spring_characteristic",
+           "inputs": {"leg": leg, "settle_s": 0.1, "compression_m": 0.02, "speed_mps": 0.1}}
+    ctrl = {"stiffness": {"type": "constant", "k": 1000.0}}
+    return LogView({"/outer": {"t_s": t[:, None], "r_des": r_des, "e_r": e_r},
+                    "/truth": {"t_s": t[:, None], "grf": grf, "r_true": r_true}}, exp, ctrl, {}), e
+
+
+def test_spring_metrics_known_answers():
+    log, e = _spring_log()
+    m = SpringCharacteristic().metrics(log)
+    es = e[15:35]
+    assert m["spring_samples"] == 20.0
+    # F - F_des = 100 e against F_des = 1000 e: 10 % at every sample
+    assert m["spring_force_err_rel"] == pytest.approx(0.1, rel=1e-9)
+    # the encoders' deviation e + 1 mm: F - 1000 (e + 0.001) = 100 e - 1
+    want_enc = math.sqrt(np.mean((100 * es - 1.0) ** 2)) / math.sqrt(np.mean((1000 * (es + 0.001)) ** 2))
+    assert m["spring_force_err_rel_encoder"] == pytest.approx(want_enc, rel=1e-9)
+    assert m["spring_k_fit_Npm"] == pytest.approx(1100.0, rel=1e-9)
+    assert m["spring_e_max_m"] == pytest.approx(0.0245, rel=1e-9)
+    assert m["spring_force_max_N"] == pytest.approx(1100 * 0.0245, rel=1e-9)
+    # the hold (static friction: any force) is not part of the sweep
+    assert SpringCharacteristic().metrics(_spring_log(hold_force=500.0)[0]) == m
+    # fewer than 10 sweep samples: NaN and the count
+    few = SpringCharacteristic().metrics(_spring_log(n=24)[0])         # k 15..23: 9 samples
+    assert few["spring_samples"] == 9.0 and math.isnan(few["spring_force_err_rel"])
+
+
+def test_desired_spring_force_of_the_schedules():
+    e = np.array([0.0, 0.01, -0.02])
+    np.testing.assert_allclose(desired_spring_force({"stiffness": {"type": "constant", "k": 750.0}}, e),
+                               [0.0, 7.5, -15.0])
+    # sech: K(e) = k1 + k2 sech(kc e); at e = 0: (500 + 500) x 0 = 0; at 0.01 m: (500 + 500 sech 0.3) 0.01
+    f = desired_spring_force({"stiffness": {"type": "sech", "k1": 500.0, "k2": 500.0, "kc": 30.0}}, np.array([0.01]))
+    assert f[0] == pytest.approx((500 + 500 / math.cosh(0.3)) * 0.01, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- locomotion
+def _loco_log(n=101):
+    """100 Hz, t = 0..1 s; settle 0.105 s + one period 0.2 s: the metrics start at 0.305 s
+    (samples 31..100: 70, 0.69 s). COM x = 0.5 t, y = 0.01 t, z = 0.20 + 0.01 on odd samples; yaw 0.1 t
+    about z, except a pure roll of 0.04 rad at k 50 and a pure pitch of -0.06 at k 60; knee
+    load 5 Nm on every leg, 40 Nm on RL at k 70, 100 Nm before 0.31 s (excluded); FL, FR always
+    down, RL, RR down on even samples."""
+    t = np.arange(n) * 0.01
+    k = np.arange(n)
+    com = np.stack([0.5 * t, 0.01 * t, 0.20 + 0.01 * (k % 2)], axis=1)
+    yaw = 0.1 * t
+    quat = np.stack([np.cos(yaw / 2), 0 * t, 0 * t, np.sin(yaw / 2)], axis=1)
+    knee = np.full((n, 4), 5.0)
+    knee[:31] = 100.0
+    if n > 70:
+        quat[50] = [math.cos(0.02), math.sin(0.02), 0, 0]
+        quat[60] = [math.cos(-0.03), 0, math.sin(-0.03), 0]
+        knee[70, 2] = 40.0
+    contact = np.ones((n, 4))
+    contact[:, 2:] = (k % 2 == 0)[:, None]
+    truth = {"t_s": t[:, None], "com": com, "trunk_quat_wxyz": quat, "tau_wire": -knee, "contact": contact}
+    exp = {"type": "locomotion", "inputs": {"settle_s": 0.105},
+           "trajectory": {"period_s": 0.2, "duty_factor": 0.6, "step_length_m": 0.06}}
+    return LogView({"/truth": truth}, exp, None, {})
+
+
+def test_locomotion_metrics_known_answers():
+    m = Locomotion().metrics(_loco_log())
+    assert m["speed_mps"] == pytest.approx(0.5)
+    assert m["lateral_drift_m"] == pytest.approx(0.0069)
+    assert m["yaw_drift_rad"] == pytest.approx(0.069)
+    # z: 35 even samples (32, .., 100) at 0.20 and 35 odd (31, .., 99) at 0.21
+    assert m["body_height_mean_m"] == pytest.approx(0.205)
+    assert m["body_height_std_m"] == pytest.approx(0.005)
+    assert m["roll_max_rad"] == pytest.approx(0.04) and m["pitch_max_rad"] == pytest.approx(0.06)
+    assert m["upright"] == 1.0
+    assert m["knee_load_mean_Nm"] == pytest.approx((70 * 4 * 5 + 35) / (70 * 4))
+    assert m["knee_load_peak_Nm"] == pytest.approx(40.0)
+    assert m["duty_measured"] == pytest.approx((2 * 70 + 2 * 35) / (4 * 70))
+    assert m["duty_planned"] == 0.6
+    assert m["speed_planned_mps"] == pytest.approx(0.06 / (0.6 * 0.2))
+    # tipped over (|roll| 0.6 rad): not upright
+    log = _loco_log()
+    log.channels["/truth"]["trunk_quat_wxyz"][80] = [math.cos(0.3), math.sin(0.3), 0, 0]
+    assert Locomotion().metrics(log)["upright"] == 0.0
+    # fewer than two samples after the start: the speed only, NaN
+    assert list(Locomotion().metrics(_loco_log(n=32))) == ["speed_mps"]
+    assert math.isnan(Locomotion().metrics(_loco_log(n=32))["speed_mps"])
+
+
+# -------------------------------------------------------------------- the landing types
+def test_landing_types_report_metrics_impact():
+    from test_impact_metrics import _landing_log
+
+    for etype in (Impact(), Drop()):
+        m = etype.metrics(_landing_log())
+        assert m["knee_load_avg_peak_Nm"] == pytest.approx(40.0) and m["com_static_sag_m"] == pytest.approx(0.04)
