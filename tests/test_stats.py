@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from scitdog_cli.analysis.impact import SettleDetector
-from scitdog_cli.analysis.stats import (FAIL, INCONCLUSIVE, PASS, combine_all, mean_ci, paired_difference,
-                                        verdict_less)
+from scitdog_cli.analysis.stats import (FAIL, INCONCLUSIVE, PASS, Interval, combine_all, mean_ci,
+                                        paired_difference, verdict_less, verdict_smaller_by)
+from scitdog_cli.analysis.stats import mean_ci as stats_mean_ci
 from scitdog_cli.runner.study import condition_of, fmt_interval, match_push_peak, summarize
 
 
@@ -111,3 +112,56 @@ def test_settle_detector_minimum_time():
     det = SettleDetector(1e-3, 0.05, 0.002, 0.05, min_time_s=0.1, dim=1)
     first = next(k for k in range(300) if det.update(k * 1e-3, np.zeros(1), np.zeros(1)))
     assert first == 100
+
+
+def _fields(iv):
+    """An Interval as a tuple with NaN spelled 'nan' (NaN != NaN)."""
+    return tuple("nan" if isinstance(v, float) and math.isnan(v) else v for v in
+                 (iv.mean, iv.lo, iv.hi, iv.n, iv.sd, iv.level))
+
+
+def test_mean_ci_edge_cases_field_by_field():
+    # none: every number NaN, n = 0, the level asked for; one sample: the point, unbounded, sd NaN
+    assert _fields(stats_mean_ci([], 0.9)) == ("nan", "nan", "nan", 0, "nan", 0.9)
+    assert _fields(stats_mean_ci([float("inf"), None, 2.5], 0.8)) == (2.5, -math.inf, math.inf, 1, "nan", 0.8)
+    # float32 samples are averaged in double precision: mean of the float32 values 0.1, 0.2, 0.7
+    x32 = np.array([0.1, 0.2, 0.7], np.float32)
+    want = (float(x32[0]) + float(x32[1]) + float(x32[2])) / 3
+    assert stats_mean_ci(list(x32)).mean == pytest.approx(want, rel=1e-15)
+
+
+def test_paired_difference_skips_missing_values_and_keeps_the_level():
+    a = {0: 1.0, 1: None, 2: 3.0, 3: float("nan"), 4: 2.0}
+    b = {0: 0.0, 1: 5.0, 2: None, 3: 1.0, 4: 1.5}
+    # only seeds 0 and 4 pair finite values: d = 1.0, 0.5
+    iv = paired_difference(a, b, level=0.9)
+    assert iv.n == 2 and iv.mean == pytest.approx(0.75) and iv.level == 0.9
+    # t(0.95, 1) = 6.3138 (table); s = 0.35355
+    assert iv.half_width == pytest.approx(6.3138 * 0.3535534 / math.sqrt(2), rel=1e-4)
+
+
+def test_verdicts_at_their_boundaries():
+    """Exactly on 0 and on +-delta (delta = 5 % of |ref|; 0.05 x 2 = 0.1 exactly)."""
+    def iv(lo, hi, n=5):
+        return Interval(0.5 * (lo + hi), lo, hi, n, 1.0)
+
+    inf = math.inf
+    # verdict_less: an unbounded side is no verdict (a one-sample interval is unbounded)
+    assert verdict_less(iv(-inf, -0.5)) == INCONCLUSIVE and verdict_less(iv(0.5, inf)) == INCONCLUSIVE
+    assert verdict_less(iv(-2.0, -1.0, n=1)) == INCONCLUSIVE
+    assert verdict_less(iv(-1.0, 0.0)) == INCONCLUSIVE and verdict_less(iv(0.0, 1.0)) == INCONCLUSIVE
+    # verdict_smaller_by
+    assert verdict_smaller_by(iv(-2.0, -0.5), math.nan) == (INCONCLUSIVE, "fewer than 2 paired samples")
+    assert verdict_smaller_by(iv(1.0, inf), 1.0) == (INCONCLUSIVE, "fewer than 2 paired samples")
+    assert verdict_smaller_by(iv(-inf, -1.0), 1.0) == (INCONCLUSIVE, "fewer than 2 paired samples")
+    assert verdict_smaller_by(iv(0.0, 2.0), 1.0) == (INCONCLUSIVE, "the interval holds 0")    # lo = 0: not larger
+    assert verdict_smaller_by(iv(-0.1, 0.05), 2.0) == (INCONCLUSIVE, "the interval holds 0")  # lo = -delta
+    assert verdict_smaller_by(iv(-0.05, 0.1), 2.0) == (INCONCLUSIVE, "the interval holds 0")  # hi = delta
+    assert verdict_smaller_by(iv(-0.09, 0.09), 2.0) == (FAIL, "no difference beyond 5 %")
+    assert verdict_smaller_by(iv(-1.0, 0.0), 1.0) == (INCONCLUSIVE, "the interval holds 0")   # hi = 0
+    assert verdict_smaller_by(iv(-1.0, -0.01), 1.0) == (PASS, "smaller by more than 5 %")
+    assert verdict_smaller_by(iv(-0.08, -0.01), 1.0) == (INCONCLUSIVE, "smaller, but by less than 5 %")
+    assert verdict_smaller_by(iv(0.01, 1.0), 1.0) == (FAIL, "larger")
+    # rel = 10 %: mean -0.75 against delta 0.5 (ref 5) passes, against delta 1 (ref 10) does not
+    assert verdict_smaller_by(iv(-1.0, -0.5), 5.0, rel=0.1) == (PASS, "smaller by more than 10 %")
+    assert verdict_smaller_by(iv(-1.0, -0.5), 10.0, rel=0.1) == (INCONCLUSIVE, "smaller, but by less than 10 %")
