@@ -106,11 +106,14 @@ def test_compare_on_the_cluster_writes_reusable_logs(cluster, tmp_path):
     assert json.loads(r2.stdout)["rows"][0]["reused"]
 
 
-def test_unreachable_scheduler_is_one_line(tmp_path):
+def test_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
+    """Nothing listens on the port: the connect gives up after $SCITDOG_DASK_CONNECT_TIMEOUT_S
+    (0.5 s here instead of the 20 s default) with one line."""
     from click.testing import CliRunner
 
     from scitdog_cli.cli import main
 
+    monkeypatch.setenv("SCITDOG_DASK_CONNECT_TIMEOUT_S", "0.5")
     r = CliRunner().invoke(main, ["compare", "linear-750", "-e", "sine_tracking", "--set", "duration_s=0.05",
                                   "--out", str(tmp_path), "--no-figures", "--executor", "dask",
                                   "--scheduler", f"tcp://127.0.0.1:{_free_port()}"])
@@ -130,3 +133,18 @@ def test_one_run_per_task_on_the_cluster_equals_batches(cluster, tmp_path):
     assert one["aggregate"]["failed"] == 0 and many["aggregate"]["failed"] == 0
     for a, b in zip(one["points"], many["points"]):
         assert a.metrics["tracking_err_max_m"] > 0 and _same(a.metrics, b.metrics), a.label
+
+
+def test_connect_timeout_setting(monkeypatch):
+    from scitdog_cli.errors import BadInput
+    from scitdog_cli.runner.dask_executor import DaskExecutor, connect_timeout_s
+
+    monkeypatch.delenv("SCITDOG_DASK_CONNECT_TIMEOUT_S", raising=False)
+    assert connect_timeout_s() == 20.0 and DaskExecutor("tcp://h:1").timeout_s == 20.0
+    monkeypatch.setenv("SCITDOG_DASK_CONNECT_TIMEOUT_S", "2.5")
+    assert DaskExecutor("tcp://h:1").timeout_s == 2.5
+    assert DaskExecutor("tcp://h:1", timeout_s=7.0).timeout_s == 7.0        # an explicit value wins
+    for bad in ("0", "-1", "soon", "nan"):
+        monkeypatch.setenv("SCITDOG_DASK_CONNECT_TIMEOUT_S", bad)
+        with pytest.raises(BadInput, match="SCITDOG_DASK_CONNECT_TIMEOUT_S"):
+            connect_timeout_s()

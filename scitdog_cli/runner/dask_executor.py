@@ -11,24 +11,52 @@ tcp://HOST:8786`` (each worker with scitdog installed).
 ``batch > 1``: the runs go to the cluster in groups of up to ``batch``, each group one task
 that runs the batched engine on its worker (:func:`executor.run_batch_tasks`; a retried group
 reruns all its runs).
+
+The connection to the scheduler is tried for ``$SCITDOG_DASK_CONNECT_TIMEOUT_S`` seconds (20 by
+default) before the run gives up with one line.
 """
 from __future__ import annotations
 
+import math
+import os
 from pathlib import Path
 from typing import Any
 
 from ..errors import ScitdogError
 from .executor import batches, run_batch_tasks, run_task
 
+#: environment variable: how long to try to reach the scheduler, s (default 20)
+CONNECT_TIMEOUT_ENV = "SCITDOG_DASK_CONNECT_TIMEOUT_S"
+DEFAULT_CONNECT_TIMEOUT_S = 20.0
+
+
+def connect_timeout_s(value: float | None = None) -> float:
+    """The scheduler connect timeout: ``value``, else ``$SCITDOG_DASK_CONNECT_TIMEOUT_S``, else 20 s."""
+    from ..errors import BadInput
+
+    if value is not None:
+        return float(value)
+    raw = os.environ.get(CONNECT_TIMEOUT_ENV, "").strip()
+    if not raw:
+        return DEFAULT_CONNECT_TIMEOUT_S
+    try:
+        t = float(raw)
+    except ValueError:
+        t = math.nan
+    if not (math.isfinite(t) and t > 0):
+        raise BadInput(f"${CONNECT_TIMEOUT_ENV}={raw}: expected a positive number of seconds")
+    return t
+
 
 class DaskExecutor:
     name = "dask"
 
-    def __init__(self, scheduler: str | None, *, shared: bool = False, retries: int = 1, timeout_s: float = 20.0,
-                 batch: int = 1, threads: int = 1):
+    def __init__(self, scheduler: str | None, *, shared: bool = False, retries: int = 1,
+                 timeout_s: float | None = None, batch: int = 1, threads: int = 1):
         if not scheduler:
             raise ScitdogError("--executor dask needs --scheduler tcp://HOST:PORT (the dask scheduler's address)")
-        self.scheduler, self.shared, self.retries, self.timeout_s = scheduler, bool(shared), int(retries), timeout_s
+        self.scheduler, self.shared, self.retries = scheduler, bool(shared), int(retries)
+        self.timeout_s = connect_timeout_s(timeout_s)
         self.batch, self.threads = max(1, int(batch)), max(1, int(threads))
 
     def run(self, tasks: list[tuple[int, dict]], out_dir: Path):
