@@ -41,21 +41,21 @@ def layer_of(mod: str) -> int | None:
     return None
 
 
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+def module_name(path: Path, root: Path = PKG) -> str:
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
 
 
-def is_module(dotted: str) -> bool:
-    p = PKG.parent / Path(*dotted.split("."))
+def is_module(dotted: str, root: Path = PKG) -> bool:
+    p = root.parent / Path(*dotted.split("."))
     return p.with_suffix(".py").exists() or (p / "__init__.py").exists()
 
 
-def imports_of(path: Path):
+def imports_of(path: Path, root: Path = PKG):
     """(imported module, imported name or None) for every import in ``path``, nested ones too."""
-    me = module_name(path)
+    me = module_name(path, root)
     pkg = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
@@ -66,7 +66,7 @@ def imports_of(path: Path):
                 mod = node.module or ""
             for a in node.names:
                 full = f"{mod}.{a.name}"
-                yield (full, None) if is_module(full) else (mod, a.name)
+                yield (full, None) if is_module(full, root) else (mod, a.name)
         elif isinstance(node, ast.Import):
             for a in node.names:
                 yield a.name, None
@@ -93,14 +93,15 @@ def defined_names(tree) -> set[str]:
     return out
 
 
-def violations() -> list[str]:
+def violations(pkg: Path = PKG) -> list[str]:
+    """Every violation in the package at ``pkg`` (the installed source, or a copy of it)."""
     out = []
-    for path in sorted(PKG.rglob("*.py")):
-        me = module_name(path)
+    for path in sorted(pkg.rglob("*.py")):
+        me = module_name(path, pkg)
         lm = layer_of(me)
         tree = ast.parse(path.read_text())
         own = defined_names(tree)
-        for mod, name in imports_of(path):
+        for mod, name in imports_of(path, pkg):
             if not mod.startswith("scitdog_cli"):
                 continue
             target = mod
@@ -122,15 +123,18 @@ def test_layers_point_one_way_and_privates_stay_private():
 
 
 def test_the_walker_sees_nested_and_relative_imports(tmp_path):
-    # the checker itself, on a module written here: a lazy upward import inside a function and a
-    # cross-module private name must both be found
-    src = PKG / "control" / "_layer_probe.py"
-    src.write_text("def f():\n    from ..runner.run import run_experiment\n    from ..model.kinematics import _x\n"
-                   "    import numpy as np\n    return np._core\n")
-    try:
-        v = [x for x in violations() if "_layer_probe" in x]
-    finally:
-        src.unlink()
+    # the checker itself, on a module written into a copy of the package (never into the source:
+    # a read-only checkout must pass): a lazy upward import inside a function and a cross-module
+    # private name must both be found
+    import shutil
+
+    pkg = tmp_path / "scitdog_cli"
+    shutil.copytree(PKG, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "control" / "_layer_probe.py").write_text(
+        "def f():\n    from ..runner.run import run_experiment\n    from ..model.kinematics import _x\n"
+        "    import numpy as np\n    return np._core\n")
+    v = [x for x in violations(pkg) if "_layer_probe" in x]
+    assert not [x for x in violations(pkg) if "_layer_probe" not in x]     # the copy is the clean package
     assert any("imports scitdog_cli.runner.run" in x for x in v)
     assert any("private name scitdog_cli.model.kinematics._x" in x for x in v)
     assert any("np._core" in x for x in v)
