@@ -446,3 +446,24 @@ def test_landing_metrics_defaults_for_logs_without_the_landing_inputs():
     assert m["knee_load_settle_time_s"] == pytest.approx(0.293)
     assert m["com_settle_time_s"] == pytest.approx(0.287)
     assert m["knee_load_fluct_rms_Nm"] == pytest.approx(math.sqrt((12 + 800 + 50 + 32) / 993))
+
+
+def test_landing_timing_and_grf_known_answers():
+    """The protocol's push start and settle time are reported as recorded; the flight lasts from
+    the take-off (all feet off at 0.700 s) to the first touch (0.900 s); the GRF peak is the
+    largest total vertical force in the landing window [0.900, 1.900) s: 100 + 110 + 120 + 130 N
+    at 0.950 s (the 1000 N per leg in the push, at 0.600 s, is outside it)."""
+    log = _landing_log()
+    grf = log.channels["/truth"]["grf"]
+    grf[950, 2::3] = [100.0, 110.0, 120.0, 130.0]
+    grf[600, 2::3] = 1000.0
+    m = metrics_impact(log)
+    assert m["t_push_start_s"] == 0.5 and m["stand_settle_time_s"] == 0.5
+    assert m["flight_time_s"] == pytest.approx(0.200)
+    assert m["t_takeoff_s"] == pytest.approx(0.700)
+    assert m["grf_peak_N"] == pytest.approx(460.0)
+    assert m["measured_signals"] == 0.0
+    # without the protocol's record: the push starts at settle_s (0.2 s) and no settle time
+    log.protocol.clear()
+    m = metrics_impact(log)
+    assert m["t_push_start_s"] == 0.2 and "stand_settle_time_s" not in m

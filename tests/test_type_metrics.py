@@ -203,3 +203,37 @@ def test_landing_types_report_metrics_impact():
     for etype in (Impact(), Drop()):
         m = etype.metrics(_landing_log())
         assert m["knee_load_avg_peak_Nm"] == pytest.approx(40.0) and m["com_static_sag_m"] == pytest.approx(0.04)
+
+
+# ---------------------------------------------------------- every run: the contact estimate
+def _contact_view():
+    """1 kHz, 100 samples, every leg off at the start. FL: true contact k [10, 50) and [60, 100),
+    estimated from k 13 (3 ms late) to 52 and from 61 (1 ms late); FR: true [20, 40), never
+    estimated (missed); RL: never down, estimated [30, 35) (a false touchdown); RR: neither."""
+    n = 100
+    t = np.arange(n) * 1e-3
+    tru = np.zeros((n, 4))
+    est = np.zeros((n, 4))
+    tru[10:50, 0] = tru[60:, 0] = 1
+    est[13:52, 0] = est[61:, 0] = 1
+    tru[20:40, 1] = 1
+    est[30:35, 2] = 1
+    return LogView({"/outer": {"t_s": t[:, None], "contact": est}, "/truth": {"t_s": t[:, None], "contact": tru}},
+                   {"type": "impact", "inputs": {}}, None, {})
+
+
+def test_contact_estimate_metrics_known_answers():
+    from scitdog_cli.runner.run import contact_estimate_metrics
+
+    m = contact_estimate_metrics(_contact_view())
+    # FL's two detections 3 and 1 ms late: mean 2 ms, max 3 ms
+    assert m["contact_touchdown_delay_mean_s"] == pytest.approx(0.002)
+    assert m["contact_touchdown_delay_max_s"] == pytest.approx(0.003)
+    assert m["contact_missed_touchdowns"] == 1.0 and m["contact_false_touchdowns"] == 1.0
+    # a hardware log (no /truth) or one whose channels differ in length: none of these
+    v = _contact_view()
+    del v.channels["/truth"]
+    assert contact_estimate_metrics(v) == {}
+    v = _contact_view()
+    v.channels["/truth"]["contact"] = v.channels["/truth"]["contact"][:50]
+    assert contact_estimate_metrics(v) == {}
