@@ -467,3 +467,65 @@ def test_landing_timing_and_grf_known_answers():
     log.protocol.clear()
     m = metrics_impact(log)
     assert m["t_push_start_s"] == 0.2 and "stand_settle_time_s" not in m
+
+
+def test_settle_detector_defaults_and_strict_thresholds():
+    """Defaults: no earliest time, a 3-D COM. Thresholds are strict: a COM speed or a joint speed
+    exactly at its limit is not settled. dt 0.25 s, window 1 s (4 ticks): COM steps of 0.5 m a
+    tick are 2.0 m/s over the window (= the limit: not settled), then steps of 0.25 m: 1.0 m/s."""
+    det = SettleDetector(0.25, 1.0, com_speed_mps=2.0, joint_speed_radps=1.0)
+    assert det.n == 4 and det.window_s == 1.0
+    assert math.isnan(det.speed_mps) and math.isnan(det.joint_speed_radps)      # nothing measured yet
+    com = np.zeros(3)
+    got = []
+    for k in range(12):
+        com = com + np.array([0.0, 0.0, 0.5 if k < 6 else 0.25])
+        w = np.array([1.0 if k == 9 else 0.5, 0.0])            # a joint exactly at the limit at tick 9
+        got.append(det.update(0.25 * k, com, w))
+    # ticks 4, 5: 2.0 m/s (not < 2.0); tick 6: 1.75; 7: 1.5; 8: 1.25; 9-12: the 1.0 rad/s joint
+    # (ticks k-4..k hold tick 9 until tick 13)
+    assert got == [False] * 4 + [False, False, True, True, True, False, False, False]
+    assert det.speed_mps == pytest.approx(1.0) and det.joint_speed_radps == 1.0
+
+
+def test_event_functions_on_their_edges():
+    t = np.arange(10) * 0.1
+    x = np.array([0, 1, 2, 3, 4, 3, 2, 1, 1, 1], float)
+    # no final value: no settling time (not "settled at once")
+    assert math.isnan(settling_time(t, x, 0.0, 1.0, math.nan))
+    # exactly on the band's edge is inside: |x - 1| > 2 only at 4 (0.4 s); |3 - 1| = 2 is not outside
+    assert settling_time(t, x, 0.0, 2.0, 1.0) == pytest.approx(0.4)
+    assert band_excursions(t, x, 1.0, 1.0, math.nan, 1.0) == 0
+    assert band_excursions(t, x, 0.5, 1.0, 0.0, math.nan) == 0
+
+
+def test_touchdown_speed_reads_the_last_samples_in_the_air():
+    """Ballistic only over the last six samples before the touch (k 94..99, the ones the default
+    n_before = 5 reads), a 1 mm step before them: the speed is that of the parabola, exactly; the
+    step would enter with one sample more (n_before = 6, or the window ending one sample early)."""
+    t = np.arange(120) * 1e-3
+    g = 9.81
+    z = 0.3 - 0.5 * g * t ** 2
+    z[:94] += 0.001
+    assert touchdown_speed(t, z, 100, g) == pytest.approx(g * 0.100, rel=1e-9)
+    assert not touchdown_speed(t, z, 100, g, n_before=6) == pytest.approx(g * 0.100, rel=1e-3)
+    # the earliest touch with n_before + 1 samples before it is valid; the end of the log is none
+    assert touchdown_speed(t, 0.3 - 0.5 * g * t ** 2, 6, g) == pytest.approx(g * 0.006, rel=1e-9)
+    assert math.isnan(touchdown_speed(t, z, 120, g)) and math.isnan(touchdown_speed(t, z, -1, g))
+
+
+def test_landing_with_a_leg_that_never_touches_down():
+    """Flight from 0.2 s; FL, FR, RL touch at 0.40, 0.41, 0.42 s, RR never (log ends): no all
+    down, no stagger, first touch FL's; a take-off at the very first sample counts."""
+    n = 500
+    t = np.arange(n) * DT
+    land = find_landing(t, _contact(n, [[(0, 200), (400, n)], [(0, 200), (410, n)], [(0, 200), (420, n)],
+                                        [(0, 200)]]), 0.1)
+    assert land.flight is True and land.t_takeoff_s == pytest.approx(0.2)
+    np.testing.assert_array_equal(np.isnan(land.t_touchdown_s), [False, False, False, True])
+    assert land.t_first_touch_s == pytest.approx(0.40) and land.i_first_touch == 400
+    assert math.isnan(land.t_all_down_s) and math.isnan(land.stagger_s)
+    at0 = find_landing(t, _contact(n, [[(100, n)]] * 4), 0.0)
+    assert at0.flight is True and at0.t_takeoff_s == 0.0 and at0.t_all_down_s == pytest.approx(0.1)
+    none = find_landing(t, _contact(n, [[(0, n)]] * 4), 0.0)
+    assert none.flight is False and none.i_first_touch == -1

@@ -333,3 +333,106 @@ def test_settle_detector_brute_force(n, v_max, w_max, k_min, dz, w):
         want = (k >= n and abs(z[k] - z[k - n]) / (n * dt) < v_max and max(abs(w[k - n:k + 1])) < w_max
                 and k >= k_min)
         assert det.update(k * dt, np.array([z[k]]), np.array([w[k], -0.5 * w[k]])) == want, k
+
+
+# ------------------------------------------------ attitude and kinematic height against scipy
+quats = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(lambda q: sum(v * v for v in q) > 0.05)
+
+
+def _unit(q):
+    q = np.asarray(q, float)
+    return q / np.linalg.norm(q)
+
+
+@given(st.lists(quats, min_size=1, max_size=8))
+def test_roll_pitch_are_scipys_zyx_euler_angles(qs):
+    from scipy.spatial.transform import Rotation
+
+    q = np.array([_unit(x) for x in qs])                              # (w, x, y, z)
+    w, x, y, z = q.T
+    assume(np.all(np.abs(2 * (w * y - z * x)) < 0.99))                # away from gimbal lock (+-82 deg)
+    yaw_pitch_roll = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_euler("ZYX")
+    roll, pitch = ai.roll_pitch(q)
+    # roll in (-pi, pi]: +pi and -pi are the same angle (compare on the circle)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (roll - yaw_pitch_roll[:, 2]))), 0.0, atol=1e-9)
+    np.testing.assert_allclose(pitch, yaw_pitch_roll[:, 1], atol=1e-9)
+
+
+def test_roll_pitch_at_gimbal_lock_is_plus_minus_half_pi():
+    # pitch +-90 deg: 2 (w y - z x) = 2 sin^2(45 deg) rounds to 1 + 2e-16: clipped, not NaN
+    s = math.sin(math.pi / 4)
+    _, pitch = ai.roll_pitch(np.array([[s, 0, s, 0], [s, 0, -s, 0]]))
+    np.testing.assert_allclose(pitch, [math.pi / 2, -math.pi / 2])
+
+
+@given(st.lists(quats, min_size=1, max_size=5), st.data())
+def test_kinematic_height_is_minus_the_mean_world_z_of_the_stance_feet(qs, data):
+    from scipy.spatial.transform import Rotation
+
+    n = len(qs)
+    q = np.array([_unit(x) for x in qs])
+    feet = data.draw(hnp.arrays(float, (n, 4, 3), elements=st.floats(-0.4, 0.4)))
+    contact = data.draw(hnp.arrays(bool, (n, 4)))
+    R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()            # body -> world
+    h = ai.kinematic_height(feet.reshape(n, 12), q, contact)
+    for k in range(n):
+        zs = [(R[k] @ feet[k, leg])[2] for leg in range(4) if contact[k, leg]]
+        if zs:
+            assert h[k] == pytest.approx(-sum(zs) / len(zs), abs=1e-12)
+        else:
+            assert math.isnan(h[k])
+
+
+# ------------------------------------------------------------------- take-off and landing
+@given(hnp.arrays(bool, st.tuples(st.integers(2, 40), st.just(4)), elements=st.booleans()),
+       st.integers(0, 40), st.integers(0, 6))
+def test_find_landing_brute_force(c, k_push, min_flight_ticks):
+    """The module docstring's events, found by walking the samples (1 ms ticks): take-off is the
+    first sample of the first run of all-off samples at or after the push start lasting at
+    least min_flight (to the next foot down, or to the end of the log); each leg touches down at
+    its first contact sample after it; all down is the first sample after it with every foot on."""
+    n = c.shape[0]
+    dt = 1e-3
+    t = np.arange(n) * dt
+    off = [k >= k_push and not c[k].any() for k in range(n)]
+    k0 = None
+    k = 0
+    while k < n:
+        if off[k]:
+            e = k
+            while e < n and off[e]:
+                e += 1
+            dur = math.inf if e == n else (e - k) * dt
+            if dur >= min_flight_ticks * dt - 1e-12:
+                k0 = k
+                break
+            k = e
+        else:
+            k += 1
+    land = ai.find_landing(t, c, k_push * dt, min_flight_ticks * dt)
+    if k0 is None:
+        assert land.flight is False and math.isnan(land.t_takeoff_s) and land.i_first_touch == -1
+        return
+    assert land.flight is True and land.t_takeoff_s == t[k0]
+    td = [next((t[j] for j in range(k0 + 1, n) if c[j, leg]), math.nan) for leg in range(4)]
+    np.testing.assert_array_equal(land.t_touchdown_s, td)
+    first = min((j for j in range(k0 + 1, n) if c[j].any()), default=None)
+    assert land.i_first_touch == (-1 if first is None else first)
+    assert (math.isnan(land.t_first_touch_s) if first is None else land.t_first_touch_s == t[first])
+    alld = next((t[j] for j in range(k0 + 1, n) if c[j].all()), math.nan)
+    assert (math.isnan(land.t_all_down_s) and math.isnan(alld)) or land.t_all_down_s == alld
+    spread = max(td) - min(td) if all(math.isfinite(x) for x in td) else math.nan
+    assert (math.isnan(land.stagger_s) and math.isnan(spread)) or land.stagger_s == pytest.approx(spread)
+
+
+@given(st.floats(-3, 3), st.floats(0.05, 2.0), st.integers(0, 60), st.integers(1, 8), st.floats(1.0, 20.0))
+def test_touchdown_speed_is_exact_on_a_parabola(v0, z0, i_touch, n_before, g):
+    """Ballistic z = z0 + v0 t - g t^2 / 2 on 1 ms ticks: the downward speed at the touch
+    sample is g t_touch - v0 whenever n_before + 1 samples precede it, NaN otherwise."""
+    t = np.arange(80) * 1e-3
+    z = z0 + v0 * t - 0.5 * g * t ** 2
+    got = ai.touchdown_speed(t, z, i_touch, g, n_before)
+    if i_touch - 1 - n_before < 0:
+        assert math.isnan(got)
+    else:
+        assert got == pytest.approx(g * t[i_touch] - v0, abs=1e-9)
