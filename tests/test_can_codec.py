@@ -5,6 +5,7 @@ Encoding (firmware): u = floor((x - lo) * (2^bits - 1) / (hi - lo)) after clampi
 independent of the code under test; the bytes follow the layout
 p(16) | v(12) | kp(12) | kd(12) | t(12), big-endian.
 """
+import math
 from fractions import Fraction as F
 from math import floor
 
@@ -249,3 +250,39 @@ def test_torque_fast_path_equals_general_packer():
     got = proto.decode_reply(d)
     assert got.key == ref.motor_id and got.temperature_C == ref.temperature_C and got.error == ref.error
     assert (got.position, got.velocity, got.effort) == pytest.approx((ref.p, ref.v, ref.t), abs=1e-12)
+
+
+def test_codec_edges_and_their_messages():
+    """One LSB per field (16-bit p, 12-bit others) and the command maximum 2 LSB below the top;
+    every refusal says what it refused."""
+    from scitdog_cli.backends.can import mit as m
+
+    r = m.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, 36.0)
+    assert r.lsb("p") == 25.0 / 65535 and r.lsb("v") == 130.0 / 4095 and r.lsb("t") == 72.0 / 4095
+    assert r.command_max("p") == pytest.approx(12.5 - 2 * 25.0 / 65535, abs=1e-12)
+    assert r.command_max("kd") == pytest.approx(5.0 - 2 * 5.0 / 4095, abs=1e-12)
+    with pytest.raises(ValueError, match=r"MitRanges\.t_max must be finite, got inf"):
+        m.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, math.inf)
+    with pytest.raises(ValueError, match="MitRanges: kp_min must be < kp_max"):
+        m.MitRanges(-12.5, 12.5, -65.0, 65.0, 5.0, 5.0, 0.0, 5.0, -36.0, 36.0)     # empty range
+    with pytest.raises(ValueError, match="cannot encode NaN"):
+        m.float_to_uint(math.nan, 0.0, 1.0, 12)
+    for i, name in enumerate(("p", "v", "kp", "kd", "t_ff")):
+        args = [0.0] * 5
+        args[i] = math.inf
+        with pytest.raises(ValueError, match=rf"pack_command: {name} is not finite \(inf\)"):
+            m.pack_command(*args, r)
+    with pytest.raises(ValueError, match="MIT command must be 8 bytes, got 7"):
+        m.unpack_command_raw(bytes(7))
+    with pytest.raises(ValueError, match="MIT reply must be 6, 7 or 8 bytes, got 5"):
+        m.unpack_reply(bytes(5), r)
+    assert m.pack_reply(255, 0.0, 0.0, 0.0, r)[0] == 255
+    with pytest.raises(ValueError, match="MIT motor id must fit one byte, got 256"):
+        m.pack_reply(256, 0.0, 0.0, 0.0, r)
+    for kw in ({"temperature": 30.0}, {"error": 1}):
+        with pytest.raises(ValueError, match=r"either the bus voltage \(7 bytes\) or temperature/error \(8 bytes\)"):
+            m.pack_reply(1, 0.0, 0.0, 0.0, r, bus_voltage=24.0, **kw)
+    # the temperature byte saturates at 0 and 255 (-40 and 215 degC)
+    assert m.pack_reply(1, 0.0, 0.0, 0.0, r, temperature=500.0)[6] == 255
+    assert m.pack_reply(1, 0.0, 0.0, 0.0, r, temperature=-100.0)[6] == 0
+    assert m.pack_reply(1, 0.0, 0.0, 0.0, r, temperature=-39.0)[6] == 1
