@@ -17,8 +17,10 @@ listed in the toml with the reason, shown as such and counted apart), and writes
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -87,33 +89,79 @@ def _diff(w: Path, key: str) -> str:
     return "\n".join(ln for ln in r.stdout.splitlines()[1:])
 
 
-def run_module(mod: dict, equivalent: dict, jobs: int, log) -> dict:
-    w = _setup(mod)
-    module = mod["file"][:-3].replace("/", ".")
-    names = [_pattern(module, f) for f in mod.get("functions") or []]
+def _changed(diff: str) -> tuple[str, str]:
+    """The removed and the added line of a one-line mutant's diff ('' if not one line)."""
+    minus = [ln[1:] for ln in diff.splitlines() if ln.startswith("-") and not ln.startswith("---")]
+    plus = [ln[1:] for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
+    return (minus[0], plus[0]) if len(minus) == 1 and len(plus) == 1 else ("", "")
+
+
+def _tolerance_flip(a: str, b: str) -> bool:
+    """``>=`` -> ``>`` or ``<`` -> ``<=`` right before an operand offset by 1e-12 (``t >= t0 - 1e-12``)."""
+    sm = difflib.SequenceMatcher(None, a, b, autojunk=False)
+    ops = [o for o in sm.get_opcodes() if o[0] != "equal"]
+    if len(ops) != 1:
+        return False
+    tag, i1, i2, j1, j2 = ops[0]
+    if not ((tag == "delete" and a[i1:i2] == "=" and a[i1 - 1:i1] == ">")
+            or (tag == "insert" and b[j1:j2] == "=" and b[j1 - 1:j1] == "<")):
+        return False
+    tail = a[i2:]
+    return bool(re.match(r"=? [^&|()]*?[-+] 1e-12", tail))
+
+
+def equivalent_reason(diff: str, patterns: list[dict]) -> str | None:
+    """The reason a surviving mutant is equivalent by one of the toml's ``[[equivalent_pattern]]``
+    (a regular expression on the removed and on the added line, or a named check)."""
+    a, b = _changed(diff)
+    if not a:
+        return None
+    for p in patterns:
+        if p.get("check") == "tolerance_flip":
+            if _tolerance_flip(a, b):
+                return p["reason"]
+        elif re.search(p["minus"], a) and re.search(p["plus"], b):
+            return p["reason"]
+    return None
+
+
+def run_module(mod: dict, equivalent: dict, patterns: list[dict], jobs: int, rerun: bool = True) -> dict:
+    w = WORK / mod["name"]
     t0 = time.monotonic()
-    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
-    with open(w / "mutmut.log", "w") as f:
-        r = subprocess.run([str(MUTMUT), "run", "--max-children", str(jobs), *names], cwd=w, stdout=f,
-                           stderr=subprocess.STDOUT, env=env)
-    dt = time.monotonic() - t0
-    if r.returncode != 0 or not (w / "mutants" / (mod["file"] + ".meta")).exists():
-        tail = (w / "mutmut.log").read_text()[-3000:]
-        return {"name": mod["name"], "error": f"mutmut exited {r.returncode}", "log_tail": tail, "seconds": dt}
+    if rerun:
+        w = _setup(mod)
+        module = mod["file"][:-3].replace("/", ".")
+        names = [_pattern(module, f) for f in mod.get("functions") or []]
+        env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+        with open(w / "mutmut.log", "w") as f:
+            r = subprocess.run([str(MUTMUT), "run", "--max-children", str(jobs), *names], cwd=w, stdout=f,
+                               stderr=subprocess.STDOUT, env=env)
+        rc = r.returncode
+    else:
+        rc = 0
+    old = w / "row.json"
+    dt = time.monotonic() - t0 if rerun or not old.exists() else json.loads(old.read_text()).get("seconds", 0.0)
+    if rc != 0 or not (w / "mutants" / (mod["file"] + ".meta")).exists():
+        tail = (w / "mutmut.log").read_text()[-3000:] if (w / "mutmut.log").exists() else "(not run)"
+        return {"name": mod["name"], "error": f"mutmut exited {rc}", "log_tail": tail, "seconds": dt}
     res = _results(w, mod)
     survived = sorted((k for k, s in res.items() if s not in KILLED), key=_natural)
-    equiv = [k for k in survived if k in equivalent]
-    live = [k for k in survived if k not in equivalent]
+    diffs = {k: _diff(w, k) for k in survived}
+    why = {k: equivalent.get(k) or equivalent_reason(diffs[k], patterns) for k in survived}
+    equiv = [k for k in survived if why[k]]
+    live = [k for k in survived if not why[k]]
     total, killed = len(res), sum(s in KILLED for s in res.values())
     out = {"name": mod["name"], "file": mod["file"], "total": total, "killed": killed,
            "equivalent": len(equiv), "survived": len(live), "seconds": round(dt, 1),
            "score": killed / total if total else float("nan"),
            "score_without_equivalent": killed / (total - len(equiv)) if total > len(equiv) else float("nan"),
-           "surviving": {k: res[k] for k in live}, "equivalent_survivors": equiv}
-    for k in live:
-        log.write(f"\n## {k}: {res[k]}\n{_diff(w, k)}\n")
-    for k in equiv:
-        log.write(f"\n## {k}: equivalent: {equivalent[k]}\n{_diff(w, k)}\n")
+           "surviving": {k: res[k] for k in live}, "equivalent_survivors": {k: why[k] for k in equiv}}
+    with open(w / "survivors.md", "w") as log:
+        for k in live:
+            log.write(f"\n## {k}: {res[k]}\n{diffs[k]}\n")
+        for k in equiv:
+            log.write(f"\n## {k}: equivalent: {why[k]}\n{diffs[k]}\n")
+    (w / "row.json").write_text(json.dumps(out, indent=1))
     return out
 
 
@@ -127,10 +175,13 @@ def main() -> int:
     ap.add_argument("only", nargs="*", help="run the modules whose name contains one of these")
     ap.add_argument("--list", action="store_true", help="list the modules and their tests")
     ap.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 2, help="mutants run in parallel")
+    ap.add_argument("--report", action="store_true",
+                    help="no run: report the last run of each module from its work directory")
     a = ap.parse_args()
     cfg = tomllib.loads((ROOT / ".ci" / "mutation.toml").read_text())
     mods = [m for m in cfg["module"] if not a.only or any(o in m["name"] for o in a.only)]
     equivalent = cfg.get("equivalent", {})
+    patterns = cfg.get("equivalent_pattern", [])
     if a.list:
         for m in mods:
             fns = ", ".join(m.get("functions") or ["(every function)"])
@@ -139,22 +190,27 @@ def main() -> int:
     WORK.mkdir(exist_ok=True)
     rows = []
     t0 = time.monotonic()
+    for m in mods:
+        print(f"== {m['name']} ({m['file']}) ...", flush=True)
+        row = run_module(m, equivalent, patterns, a.jobs, rerun=not a.report)
+        rows.append(row)
+        if "error" in row:
+            print(f"   ERROR: {row['error']}\n{row['log_tail']}")
+            continue
+        print(f"   {row['killed']}/{row['total']} killed ({100 * row['score']:.1f} %), "
+              f"{row['equivalent']} equivalent, {row['survived']} surviving, {row['seconds']:.0f} s", flush=True)
     with open(WORK / "survivors.md", "w") as log:
-        for m in mods:
-            print(f"== {m['name']} ({m['file']}) ...", flush=True)
-            row = run_module(m, equivalent, a.jobs, log)
-            rows.append(row)
-            if "error" in row:
-                print(f"   ERROR: {row['error']}\n{row['log_tail']}")
-                continue
-            print(f"   {row['killed']}/{row['total']} killed ({100 * row['score']:.1f} %), "
-                  f"{row['equivalent']} equivalent, {row['survived']} surviving, {row['seconds']:.0f} s", flush=True)
+        for r in rows:
+            if (WORK / r["name"] / "survivors.md").exists():
+                log.write(f"\n# {r['name']}\n" + (WORK / r["name"] / "survivors.md").read_text())
     print("\nSurviving mutants (diffs in .mutation/survivors.md; `cd .mutation/NAME && mutmut show KEY`):")
     for r in rows:
         for k, s in r.get("surviving", {}).items():
             print(f"  {k}: {s}")
-        for k in r.get("equivalent_survivors", []):
-            print(f"  {k}: equivalent ({equivalent[k]})")
+    print("\nEquivalent mutants (the reasons: .ci/mutation.toml):")
+    for r in rows:
+        for k, why in r.get("equivalent_survivors", {}).items():
+            print(f"  {k}: {why.splitlines()[0][:90]}")
     stale = sorted(set(equivalent) - {k for r in rows for k in r.get("equivalent_survivors", [])})
     ran = {r.get("file", "")[:-3].replace("/", ".") for r in rows}
     stale = [k for k in stale if any(k.startswith(m + ".") for m in ran)]

@@ -529,3 +529,21 @@ def test_landing_with_a_leg_that_never_touches_down():
     assert at0.flight is True and at0.t_takeoff_s == 0.0 and at0.t_all_down_s == pytest.approx(0.1)
     none = find_landing(t, _contact(n, [[(0, n)]] * 4), 0.0)
     assert none.flight is False and none.i_first_touch == -1
+
+
+def test_com_steady_offset_sign_and_the_default_settling_band():
+    """The offset is final minus stand: a robot that ends 4 mm above its stand has +0.004 m, one
+    that ends 2 mm below -0.002 m. The COM settling band defaults to 5 mm: about the final
+    0.204 m the 0.008 m lobe (top 0.208) stays inside [0.199, 0.209], the dip leaves it while
+    0.20 - 0.03 sin(pi j / 200) < 0.199 <=> sin(pi j / 200) > 1/30, last on the way up at
+    j = 197 (200 - (200 / pi) asin(1/30) = 197.9): 0.197 s after the touch. A 50 mm band holds
+    the whole landing (settled at once: 0 s)."""
+    up = _landing_log(final_z=0.204)
+    for k in ("landing_window_s", "knee_settle_band_rel", "com_settle_band_m"):
+        del up.experiment["inputs"][k]
+    m = metrics_impact(up)
+    assert m["com_steady_offset_m"] == pytest.approx(+0.004)
+    assert metrics_impact(_landing_log(final_z=0.198))["com_steady_offset_m"] == pytest.approx(-0.002)
+    assert m["com_settle_time_s"] == pytest.approx(0.197)
+    up.experiment["inputs"]["com_settle_band_m"] = 0.05
+    assert metrics_impact(up)["com_settle_time_s"] == 0.0
