@@ -446,3 +446,104 @@ def test_landing_metrics_defaults_for_logs_without_the_landing_inputs():
     assert m["knee_load_settle_time_s"] == pytest.approx(0.293)
     assert m["com_settle_time_s"] == pytest.approx(0.287)
     assert m["knee_load_fluct_rms_Nm"] == pytest.approx(math.sqrt((12 + 800 + 50 + 32) / 993))
+
+
+def test_landing_timing_and_grf_known_answers():
+    """The protocol's push start and settle time are reported as recorded; the flight lasts from
+    the take-off (all feet off at 0.700 s) to the first touch (0.900 s); the GRF peak is the
+    largest total vertical force in the landing window [0.900, 1.900) s: 100 + 110 + 120 + 130 N
+    at 0.950 s (the 1000 N per leg in the push, at 0.600 s, is outside it)."""
+    log = _landing_log()
+    grf = log.channels["/truth"]["grf"]
+    grf[950, 2::3] = [100.0, 110.0, 120.0, 130.0]
+    grf[600, 2::3] = 1000.0
+    m = metrics_impact(log)
+    assert m["t_push_start_s"] == 0.5 and m["stand_settle_time_s"] == 0.5
+    assert m["flight_time_s"] == pytest.approx(0.200)
+    assert m["t_takeoff_s"] == pytest.approx(0.700)
+    assert m["grf_peak_N"] == pytest.approx(460.0)
+    assert m["measured_signals"] == 0.0
+    # without the protocol's record: the push starts at settle_s (0.2 s) and no settle time
+    log.protocol.clear()
+    m = metrics_impact(log)
+    assert m["t_push_start_s"] == 0.2 and "stand_settle_time_s" not in m
+
+
+def test_settle_detector_defaults_and_strict_thresholds():
+    """Defaults: no earliest time, a 3-D COM. Thresholds are strict: a COM speed or a joint speed
+    exactly at its limit is not settled. dt 0.25 s, window 1 s (4 ticks): COM steps of 0.5 m a
+    tick are 2.0 m/s over the window (= the limit: not settled), then steps of 0.25 m: 1.0 m/s."""
+    det = SettleDetector(0.25, 1.0, com_speed_mps=2.0, joint_speed_radps=1.0)
+    assert det.n == 4 and det.window_s == 1.0
+    assert math.isnan(det.speed_mps) and math.isnan(det.joint_speed_radps)      # nothing measured yet
+    com = np.zeros(3)
+    got = []
+    for k in range(12):
+        com = com + np.array([0.0, 0.0, 0.5 if k < 6 else 0.25])
+        w = np.array([1.0 if k == 9 else 0.5, 0.0])            # a joint exactly at the limit at tick 9
+        got.append(det.update(0.25 * k, com, w))
+    # ticks 4, 5: 2.0 m/s (not < 2.0); tick 6: 1.75; 7: 1.5; 8: 1.25; 9-12: the 1.0 rad/s joint
+    # (ticks k-4..k hold tick 9 until tick 13)
+    assert got == [False] * 4 + [False, False, True, True, True, False, False, False]
+    assert det.speed_mps == pytest.approx(1.0) and det.joint_speed_radps == 1.0
+
+
+def test_event_functions_on_their_edges():
+    t = np.arange(10) * 0.1
+    x = np.array([0, 1, 2, 3, 4, 3, 2, 1, 1, 1], float)
+    # no final value: no settling time (not "settled at once")
+    assert math.isnan(settling_time(t, x, 0.0, 1.0, math.nan))
+    # exactly on the band's edge is inside: |x - 1| > 2 only at 4 (0.4 s); |3 - 1| = 2 is not outside
+    assert settling_time(t, x, 0.0, 2.0, 1.0) == pytest.approx(0.4)
+    assert band_excursions(t, x, 1.0, 1.0, math.nan, 1.0) == 0
+    assert band_excursions(t, x, 0.5, 1.0, 0.0, math.nan) == 0
+
+
+def test_touchdown_speed_reads_the_last_samples_in_the_air():
+    """Ballistic only over the last six samples before the touch (k 94..99, the ones the default
+    n_before = 5 reads), a 1 mm step before them: the speed is that of the parabola, exactly; the
+    step would enter with one sample more (n_before = 6, or the window ending one sample early)."""
+    t = np.arange(120) * 1e-3
+    g = 9.81
+    z = 0.3 - 0.5 * g * t ** 2
+    z[:94] += 0.001
+    assert touchdown_speed(t, z, 100, g) == pytest.approx(g * 0.100, rel=1e-9)
+    assert not touchdown_speed(t, z, 100, g, n_before=6) == pytest.approx(g * 0.100, rel=1e-3)
+    # the earliest touch with n_before + 1 samples before it is valid; the end of the log is none
+    assert touchdown_speed(t, 0.3 - 0.5 * g * t ** 2, 6, g) == pytest.approx(g * 0.006, rel=1e-9)
+    assert math.isnan(touchdown_speed(t, z, 120, g)) and math.isnan(touchdown_speed(t, z, -1, g))
+
+
+def test_landing_with_a_leg_that_never_touches_down():
+    """Flight from 0.2 s; FL, FR, RL touch at 0.40, 0.41, 0.42 s, RR never (log ends): no all
+    down, no stagger, first touch FL's; a take-off at the very first sample counts."""
+    n = 500
+    t = np.arange(n) * DT
+    land = find_landing(t, _contact(n, [[(0, 200), (400, n)], [(0, 200), (410, n)], [(0, 200), (420, n)],
+                                        [(0, 200)]]), 0.1)
+    assert land.flight is True and land.t_takeoff_s == pytest.approx(0.2)
+    np.testing.assert_array_equal(np.isnan(land.t_touchdown_s), [False, False, False, True])
+    assert land.t_first_touch_s == pytest.approx(0.40) and land.i_first_touch == 400
+    assert math.isnan(land.t_all_down_s) and math.isnan(land.stagger_s)
+    at0 = find_landing(t, _contact(n, [[(100, n)]] * 4), 0.0)
+    assert at0.flight is True and at0.t_takeoff_s == 0.0 and at0.t_all_down_s == pytest.approx(0.1)
+    none = find_landing(t, _contact(n, [[(0, n)]] * 4), 0.0)
+    assert none.flight is False and none.i_first_touch == -1
+
+
+def test_com_steady_offset_sign_and_the_default_settling_band():
+    """The offset is final minus stand: a robot that ends 4 mm above its stand has +0.004 m, one
+    that ends 2 mm below -0.002 m. The COM settling band defaults to 5 mm: about the final
+    0.204 m the 0.008 m lobe (top 0.208) stays inside [0.199, 0.209], the dip leaves it while
+    0.20 - 0.03 sin(pi j / 200) < 0.199 <=> sin(pi j / 200) > 1/30, last on the way up at
+    j = 197 (200 - (200 / pi) asin(1/30) = 197.9): 0.197 s after the touch. A 50 mm band holds
+    the whole landing (settled at once: 0 s)."""
+    up = _landing_log(final_z=0.204)
+    for k in ("landing_window_s", "knee_settle_band_rel", "com_settle_band_m"):
+        del up.experiment["inputs"][k]
+    m = metrics_impact(up)
+    assert m["com_steady_offset_m"] == pytest.approx(+0.004)
+    assert metrics_impact(_landing_log(final_z=0.198))["com_steady_offset_m"] == pytest.approx(-0.002)
+    assert m["com_settle_time_s"] == pytest.approx(0.197)
+    up.experiment["inputs"]["com_settle_band_m"] = 0.05
+    assert metrics_impact(up)["com_settle_time_s"] == 0.0
