@@ -45,7 +45,10 @@ def emit_json(obj: dict) -> None:
 
 
 def err(msg: str) -> None:
-    click.echo(f"scitdog: error: {msg}", err=True)
+    try:
+        click.echo(f"scitdog: error: {msg}", err=True)
+    except OSError:             # the terminal is gone (a hangup): the log says it all
+        pass
 
 
 def warn(msg: str) -> None:
@@ -181,6 +184,26 @@ def _project_option(ctx, param, value):
     return value
 
 
+def _robot_overlay_option(ctx, param, value):
+    if value:   # like --project: an environment variable, so compare's worker processes see it too
+        from .config import ROBOT_OVERLAY_ENV, apply_robot_overlay, project_root
+        from .config.schema import read_yaml
+        from .errors import ConfigError, ScitdogError
+
+        p = Path(value).resolve()
+        try:
+            if not p.is_file():
+                raise ConfigError(str(value), "<file>", "expected an existing robot overlay YAML file (not found)")
+            apply_robot_overlay(read_yaml(project_root() / "configs" / "robot.yaml"), p)   # checked now: exit 2
+            os.environ[ROBOT_OVERLAY_ENV] = str(p)
+            load_project()                                      # its values through the robot schema
+        except ScitdogError as e:
+            os.environ.pop(ROBOT_OVERLAY_ENV, None)
+            err(str(e))
+            ctx.exit(2)
+    return value
+
+
 def _complete_experiments(ctx, param, incomplete):
     """Shell completion: experiment names of the current project (and `all`)."""
     try:
@@ -211,6 +234,9 @@ def _complete_controllers(ctx, param, incomplete):
               callback=_project_option, metavar="DIR",
               help="project directory with configs/ and experiments/ (default: $SCITDOG_PROJECT, the current "
                    "directory if it has configs/, else the packaged defaults)")
+@click.option("--robot-overlay", type=click.Path(dir_okay=False), expose_value=False, callback=_robot_overlay_option,
+              metavar="FILE", help="apply this robot.yaml overlay (scitdog identify --write) on top of configs/robot.yaml "
+                                   "for every run, comparison, report and result")
 def main():
     """scitdog: run SCIT Dog compliant-leg experiments in MuJoCo or on CAN motors, log to MCAP.
 
@@ -433,7 +459,19 @@ def print_run_tables(rows: list[dict], title: str = "results", *, wide: bool = F
               help="CAN: move one bus to another channel (repeatable), e.g. FL=can4")
 @click.option("--protocol", "protocols", multiple=True, metavar="[BUS=]NAME",
               help="CAN: motor protocol of every bus or of one bus (mit, cubemars, damiao)")
+@click.option("--model", "models", multiple=True, metavar="[BUS=]NAME",
+              help="CAN: motor model preset (can.yaml models:) of every bus or of one bus, e.g. FL=ak80-9")
 @click.option("--simulate-motors", is_flag=True, help="CAN: answer with simulated MIT boards (no hardware)")
+@click.option("--torque-limit", "torque_limit", type=float, metavar="NM",
+              help="CAN bring-up mode: every joint's torque clamped to NM (controller, backend and packer)")
+@click.option("--deadman", metavar="SPEC",
+              help="CAN: the operator's hold-to-run stop: evdev:/dev/input/eventN[:BUTTON] (a gamepad) or "
+                   "keyboard (bench: g arms, any key stops); required on real motors")
+@click.option("--no-deadman", is_flag=True, help="CAN: run real motors without a deadman (logged as a warning)")
+@click.option("--allow-no-watchdog", is_flag=True,
+              help="CAN: enable motors whose firmware watchdog is off, unknown or too long (logged)")
+@click.option("--imu", "imu_plugin", metavar="PLUGIN",
+              help="CAN: the IMU plugin (udp, mip; its options from can.yaml imu.options), instead of can.yaml's")
 @click.option("--realtime", is_flag=True,
               help="CAN: SCHED_FIFO, CPU pinning, mlockall, frozen GC for the run (each reported if it cannot be "
                    "applied); with --simulate-motors instead: the boards run in their own thread, paced at 1 kHz")
@@ -444,8 +482,8 @@ def print_run_tables(rows: list[dict], title: str = "results", *, wide: bool = F
               help="--live: TCP port on localhost (0 = any free port)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_progress, wide, columns, backend,
-            can_config, can_interface, can_channels, protocols, simulate_motors, realtime, motor_plant, live, port,
-            as_json):
+            can_config, can_interface, can_channels, protocols, models, simulate_motors, torque_limit, deadman,
+            no_deadman, allow_no_watchdog, imu_plugin, realtime, motor_plant, live, port, as_json):
     """Run EXPERIMENT (a name from `scitdog experiments`, a YAML path, or `all`) in simulation.
 
     Writes one MCAP log per (controller, variant) under data/runs/ and prints the metrics.
@@ -457,15 +495,31 @@ def run_cmd(experiment, controllers, peak, sets, out_dir, seed, ci, strict, no_p
     ov = parse_overrides(sets, peak)
     project = load_project(ov)
     backend_opts = None
-    if backend == "can" or can_interface or simulate_motors or can_channels or protocols:
+    can_flags = (can_interface or simulate_motors or can_channels or protocols or models or torque_limit is not None
+                 or deadman or no_deadman or allow_no_watchdog or imu_plugin)
+    if backend == "can" or can_flags:
         if backend == "sim":
-            raise ScitdogError("--can-interface/--can-channel/--protocol/--simulate-motors need --backend can")
+            raise ScitdogError("--can-interface/--can-channel/--protocol/--model/--simulate-motors/--torque-limit/"
+                               "--deadman/--imu need --backend can")
+        if not simulate_motors and not deadman and not no_deadman:
+            from .errors import ConfigError
+
+            raise ConfigError("command line", "--deadman", "expected the operator's stop on real motors: --deadman "
+                              "evdev:/dev/input/eventN (a gamepad, hold to run), --deadman keyboard (bench), or "
+                              "--no-deadman (logged)")
         backend_opts = {"can_config": can_config, "interface": can_interface, "plant": motor_plant,
                         "simulate_motors": ("thread" if realtime else True) if simulate_motors else False,
-                        "channels": list(can_channels), "protocols": list(protocols),
+                        "channels": list(can_channels), "protocols": list(protocols), "models": list(models),
                         # SCHED_FIFO etc. on real buses only: simulated boards share the interpreter with
                         # the loop and answer later under it (docs/BENCHMARKS.md, issue 11)
-                        "realtime": realtime and not simulate_motors}
+                        "realtime": realtime and not simulate_motors,
+                        "allow_no_watchdog": allow_no_watchdog, "no_deadman": no_deadman}
+        if torque_limit is not None:
+            backend_opts["torque_limit_Nm"] = torque_limit
+        if deadman:
+            backend_opts["deadman"] = deadman
+        if imu_plugin:
+            backend_opts["imu"] = imu_plugin
     names = list(project.experiment_files()) if experiment == "all" else [experiment]
     plan = plan_runs(project, names, controllers, ov)
     results = []
@@ -599,6 +653,7 @@ from . import cli_analysis  # noqa: E402,F401  (registers replay, compare, repor
 from . import cli_hw  # noqa: E402,F401  (registers preflight)
 from . import cli_speed  # noqa: E402,F401
 from . import cli_export  # noqa: E402,F401  (registers export: --can, --merge, --csv, --parquet)
+from . import cli_identify  # noqa: E402,F401  (registers identify)
 from . import cli_project  # noqa: E402,F401  (registers init, completion)
 from . import cli_ablation  # noqa: E402,F401  (registers ablation)
 from . import cli_study  # noqa: E402,F401  (registers sensitivity, design, schema)

@@ -38,7 +38,7 @@ def test_readme_lists_these_codes():
     text = (ROOT / "README.md").read_text()
     row = text[text.index("Exit codes:"):]
     row = row[: row.index("\n\n")]
-    assert re.findall(r"`(\d+)`", row) == ["0", "1", "2", "3", "4", "130", "143"]
+    assert re.findall(r"`(\d+)`", row) == ["0", "1", "2", "3", "4", "5", "130", "143", "129", "131"]
 
 
 def test_row_0_done(a_log):
