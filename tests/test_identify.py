@@ -193,3 +193,20 @@ def test_signal_difference_known_lag():
     d = signal_difference(t, a, b)
     assert d["lag_s"] == pytest.approx(0.007, abs=1e-9)
     assert d["peak"] == pytest.approx(2 * np.sin(np.pi * 3 * 0.007), rel=1e-3)
+
+
+def test_results_section_counts_a_narrow_wrong_interval_as_not_pinned(project, fits):
+    """An estimate whose interval passes the width test on every seed but misses the truth is
+    reported as narrow but wrong, and the experiment is not said to pin that parameter."""
+    exp = StudyExperiment("PI torque, locked, 40 Hz", "pi_torque", tuple(EXP_OV), tuple(KEYS), "why")
+    truth = {k: _truth(project, k) for k in KEYS}
+    assert all(r.identified[r.keys.index("wire.K_w")] for r in fits)       # the premise: K_w passes the width test
+    truth["wire.K_w"] *= 3.0                          # far outside every seed's interval
+    case = StudyCase(exp, truth, list(fits))
+    assert case.coverage("wire.K_w") == (0, len(fits))
+    text = "\n".join(identify_section([case]))
+    assert f"Narrow but wrong: `wire.K_w` (0/{len(fits)})" in text
+    pins = {ln.split("|")[1].strip(): ln.split("|")[2].strip() for ln in text.splitlines()
+            if ln.startswith("| `") and ln.count("|") == 3}            # the two-column table
+    assert pins["`wire.K_w`"].startswith("none of these alone")   # with the experiment that would pin it
+    assert pins["`motor.rotor_inertia_kgm2`"] == "PI torque, locked, 40 Hz"   # covered on every seed: pinned

@@ -91,6 +91,7 @@ TERRAIN_TITLES = {"step_down": "Unexpected step down", "step_up": "Unexpected st
 #: off/on x 3 seeds = 60 ramps of up to 34 s (a ramp that falls at ~19 s runs in ~6 s on one core)
 #: keep ``scitdog results`` within ~10 min on a 2-core machine
 RAMP_SEEDS_MAX = 3
+IDENTIFY_SEEDS = 3         # the identification study: noise seeds per experiment (its coverage)
 
 #: every realism element of the simulated robot switched off at once
 IDEAL_ROBOT = (("robot.leg.knee_drive", "thigh"), ("robot.motor.electrics", "ideal"), ("robot.sensors.mode", "ideal"),
@@ -200,7 +201,19 @@ class Results:
         self.note(f"beyond the paper: step down x {n} seeds, step up and rough ground x {n_small} seeds, "
                   f"trot speed ramp x {n_ramp} seeds")
         out.update(self.run_locomotion(n_small, n_ramp, n_step=n))
+        n_id = 1 if self.quick else IDENTIFY_SEEDS
+        self.note(f"identification: the safe experiments on a perturbed robot x {n_id} seeds")
+        out["identify"] = self.run_identify(n_id)
         return out
+
+    def run_identify(self, seeds: int) -> list:
+        """The identification study (runner/results_identify.py): its runs are simulated again
+        every time (their robot is the perturbed one, not a config with a hash to reuse)."""
+        from .results_identify import run_identify_study
+
+        cases = run_identify_study(self.project, seeds=seeds, out_dir=self.runs_dir / "identify")
+        self.n_runs += sum(len(c.logs) for c in cases)
+        return cases
 
     def run_locomotion(self, n_small: int, n_ramp: int = RAMP_SEEDS_MAX, n_step: int | None = None) -> dict[str, Any]:
         """The locomotion studies (issue 15): the step down at the file's ``compare_heights_m``
@@ -545,7 +558,7 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     L.append(versions_line() + " Other versions give other numbers: install the locked set "
              "(`constraints.txt`, the README's first command); `scitdog results` warns when they differ.\n")
     fresh = res["n_runs"] - res.get("n_reused", 0)
-    L.append(f"Regenerate this file with **`{command}`** (about 8 min from scratch on a 2-core machine; logs are "
+    L.append(f"Regenerate this file with **`{command}`** (about 15 min from scratch on a 2-core machine; logs are "
              f"reused by config hash, `--fresh` runs everything again). Generated {time.strftime('%Y-%m-%d')} by "
              f"{code} on `{platform.machine()}`: {res['n_runs']} runs ({fresh} run now, {res.get('n_reused', 0)} "
              f"reused), {wall_s / 60:.1f} min. Every "
@@ -680,6 +693,10 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
                  f"roll max {fnum(m.get('roll_max_rad'))} rad, knee load mean {fnum(m.get('knee_load_mean_Nm'))} Nm, peak "
                  f"{fnum(m.get('knee_load_peak_Nm'))} Nm.\n")
     render_locomotion(L, res, base)
+    if res.get("identify"):
+        from .results_identify import identify_section
+
+        L.extend(identify_section(res["identify"]))
     # ---- what does not reproduce
     L.append("## What does not reproduce, and why\n")
     bad = [c for c in claims if c["verdict"] != "PASS"]

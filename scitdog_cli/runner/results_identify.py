@@ -126,6 +126,7 @@ def identify_section(cases: list[StudyCase]) -> list[str]:
     seen: dict[str, list[str]] = {}
     for c in cases:
         n = len(c.results)
+        wrong: list[str] = []
         out += [f"### {c.exp.label}", "", f"{c.exp.why}. {n} seed(s); the first seed's estimate and interval.", "",
                 "| parameter | unit | true | estimate | 95 % interval | identified (seeds) | interval covers the truth |",
                 "|---|---|---|---|---|---|---|"]
@@ -135,8 +136,15 @@ def identify_section(cases: list[StudyCase]) -> list[str]:
             cov, tot = c.coverage(k)
             out.append(f"| `{k}` | {PARAMS[k].unit} | {_fmt(c.truth[k])} | {_fmt(r0['estimate'])} | "
                        f"[{_fmt(r0['lo'])}, {_fmt(r0['hi'])}] | {nid}/{n} | {cov}/{tot} |")
-            if nid == n:
+            if nid == n and 2 * cov >= tot:
                 seen.setdefault(k, []).append(c.exp.label)
+            elif nid == n:
+                wrong.append(f"`{k}` ({cov}/{tot})")
+        if wrong:
+            out += ["", "Narrow but wrong: " + ", ".join(wrong) + " pass the width test on every seed, yet their "
+                    "intervals miss the truth on most seeds: the fit trades them against the parameters this "
+                    "experiment cannot separate (the correlations below), so the interval, which assumes the "
+                    "others right, is too narrow. Not counted as identified by this experiment."]
         notes = [f"`{k}`: {c.results[0].row(k)['reason']}; pin it with {PARAMS[k].pinned_by}"
                  for k in c.exp.params if not c.results[0].identified[c.results[0].keys.index(k)]]
         if notes:
@@ -150,6 +158,8 @@ def identify_section(cases: list[StudyCase]) -> list[str]:
     allc = [(c.coverage(k)) for c in cases for k in c.exp.params]
     hit, tot = sum(a for a, _ in allc), sum(b for _, b in allc)
     out += ["### Which experiment pins which parameter", "",
+            "An experiment pins a parameter when its interval passes the width test on every seed and covers the "
+            "truth on at least half of them.", "",
             "| parameter | identified by |", "|---|---|"]
     for k in sorted({k for c in cases for k in c.exp.params}):
         out.append(f"| `{k}` | {'; '.join(seen.get(k, [])) or 'none of these alone: ' + PARAMS[k].pinned_by} |")
