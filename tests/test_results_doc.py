@@ -309,3 +309,28 @@ def test_headlines_top_speed_and_unknown_ground_by_hand():
     L2 = []
     render_headlines(L2, {})
     assert L2 == []                                    # no locomotion studies: no section
+
+
+def test_sensitivity_results_are_copied_into_the_documents_and_read_back(tmp_path, monkeypatch):
+    """A parameter study run in the project (data/studies/NAME) is copied into docs/studies/NAME
+    with its figures and the section is written from the copy; without any, the section says so."""
+    import json
+
+    from scitdog_cli.runner.results import SENSITIVITY_STUDY, sensitivity_results
+    from scitdog_cli.runner.results_sensitivity import sensitivity_section
+
+    monkeypatch.setenv("SCITDOG_DATA", str(tmp_path / "data"))
+    p = Project.load(ROOT)
+    docs = tmp_path / "docs"
+    assert sensitivity_results(p, docs) == (None, None)
+    assert "has not been run" in "\n".join(sensitivity_section(None, None))
+    study = p.data_dir / "studies" / SENSITIVITY_STUDY
+    (study / "figures").mkdir(parents=True)
+    (study / "figures" / "morris.png").write_bytes(b"\x89PNG")
+    (study / "sensitivity.json").write_text(json.dumps({"study": SENSITIVITY_STUDY, "figures": ["/abs/morris.png"],
+                                                        "result_file": "/abs/sensitivity.json", "x": 1.5}))
+    sens, design = sensitivity_results(p, docs)
+    assert design is None
+    assert sens == {"study": SENSITIVITY_STUDY, "figures": [f"figures/{SENSITIVITY_STUDY}/morris.png"], "x": 1.5}
+    assert (docs / "figures" / SENSITIVITY_STUDY / "morris.png").read_bytes() == b"\x89PNG"
+    assert json.loads((docs / "studies" / SENSITIVITY_STUDY / "sensitivity.json").read_text()) == sens

@@ -91,6 +91,7 @@ TERRAIN_TITLES = {"step_down": "Unexpected step down", "step_up": "Unexpected st
 #: off/on x 3 seeds = 60 ramps of up to 34 s (a ramp that falls at ~19 s runs in ~6 s on one core)
 #: keep ``scitdog results`` within ~10 min on a 2-core machine
 RAMP_SEEDS_MAX = 3
+SENSITIVITY_STUDY = "impact_unknowns"   # the parameter study whose section the document embeds
 IDENTIFY_SEEDS = 3         # the identification study: noise seeds per experiment (its coverage)
 
 #: every realism element of the simulated robot switched off at once
@@ -697,6 +698,14 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
         from .results_identify import identify_section
 
         L.extend(identify_section(res["identify"]))
+    if res.get("sensitivity") is not None:
+        from .results_sensitivity import sensitivity_section
+
+        sens, design = res["sensitivity"]
+        L.extend(sensitivity_section(sens, design, figure_dir=f"figures/{SENSITIVITY_STUDY}"))
+        L.append(f"(This section is written from `docs/studies/{SENSITIVITY_STUDY}/`: `scitdog sensitivity "
+                 f"{SENSITIVITY_STUDY}` and `scitdog design {SENSITIVITY_STUDY}` refresh the study in "
+                 f"`data/studies/{SENSITIVITY_STUDY}/`, which `scitdog results` then copies there.)\n")
     # ---- what does not reproduce
     L.append("## What does not reproduce, and why\n")
     bad = [c for c in claims if c["verdict"] != "PASS"]
@@ -738,6 +747,18 @@ def render(project, res: dict, *, wall_s: float, code: str, seeds: int, command:
     return "\n".join(L) + "\n"
 
 
+def sensitivity_results(project, docs_dir: Path) -> tuple[dict | None, dict | None]:
+    """The parameter study's results for its section: a study run in this project
+    (``data/studies/NAME``) is first copied into the documents (``docs/studies/NAME``, figures),
+    then read from there, so the document builds from what is committed."""
+    from .results_sensitivity import load_results, publish
+
+    study_dir = project.data_dir / "studies" / SENSITIVITY_STUDY
+    if any((study_dir / f).is_file() for f in ("sensitivity.json", "design.json")):
+        publish(study_dir, docs_dir, SENSITIVITY_STUDY)
+    return load_results(docs_dir / "studies" / SENSITIVITY_STUDY, SENSITIVITY_STUDY)
+
+
 def build_results(project, out_md: Path, *, seeds: int = 10, jobs: int = 2, fresh: bool = False,
                   runs_dir: Path | None = None, quick: bool = False, progress: bool = True,
                   note: Callable[[str], None] | None = None, command: str = "scitdog results") -> dict:
@@ -749,6 +770,7 @@ def build_results(project, out_md: Path, *, seeds: int = 10, jobs: int = 2, fres
     R = Results(project, seeds=seeds, jobs=jobs, reuse=not fresh, runs_dir=runs_dir, fig_dir=fig_dir, note=note,
                 progress=progress, quick=quick)
     res = R.run_all()
+    res["sensitivity"] = sensitivity_results(project, out_md.parent)
     res["n_runs"] = R.n_runs
     res["n_reused"] = R.n_reused
     res["failed"] = R.failed

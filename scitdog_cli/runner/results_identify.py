@@ -87,6 +87,7 @@ def run_identify_study(project, seeds: int = 3, out_dir: Path | None = None, exp
     truth_ov = study_truth_overrides(project.robot_raw)
     true_robot = Project.load(project.root, overrides=truth_ov)     # robot.* overrides act when loading
     out_dir = Path(out_dir) if out_dir is not None else project.data_dir / "runs"
+    out_dir.mkdir(parents=True, exist_ok=True)
     cases = []
     for n, e in enumerate(experiments):
         ctrl = None if e.experiment == "pi_torque" else "linear-750"
