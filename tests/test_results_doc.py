@@ -328,9 +328,16 @@ def test_sensitivity_results_are_copied_into_the_documents_and_read_back(tmp_pat
     (study / "figures").mkdir(parents=True)
     (study / "figures" / "morris.png").write_bytes(b"\x89PNG")
     (study / "sensitivity.json").write_text(json.dumps({"study": SENSITIVITY_STUDY, "figures": ["/abs/morris.png"],
-                                                        "result_file": "/abs/sensitivity.json", "x": 1.5}))
+                                                        "result_file": "/abs/sensitivity.json", "x": 1.5,
+                                                        "execution": {"store": "/abs/runs.jsonl", "jobs": 2}}))
     sens, design = sensitivity_results(p, docs)
     assert design is None
-    assert sens == {"study": SENSITIVITY_STUDY, "figures": [f"figures/{SENSITIVITY_STUDY}/morris.png"], "x": 1.5}
+    assert sens == {"study": SENSITIVITY_STUDY, "figures": [f"figures/{SENSITIVITY_STUDY}/morris.png"], "x": 1.5,
+                    "execution": {"store": f"data/studies/{SENSITIVITY_STUDY}/runs.jsonl", "jobs": 2}}
+    (study / "design.json").write_text(json.dumps({"storage": "sqlite:////abs/x.db", "dashboard": "optuna-dashboard "
+                                                   "sqlite:////abs/x.db"}))
+    _, design = sensitivity_results(p, docs)
+    assert design == {"storage": f"sqlite:///data/studies/{SENSITIVITY_STUDY}.db", "figures": [],
+                      "dashboard": f"optuna-dashboard sqlite:///data/studies/{SENSITIVITY_STUDY}.db"}
     assert (docs / "figures" / SENSITIVITY_STUDY / "morris.png").read_bytes() == b"\x89PNG"
     assert json.loads((docs / "studies" / SENSITIVITY_STUDY / "sensitivity.json").read_text()) == sens

@@ -102,6 +102,12 @@ def publish(study_dir: Path, docs_dir: Path, name: str) -> list[Path]:
             data["figures"] = [f"figures/{name}/{Path(p).name}" for p in data.get("figures", [])]
             for k in ("result_file",):
                 data.pop(k, None)
+            # where it ran is this machine's business: the documents name the default places
+            if "storage" in data:
+                data["storage"] = f"sqlite:///data/studies/{name}.db"
+                data["dashboard"] = f"optuna-dashboard {data['storage']}"
+            if isinstance(data.get("execution"), dict) and "store" in data["execution"]:
+                data["execution"]["store"] = f"data/studies/{name}/runs.jsonl"
             dst = docs_dir / "studies" / name / f
             dst.write_text(json.dumps(data, indent=1) + "\n")
             written.append(dst)
