@@ -205,7 +205,7 @@ def test_results_section_counts_a_narrow_wrong_interval_as_not_pinned(project, f
     case = StudyCase(exp, truth, list(fits))
     assert case.coverage("wire.K_w") == (0, len(fits))
     text = "\n".join(identify_section([case]))
-    assert f"Narrow but wrong: `wire.K_w` (0/{len(fits)})" in text
+    assert f"Narrow but wrong: `wire.K_w` (narrow on {len(fits)}/{len(fits)} seeds, covers the truth on 0/{len(fits)})" in text
     pins = {ln.split("|")[1].strip(): ln.split("|")[2].strip() for ln in text.splitlines()
             if ln.startswith("| `") and ln.count("|") == 3}            # the two-column table
     assert pins["`wire.K_w`"].startswith("none of these alone")   # with the experiment that would pin it

@@ -118,3 +118,10 @@ def test_the_design_part_states_dominance_and_hypervolumes():
     assert hv["lo"] > 0 and math.isfinite(hv["hi"])
     assert "linear-hs-ld (50 Nm, 200 mm; dominated by the nonlinear and the linear front)" in text
     assert "![pareto](figures/impact_unknowns/synthetic_pareto.png)" in text
+    # the fronts' spans, from their points: (max - min) / min per metric over both fronts
+    pts = [p for v in des["families"].values() for p in v["front"]]
+    kx = [p[0] for p in pts]
+    cy = [p[1] for p in pts]
+    sk, sc = (max(kx) - min(kx)) / min(kx), (max(cy) - min(cy)) / min(cy)
+    assert f"spans {100 * sk:.2g} % of its smallest value and the COM drop below the commanded height {100 * sc:.2g} %" in text
+    assert (("the gains move the second far more than the first" in text) == (sc > 5 * sk))

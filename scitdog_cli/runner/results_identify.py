@@ -139,13 +139,13 @@ def identify_section(cases: list[StudyCase]) -> list[str]:
                        f"[{_fmt(r0['lo'])}, {_fmt(r0['hi'])}] | {nid}/{n} | {cov}/{tot} |")
             if nid == n and 2 * cov >= tot:
                 seen.setdefault(k, []).append(c.exp.label)
-            elif nid == n:
-                wrong.append(f"`{k}` ({cov}/{tot})")
+            elif 2 * nid >= n and 2 * cov < tot:
+                wrong.append(f"`{k}` (narrow on {nid}/{n} seeds, covers the truth on {cov}/{tot})")
         if wrong:
-            out += ["", "Narrow but wrong: " + ", ".join(wrong) + " pass the width test on every seed, yet their "
-                    "intervals miss the truth on most seeds: the fit trades them against the parameters this "
-                    "experiment cannot separate (the correlations below), so the interval, which assumes the "
-                    "others right, is too narrow. Not counted as identified by this experiment."]
+            out += ["", "Narrow but wrong: " + ", ".join(wrong) + ". The interval passes the width test, yet it "
+                    "misses the truth on most seeds: the fit trades the estimate against the parameters this "
+                    "experiment cannot separate (the correlations below), and the interval, which takes the others "
+                    "as right, is too narrow. Not counted as identified by this experiment."]
         notes = [f"`{k}`: {c.results[0].row(k)['reason']}; pin it with {PARAMS[k].pinned_by}"
                  for k in c.exp.params if not c.results[0].identified[c.results[0].keys.index(k)]]
         if notes:

@@ -392,6 +392,14 @@ def _render_design(L: list[str], d: dict, figure_dir: str | None) -> None:
                  f"{_f(max(p[0] for p in fr), sx) if fr else 'n/a'} | "
                  f"{_f(min(p[1] for p in fr), sy) if fr else 'n/a'} to {_f(max(p[1] for p in fr), sy) if fr else 'n/a'} |")
     L.append("")
+    pts = [p for v in fams.values() for p in v["front"]]
+    if pts:
+        span = [(max(p[i] for p in pts) - min(p[i] for p in pts)) / abs(min(p[i] for p in pts))
+                if min(p[i] for p in pts) else math.inf for i in (0, 1)]
+        L.append(f"Over both fronts the {wx} spans {_pct(span[0], 2)} of its smallest value and the {wy} "
+                 f"{_pct(span[1], 2)}: " + ("the gains move the second far more than the first.\n" if span[1] > 5 * span[0]
+                                             else "the gains move the first far more than the second.\n"
+                                             if span[0] > 5 * span[1] else "the gains move both.\n"))
     c = d.get("comparison")
     if c:
         hd = c["hypervolume_difference"]
@@ -413,8 +421,8 @@ def _render_design(L: list[str], d: dict, figure_dir: str | None) -> None:
              f"{_pct(c['b_dominates_a'])} of the {a} front's). The {a} family's hypervolume is {sig} than the {b} "
              f"family's: paired over the seeds, {a} minus {b} = {_f(hd['mean'], scale)} [{_f(hd['lo'], scale)}, "
              f"{_f(hd['hi'], scale)}] {ux} x {uy}.")
-        where_a = "; ".join(f"{_f(x0, sx)}-{_f(x1, sx)} {ux}" for x0, x1 in c.get("a_better", []))
-        where_b = "; ".join(f"{_f(x0, sx)}-{_f(x1, sx)} {ux}" for x0, x1 in c.get("b_better", []))
+        where_a = "; ".join(f"{_f(x0, sx, 4)}-{_f(x1, sx, 4)} {ux}" for x0, x1 in c.get("a_better", []))
+        where_b = "; ".join(f"{_f(x0, sx, 4)}-{_f(x1, sx, 4)} {ux}" for x0, x1 in c.get("b_better", []))
         s += (f" Where: at a {wx} up to x, the lowest {wy} the {a} front reaches is more than "
               f"{_pct(c['rel'], 2)} below the {b} front's for x in " + (where_a or "no interval")
               + f"; the {b} front's below the {a} front's for x in " + (where_b or "no interval") + ".")
