@@ -123,5 +123,5 @@ def test_the_design_part_states_dominance_and_hypervolumes():
     kx = [p[0] for p in pts]
     cy = [p[1] for p in pts]
     sk, sc = (max(kx) - min(kx)) / min(kx), (max(cy) - min(cy)) / min(cy)
-    assert f"spans {100 * sk:.2g} % of its smallest value and the COM drop below the commanded height {100 * sc:.2g} %" in text
+    assert f"spans {100 * sk:.3g} % of its smallest value and the COM drop below the commanded height {100 * sc:.3g} %" in text
     assert (("the gains move the second far more than the first" in text) == (sc > 5 * sk))

@@ -396,8 +396,8 @@ def _render_design(L: list[str], d: dict, figure_dir: str | None) -> None:
     if pts:
         span = [(max(p[i] for p in pts) - min(p[i] for p in pts)) / abs(min(p[i] for p in pts))
                 if min(p[i] for p in pts) else math.inf for i in (0, 1)]
-        L.append(f"Over both fronts the {wx} spans {_pct(span[0], 2)} of its smallest value and the {wy} "
-                 f"{_pct(span[1], 2)}: " + ("the gains move the second far more than the first.\n" if span[1] > 5 * span[0]
+        L.append(f"Over both fronts the {wx} spans {_pct(span[0])} of its smallest value and the {wy} "
+                 f"{_pct(span[1])}: " + ("the gains move the second far more than the first.\n" if span[1] > 5 * span[0]
                                              else "the gains move the first far more than the second.\n"
                                              if span[0] > 5 * span[1] else "the gains move both.\n"))
     c = d.get("comparison")
