@@ -16,7 +16,6 @@ import scipy.signal
 import yaml
 
 from helpers import robot_ns
-from scitdog_cli import _kernels
 from scitdog_cli.control.inner_loop import (
     InnerLoop,
     InnerLoopParams,
@@ -263,16 +262,9 @@ def test_step_does_not_allocate(quiet):
     noop, _ = transient(lambda: None)
     ref, w = np.ones(12), np.full(12, 0.5)
     for p in (quiet, dataclasses.replace(quiet, electrics="rl")):
-        loop = InnerLoop(p)
-        loop.use_kernel = False           # the numpy reference path: nothing at all
+        loop = InnerLoop(p)               # the compiled firmware tick: its dispatch's transient objects only
         peak, kept = transient(lambda: loop.step(ref, w))
         assert kept <= 64
-        # one (12,) float temporary = 96 bytes of data + ~112 bytes of array object
-        assert peak - noop < 150, (peak, noop)
-        if _kernels.AVAILABLE:
-            loop.use_kernel = True        # the numba path: its dispatch's transient objects only
-            peak, kept = transient(lambda: loop.step(ref, w))
-            assert kept <= 64
 
 
 # ------------------------------------------------------------------ motor electrics (rl)

@@ -1,7 +1,15 @@
-"""The optional numba kernels (scitdog_cli._kernels) against the numpy code they replace.
+"""The compiled kernels (issue 23: each equation once, in the module that owns it) and the fused
+ticks that compose them (issue 14).
 
-Each test runs the numpy path and the kernel path on the same inputs and requires identical
-outputs (``np.array_equal``, i.e. bit for bit, NaN positions included). Skipped without numba.
+* Reference tests: each owner's kernel against an independent computation of the same
+  quantity (numpy's linear solve, the vectorised reference functions of model/, scipy's erf,
+  numpy's cosh/expm1, the closed forms).
+* Composition tests: the fused ticks (control/outer_tick.py, backends/sim/tick.py) against the
+  block-by-block composition of the same kernels by the controller's and the backend's objects
+  (to rounding: the objects hand small matrix products to BLAS), whole runs, threads.
+* The cache test: editing one kernel source invalidates the cached compositions.
+
+Skipped without numba.
 """
 from __future__ import annotations
 
@@ -10,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scitdog_cli import _kernels
+from scitdog_cli.model import kernel_cache
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed")
+pytestmark = pytest.mark.skipif(not kernel_cache.AVAILABLE, reason="numba not installed")
 
 
 def _robot():
@@ -22,245 +30,201 @@ def _robot():
     return Project.load(ROOT).robot
 
 
-def _kin_pair():
-    from scitdog_cli.model.kinematics import LegGeometry
-    from scitdog_cli.model.leg_dynamics import LegMassModel, LegModelKinematics
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_leg_model_kinematics_against_the_reference_functions():
+    """LegModelKinematics (compiled leg_kin_update) against model/'s vectorised reference
+    functions: foot position, Jacobian, foot velocity, radial coordinate, gravity and Coriolis
+    torques."""
+    from scitdog_cli.model.kinematics import LegGeometry, foot_jacobian, foot_position, radial
+    from scitdog_cli.model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque
 
     robot = _robot()
     geom = LegGeometry.from_robot(robot)
     mass = LegMassModel.from_robot(robot)
-    a, b = LegModelKinematics(geom, mass), LegModelKinematics(geom, mass)
-    a.use_kernel, b.use_kernel = False, True
-    return a, b
-
-
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # the NaN/inf injected below
-def test_leg_kinematics_kernel_equals_numpy():
-    a, b = _kin_pair()
+    k = LegModelKinematics(geom, mass)
     rng = np.random.default_rng(5)
     g = np.array([0.3, -0.2, -9.81])
-    for t in range(3000):
-        scale = (0.3, 2.0, 40.0)[t % 3]
-        q = rng.normal(0.0, scale, 12)
-        dq = rng.normal(0.0, 10 * scale, 12)
-        if t == 7:
-            q[4] = np.nan
-        if t == 8:
-            dq[2] = np.inf
-        if t == 9:
-            q[2] = np.pi                                # full fold-back: r at its minimum
-        for k in (a, b):
-            k.update(q, dq)
-        outs = []
-        for k in (a, b):
-            tg = k.gravity_torque(g, np.zeros((4, 3)))
-            tc = k.coriolis_torque(np.zeros((4, 3)))
-            outs.append([k.q, k.dq, k._T, k._pos, k._jac, k.p, k.J, k.Jm, k.pdot, k.r, k.rdot,
-                         k._AB, k._BB, k._V, k.sd_trig, tg, tc, k._acc])
-        for x, y in zip(*outs):
-            assert np.array_equal(x, y, equal_nan=True)
-        # the compliance law's radial_of_point reads the kernel's SD rows
-        x_des = rng.normal(0.0, 0.2, (4, 3))
-        xd_des = rng.normal(0.0, 1.0, (4, 3))
-        ro = [np.zeros(4) for _ in range(4)]
-        a.radial_of_point(x_des, xd_des, ro[0], ro[1])
-        b.radial_of_point(x_des, xd_des, ro[2], ro[3])
-        assert np.array_equal(ro[0], ro[2], equal_nan=True) and np.array_equal(ro[1], ro[3], equal_nan=True)
+    for t in range(300):
+        scale = (0.3, 1.0, 3.0)[t % 3]
+        q = rng.normal(0.0, scale, (4, 3))
+        dq = rng.normal(0.0, 10 * scale, (4, 3))
+        k.update(q, dq)
+        J = foot_jacobian(q, geom)
+        assert np.allclose(k.p, foot_position(q, geom), rtol=1e-12, atol=1e-14)
+        assert np.allclose(k.J, J, rtol=1e-12, atol=1e-14)
+        assert np.allclose(k.pdot, np.einsum("lij,lj->li", J, dq), rtol=1e-12, atol=1e-12)
+        r, rdot = radial(q, dq, geom)
+        assert np.allclose(k.r, r, rtol=1e-12) and np.allclose(k.rdot, rdot, rtol=1e-10, atol=1e-12)
+        assert np.allclose(k.gravity_torque(g, np.zeros((4, 3))), gravity_torque(q, g, mass), rtol=1e-12, atol=1e-13)
+        assert np.allclose(k.coriolis_torque(np.zeros((4, 3))), coriolis_torque(q, dq, mass), rtol=1e-10,
+                           atol=1e-11)
 
 
-def test_estimator_kernel_equals_numpy():
-    from scitdog_cli.control.estimator import LoadVelocityEstimator
-    from scitdog_cli.model.motor_leg import MotorLegParams
-
-    mlp = MotorLegParams.from_robot(_robot())
-    a, b = LoadVelocityEstimator(mlp, dt_s=1e-3), LoadVelocityEstimator(mlp, dt_s=1e-3)
-    a.use_kernel, b.use_kernel = False, True
-    rng = np.random.default_rng(2)
-    w0 = rng.normal(0.0, 5.0, 12)
-    a.reset(w0); b.reset(w0)
-    for t in range(2000):
-        w = rng.normal(0.0, 5.0, 12) * (1 + t % 7)
-        if t % 100 == 50:
-            m = rng.random(12) < 0.3
-            a.reset(w, mask=m); b.reset(w, mask=m)
-        ra, rb = a.step(w), b.step(w)
-        assert np.array_equal(ra, rb)
-        for n in ("_x1", "_x2", "_t1", "_t2", "_omega_m_held", "omega_l_hat"):
-            assert np.array_equal(getattr(a, n), getattr(b, n)), n
-
-
-@pytest.mark.parametrize("controller", ["nonlinear", "exp"])
-def test_compliance_kernel_equals_numpy(controller):
-    from scitdog_cli.control.compliance import ComplianceLaw, radial_wire_stiffness
-    from scitdog_cli.model.kinematics import LegGeometry
-    from scitdog_cli.model.leg_dynamics import LegMassModel, LegModelKinematics
-
-    robot = _robot()
-    geom = LegGeometry.from_robot(robot)
-    mass = LegMassModel.from_robot(robot)
-    q_nom = np.tile(np.asarray(robot.leg.stand_q_rad, float), (4, 1))
-    laws = []
-    kw = radial_wire_stiffness(robot.wire.K_w, geom, q_nom)
-    sched = {"nonlinear": ({"type": "sech", "k1": 500, "k2": 500, "kc": 30},
-                           {"type": "erf", "k1": 50, "k2": 100, "kc": 5}),
-             "exp": ({"type": "exponential", "k": 125, "e_unit_m": 0.01}, {"type": "constant", "k": 80.0})}[controller]
-    specs = [(sched[0], sched[1], None), (sched[0], sched[1], kw)]
-    for stiff, damp, kw in specs:
-        pair = []
-        for uk in (False, True):
-            kin = LegModelKinematics(geom, mass)
-            kin.use_kernel = uk
-            law = ComplianceLaw(geom, stiff, damp, K_w_cart=kw, kinematics=kin)
-            law.use_kernel = uk
-            pair.append((kin, law))
-        laws.append(pair)
-    rng = np.random.default_rng(9)
-    for t in range(1500):
-        q = q_nom + rng.normal(0.0, 0.3, (4, 3))
-        dq = rng.normal(0.0, 5.0, (4, 3))
-        x_des = rng.normal(0.0, 0.05, (4, 3)) + np.array([0.0, 0.0, -0.3])
-        xd_des = rng.normal(0.0, 0.5, (4, 3))
-        for pair in laws:
-            outs = []
-            for kin, law in pair:
-                kin.update(q, dq)
-                law.compute_shared(x_des, xd_des)
-                outs.append([law.e, law.edot, law.r_des, law.rdot_des, law.e_r, law.edot_r, law.k_des, law.k_vs,
-                             law.k_d, law._ke, law.tau_spring, law.tau_damper, law.tau, kin.d_radial, kin.ddot_radial, kin.odot])
-            for x, y in zip(*outs):
-                assert np.array_equal(x, y, equal_nan=True)
-
-
-def test_feedforward_kernel_equals_numpy():
+def test_feedforward_against_the_friction_model():
+    """FeedForward (compiled feedforward_joint) against paper eq. (7) summed from model/motor_leg's
+    vectorised friction, eqs. (3)-(4)."""
     from scitdog_cli.control.feedforward import FeedForward
-    from scitdog_cli.model.motor_leg import MotorLegParams
+    from scitdog_cli.model.motor_leg import MotorLegParams, load_friction, motor_friction
 
     mlp = MotorLegParams.from_robot(_robot())
-    a, b = FeedForward(mlp, n=12), FeedForward(mlp, n=12)
-    a.use_kernel, b.use_kernel = False, True
-    assert b._kargs is not None
+    ff = FeedForward(mlp, n=12)
     rng = np.random.default_rng(4)
-    for t in range(2000):
+    for t in range(300):
         al, wm, wl, tc, tg = (rng.normal(0.0, (1 + t % 5) ** 2, 12) for _ in range(5))
-        if t == 3:
-            wm[1] = np.nan
-        ra, rb = a.compute(al, wm, wl, tc, tg).copy(), b.compute(al, wm, wl, tc, tg)
-        assert np.array_equal(ra, rb, equal_nan=True)
-        for n in ("inertia_Nm", "friction_motor_Nm", "friction_load_Nm", "coriolis_Nm", "gravity_Nm", "total_Nm"):
-            assert np.array_equal(getattr(a, n), getattr(b, n), equal_nan=True), n
+        tot = ff.compute(al, wm, wl, tc, tg)
+        ref = (mlp.J_m + mlp.J_l) * al + motor_friction(wm, mlp) + load_friction(wl, mlp) + tc + tg
+        assert np.allclose(tot, ref, rtol=1e-12, atol=1e-12)
+        assert np.allclose(ff.friction_motor_Nm, motor_friction(wm, mlp), rtol=1e-12, atol=1e-14)
 
 
-_KERNEL_CLASSES = ("scitdog_cli.model.leg_dynamics:LegModelKinematics", "scitdog_cli.control.inner_loop:InnerLoop",
-                   "scitdog_cli.backends.sim.backend:SimBackend",
-                   "scitdog_cli.control.compliance:ComplianceLaw", "scitdog_cli.control.estimator:LoadVelocityEstimator",
-                   "scitdog_cli.control.feedforward:FeedForward", "scitdog_cli.control.leg_controller:LegController")
+def test_contact_normal_against_solve():
+    from scitdog_cli.control.contact import contact_normal
 
-
-@pytest.mark.parametrize("exp,ctrl", [("impact", "nonlinear"), ("trot", "nonlinear")])
-def test_whole_run_kernels_equal_numpy(exp, ctrl, tmp_path, monkeypatch):
-    """A whole CI run with every kernel and with none: every logged field identical."""
-    import importlib
-    import sys
-
-    sys.path.insert(0, str(ROOT / "tests"))
-    from test_speed_invariance import signal_digest
-
-    from scitdog_cli.config import Project
-    from scitdog_cli.runner.run import run_experiment
-
-    project = Project.load(ROOT)
-    digests = []
-    from scitdog_cli.backends.sim.backend import SimBackend
-    from scitdog_cli.control.leg_controller import LegController
-
-    monkeypatch.setattr(LegController, "use_fused", False)      # the per-block kernels, not the fused tick
-    monkeypatch.setattr(SimBackend, "use_fused", False)
-    for on in (True, False):
-        for spec in _KERNEL_CLASSES:
-            mod, cls = spec.split(":")
-            monkeypatch.setattr(getattr(importlib.import_module(mod), cls), "use_kernel", on)
-        r = run_experiment(project, exp, ctrl, out_dir=tmp_path / str(on), ci=True, progress=False)
-        digests.append({k: v["payload_sha256"] for k, v in signal_digest(r.log).items()})
-    assert digests[0] == digests[1]
-
-
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # the NaN/inf injected below
-@pytest.mark.parametrize("electrics", ["rl", "ideal"])
-@pytest.mark.parametrize("noise", [True, False])
-def test_firmware_kernels_equal_numpy(electrics, noise):
-    import dataclasses
-
-    from scitdog_cli.control.inner_loop import InnerLoop, InnerLoopParams
-
-    p = dataclasses.replace(InnerLoopParams.from_robot(_robot()), electrics=electrics)
-    if not noise:
-        p = dataclasses.replace(p, current_noise_A=0.0)
-    a = InnerLoop(p, 12, rng=np.random.default_rng(3), physics_dt_s=1e-4)
-    b = InnerLoop(p, 12, rng=np.random.default_rng(3), physics_dt_s=1e-4)
-    a.use_kernel, b.use_kernel = False, True
-    rng = np.random.default_rng(0)
-    saturated = 0
-    names = ("i_des_A", "i_meas_A", "i_out_A", "tau_filtered_Nm", "tau_out_Nm", "voltage_V", "saturated",
-             "integral_As", "_y", "noise_A")
-    for t in range(1500):
-        if t % 25 == 0:
-            ref = rng.normal(0.0, 30.0, 12)            # often beyond the 33 Nm limit
-            w = rng.normal(0.0, 15.0, 12)              # and fast: the bus limit binds
-            if t == 700:
-                ref[3] = np.nan                        # NaN propagation as in numpy
-                ref[4] = np.inf
-            if t == 725:
-                a.reset(); b.reset()
-        for il in (a, b):
-            il.tick(ref)
-            il.advance(w)
-            il.advance(w)
-        for n in names:
-            assert np.array_equal(getattr(a, n), getattr(b, n), equal_nan=True), n
-        if electrics == "rl":                          # the winding (winding_advance kernel)
-            assert np.array_equal(a.elec.i_A, b.elec.i_A, equal_nan=True)
-            assert np.array_equal(a.elec.i_mean_A, b.elec.i_mean_A, equal_nan=True)
-        saturated += int(a.saturated.sum())
-    assert saturated > 0
-
-
-def test_contact_normal_kernel_equals_python_and_solve():
     J = np.random.default_rng(1).normal(size=(4, 3, 3))
     rhs = np.random.default_rng(2).normal(size=(4, 3))
     g = np.array([0.1, -0.2, -9.7])
     gh = g / np.linalg.norm(g)
-    a, b = np.zeros(4), np.zeros(4)
-    _kernels.contact_normal(J, rhs, gh, a)
-    _kernels.contact_normal_py(J, rhs, gh, b)
-    assert np.array_equal(a, b)
+    a = np.zeros(4)
+    contact_normal(J, rhs, gh, a)
     f = np.linalg.solve(np.transpose(J, (0, 2, 1)), rhs[..., None])[..., 0]
     assert np.allclose(a, f @ gh, rtol=1e-10)
+    J[1] = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]]          # singular: NaN
+    contact_normal(J, rhs, gh, a)
+    assert np.isnan(a[1]) and np.isfinite(a[[0, 2, 3]]).all()
 
 
-def test_encoder_kernel_equals_numpy():
-    """Two simulated robots, encoder noise on, one with the numba encoder tick and one without:
-    every observation and every firmware-tick row identical."""
-    from scitdog_cli.backends.base import Action
-    from scitdog_cli.backends.sim import SimBackend, SimSetup
+def test_gain_kernel_against_numpy_and_scipy():
+    """control/gains.py's compiled gain (paper eqs. (11), (12), Fig. 6) against the formulas in
+    numpy/scipy on random, huge, infinite and NaN errors: equal to the last ulp of the C
+    library's cosh/erf/expm1 (numpy/scipy have their own implementations)."""
+    from scipy import special
 
-    robot = _robot()
-    a, b = (SimBackend(robot, SimSetup(base="fixed", floor=False), seed=2) for _ in range(2))
-    a.use_kernel, b.use_kernel = False, True
-    a.use_fused = b.use_fused = False
-    for be in (a, b):
-        be.initialize()
-    act = Action()
-    for k in range(60):
-        act.tau_ref_Nm[:] = 4.0 * np.sin(0.3 * k + np.arange(12))
-        a.apply_action(act)
-        b.apply_action(act)
-        oa, ob = a.get_latest_observation(), b.get_latest_observation()
-        assert np.array_equal(oa.q_motor, ob.q_motor) and np.array_equal(oa.dq_motor, ob.dq_motor)
-        assert np.array_equal(a.inner_buf, b.inner_buf)
-    assert np.abs(oa.dq_motor).max() > 0.1
+    from scitdog_cli.control.gains import ConstantGain, ErfDamping, ExponentialSpring, SechStiffness
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(0.0, 0.05, 400), rng.normal(0.0, 50.0, 100),
+                        [0.0, -0.0, 1e300, -1e300, np.inf, -np.inf, np.nan]])
+    with np.errstate(invalid="ignore"):
+        cases = [(ConstantGain(700.0), np.full_like(x, 700.0)),
+                 (SechStiffness(500.0, 500.0, 30.0), 500.0 + 500.0 / np.cosh(np.minimum(np.abs(30.0 * x), 700.0))),
+                 (ErfDamping(50.0, 100.0, 5.0), 50.0 + 100.0 * (1.0 + special.erf(-5.0 * x)) / 2.0),
+                 (ExponentialSpring(125.0, 0.01), 125.0 * np.expm1(np.minimum(np.abs(x) * (1.0 / 0.01), 700.0))),
+                 (ExponentialSpring(125.0, 0.01, 0.04), 125.0 * np.expm1(np.minimum(np.abs(x) * (1.0 / 0.01), 0.04 / 0.01)))]
+    for sched, ref in cases:
+        got = sched.evaluate(x)
+        assert np.allclose(got, ref, rtol=4e-16, atol=0.0, equal_nan=True), sched
+        assert np.array_equal(sched.evaluate(x[:7].reshape(7, 1)).ravel(), got[:7], equal_nan=True)
+        assert float(sched.evaluate(x[3])) == got[3]
 
 
-# ------------------------------------------------------------------ the fused tick (issue 14)
+def test_wire_compensation_against_the_closed_form():
+    from scitdog_cli.control.gains import wire_compensation
+
+    rng = np.random.default_rng(6)
+    kw = rng.uniform(2e3, 5e4, 200)
+    kd = rng.uniform(0.0, 0.99, 200) * kw
+    assert np.allclose(wire_compensation(kd, kw), kd * kw / (kw - kd), rtol=1e-12)
+    out = kd.copy()
+    assert wire_compensation(out, kw, out=out) is out and np.allclose(out, kd * kw / (kw - kd), rtol=1e-12)
+    assert wire_compensation(0.0, 1e4) == 0.0
+    with pytest.raises(ValueError, match="eq. \\(10\\)"):
+        wire_compensation([1.0, 2e4], 1e4)
+
+
+def test_small_solve_and_radial_against_numpy():
+    from scitdog_cli.model.kinematics import LegGeometry, radial_of_knee, solve3
+
+    rng = np.random.default_rng(8)
+    A, S = np.zeros(9), np.zeros(12)
+    for _ in range(2000):
+        J = rng.normal(size=(3, 3))
+        b = rng.normal(size=3)
+        A[:] = J.ravel()
+        ok, *x = solve3(A, 0, S, 0, *b)
+        assert ok and np.allclose(x, np.linalg.solve(J, b), rtol=1e-9, atol=1e-12)
+    A[:] = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]]).ravel()
+    assert not solve3(A, 0, S, 0, 1.0, 2.0, 3.0)[0]                    # singular: numpy raises
+    geom = LegGeometry.from_robot(_robot())
+    l1, l2 = geom.l1_m, geom.l2_m
+    q = np.concatenate([rng.normal(-1.0, 1.5, 4000), [np.pi, -np.pi, 0.0, np.nan]])
+    out = np.zeros(q.size)
+    radial_of_knee(q, geom, out)
+    with np.errstate(invalid="ignore"):
+        ref = np.sqrt(np.maximum(l1 * l1 + l2 * l2 + 2 * l1 * l2 * np.cos(q), 0.0))
+    assert np.allclose(out, ref, rtol=1e-14, equal_nan=True)
+
+
+def test_joint_references_kernel_against_the_array_functions():
+    """kinematics.joint_references_leg (the fused tick's IK, J^-1 pdot, J^-1 (pddot - Jdot dq))
+    against inverse_kinematics, joint_velocity_from_foot and joint_acceleration_from_foot."""
+    from scitdog_cli.model.kinematics import (LegGeometry, foot_position, inverse_kinematics,
+                                              joint_acceleration_from_foot, joint_velocity_from_foot,
+                                              joint_references_leg)
+
+    geom = LegGeometry.from_robot(_robot())
+    rng = np.random.default_rng(12)
+    S = np.zeros(21)
+    q_nom = np.tile(np.asarray(_robot().leg.stand_q_rad, float), (4, 1))
+    for _ in range(200):
+        p = foot_position(q_nom + rng.normal(0.0, 0.2, (4, 3)), geom)
+        v, a = rng.normal(0.0, 0.5, (4, 3)), rng.normal(0.0, 5.0, (4, 3))
+        q = inverse_kinematics(p, geom)
+        dq = joint_velocity_from_foot(q, v, geom)
+        al = joint_acceleration_from_foot(q, dq, a, geom)
+        for l in range(4):
+            res = joint_references_leg(geom.l1_m, geom.l2_m, geom.span_offset_m, geom.side[l], geom.side_d_m[l],
+                                       *p[l], *v[l], *a[l], S, 0, 9)
+            assert res[0]
+            assert np.allclose(res[1:4], q[l], rtol=1e-12, atol=1e-12)
+            assert np.allclose(res[4:7], dq[l], rtol=1e-9, atol=1e-10)
+            assert np.allclose(res[7:10], al[l], rtol=1e-8, atol=1e-8)
+    assert not joint_references_leg(geom.l1_m, geom.l2_m, geom.span_offset_m, 1.0, geom.side_d_m[0],
+                                    0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, S, 0, 9)[0]   # out of reach
+
+
+def _fake_cache(root: Path, names) -> list[Path]:
+    import hashlib
+
+    made = []
+    for rel, ks in names.items():
+        src = (kernel_cache.PKG / rel).resolve()
+        d = root / f"{src.parent.name}_{hashlib.sha1(str(src.parent).encode()).hexdigest()}"
+        d.mkdir(parents=True, exist_ok=True)
+        for i, k in enumerate(ks):
+            f = d / f"{src.stem}.{k}-{100 + i}.py311.nbi"
+            f.write_bytes(b"")
+            made.append(f)
+    return made
+
+
+def test_editing_one_kernel_source_invalidates_the_cached_compositions(tmp_path, monkeypatch):
+    """numba keys a cached function on its own file only; the fused ticks inline kernels of other
+    modules. kernel_cache stamps each cache directory with a digest of every kernel source and
+    deletes the package's cached kernels when it differs."""
+    import shutil
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    files = _fake_cache(tmp_path / "cache", kernel_cache.CORE_KERNELS)
+    kernel_cache.invalidate_stale(digest="a" * 64)          # no stamp yet: stale, deleted, stamped
+    assert not any(f.exists() for f in files)
+    files = _fake_cache(tmp_path / "cache", kernel_cache.CORE_KERNELS)
+    assert kernel_cache.invalidate_stale(digest="a" * 64) == [] and all(f.exists() for f in files)
+    assert kernel_cache.kernels_cached()
+    gone = kernel_cache.invalidate_stale(digest="b" * 64)    # a source changed
+    assert sorted(gone) == sorted(files) and not kernel_cache.kernels_cached()
+    # the digest covers every kernel source: an edit of an owner (gains.py) changes it
+    copy = tmp_path / "pkg"
+    for rel in kernel_cache.KERNEL_SOURCES:
+        (copy / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(kernel_cache.PKG / rel, copy / rel)
+    d0 = kernel_cache.sources_digest(copy)
+    assert d0 == kernel_cache.sources_digest()
+    g = copy / "control" / "gains.py"
+    g.write_text(g.read_text().replace("o = o + 1.0", "o = o + 1.5"))
+    assert kernel_cache.sources_digest(copy) != d0
+
+
+# ------------------------------------------------------------------ the fused ticks (issue 14)
 def _scale_close(a, b, rel):
     """``|a - b| <= rel * max|a|`` (the field's scale), NaN where NaN, shapes equal."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -306,9 +270,9 @@ def _random_obs(rng, q0, t, obs):
 ])
 def test_fused_outer_tick_equals_numpy_blocks(exp_name, controller, overrides):
     """LegController.step fused (one numba call, two around the task force) against the
-    block-by-block numpy path on random observations: every /outer signal and the torque
-    command agree to rounding (the fused kernel sums small products in index order where numpy
-    calls BLAS, and uses the C library's tanh/erf/cosh)."""
+    block-by-block path (the same kernels called by each block's object) on random
+    observations: every /outer signal and the torque command agree to rounding (the fused tick
+    sums small matrix products in index order where the objects call BLAS)."""
     from scitdog_cli.control.leg_controller import OUTER_SLICES
     from scitdog_cli.interfaces import Observation
 
@@ -361,9 +325,9 @@ def test_fused_outer_tick_unreachable_target_and_wire_error():
 
 
 def _fused_mod():
-    from scitdog_cli import _fused
+    from scitdog_cli.control import outer_tick
 
-    return _fused
+    return outer_tick
 
 
 @pytest.mark.parametrize("setup", ["floor", "fixed"])
@@ -515,49 +479,6 @@ def test_mj_step_equals_step2_then_step1_but_costs_a_step1_per_period():
     assert not np.array_equal(d1.site_xpos, d2.site_xpos)
     mujoco.mj_step1(m, d2)
     assert np.array_equal(d1.site_xpos, d2.site_xpos) and np.array_equal(d1.sensordata, d2.sensordata)
-
-
-def test_fused_gain_schedules_equal_the_classes():
-    """The fused tick's gain evaluation (one scalar per call) against each schedule class of
-    control/gains.py, on random, huge, infinite and NaN errors: equal to the last ulp of the C
-    library's cosh/erf/expm1 (numpy/scipy have their own implementations)."""
-    from scitdog_cli import _fused
-    from scitdog_cli.control.gains import ConstantGain, ErfDamping, ExponentialSpring, SechStiffness
-
-    rng = np.random.default_rng(3)
-    x = np.concatenate([rng.normal(0.0, 0.05, 400), rng.normal(0.0, 50.0, 100),
-                        [0.0, -0.0, 1e300, -1e300, np.inf, -np.inf, np.nan]])
-    cases = [(ConstantGain(700.0), (_fused.SCHED_CONSTANT, 700.0, 0.0, 0.0, 0.0)),
-             (SechStiffness(500.0, 500.0, 30.0), (_fused.SCHED_SECH, 500.0, 500.0, 30.0, 0.0)),
-             (ErfDamping(50.0, 100.0, 5.0), (_fused.SCHED_ERF, 50.0, 100.0, 5.0, 0.0)),
-             (ExponentialSpring(125.0, 0.01), (_fused.SCHED_EXP, 125.0, 1.0 / 0.01, 700.0, 0.0)),
-             (ExponentialSpring(125.0, 0.01, 0.04), (_fused.SCHED_EXP, 125.0, 1.0 / 0.01, 0.04 / 0.01, 0.0))]
-    for sched, p in cases:
-        ref = sched.evaluate(x)
-        got = np.array([_fused._schedule(*p, float(v)) for v in x])
-        assert np.allclose(got, ref, rtol=4e-16, atol=0.0, equal_nan=True), sched
-
-
-def test_fused_small_solve_and_radial_equal_numpy():
-    from scitdog_cli import _fused
-    from scitdog_cli.model.kinematics import LegGeometry, radial_of_knee
-
-    rng = np.random.default_rng(8)
-    W = np.zeros(_fused.W_SIZE)
-    for _ in range(2000):
-        J = rng.normal(size=(3, 3))
-        b = rng.normal(size=3)
-        W[_fused.W_JR:_fused.W_JR + 9] = J.ravel()
-        ok, *x = _fused._solve3(W, _fused.W_JR, *b)
-        assert ok and np.allclose(x, np.linalg.solve(J, b), rtol=1e-9, atol=1e-12)
-    W[_fused.W_JR:_fused.W_JR + 9] = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]]).ravel()
-    assert not _fused._solve3(W, _fused.W_JR, 1.0, 2.0, 3.0)[0]        # singular: numpy raises
-    geom = LegGeometry.from_robot(_robot())
-    q = np.concatenate([rng.normal(-1.0, 1.5, 4000), [np.pi, -np.pi, 0.0, np.nan]])
-    out_a, out_b = np.zeros(q.size), np.zeros(q.size)
-    radial_of_knee(q, geom, out_a)
-    _fused.radial_of_knee(q, 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m, out_b)
-    assert np.array_equal(out_a, out_b, equal_nan=True)
 
 
 def test_fused_robots_step_in_parallel_threads():

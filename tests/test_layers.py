@@ -25,7 +25,7 @@ LAYERS = [
     ("experiments", ["scitdog_cli.experiments"]),
     ("backends | logs | analysis", ["scitdog_cli.backends", "scitdog_cli.logs", "scitdog_cli.analysis"]),
     ("control", ["scitdog_cli.control"]),
-    ("model", ["scitdog_cli.model", "scitdog_cli._kernels", "scitdog_cli._fused"]),
+    ("model", ["scitdog_cli.model"]),
     ("config", ["scitdog_cli.config"]),
     ("interfaces | errors", ["scitdog_cli.interfaces", "scitdog_cli.errors", "scitdog_cli.registry", "scitdog_cli"]),
 ]

@@ -249,24 +249,14 @@ def test_golden_metrics_match_their_definitions():
         "golden was recorded: python tests/test_speed_invariance.py --regenerate metrics")
 
 
-_KERNEL_CLASSES = ("scitdog_cli.model.leg_dynamics:LegModelKinematics", "scitdog_cli.control.inner_loop:InnerLoop",
-                   "scitdog_cli.backends.sim.backend:SimBackend", "scitdog_cli.control.compliance:ComplianceLaw",
-                   "scitdog_cli.control.estimator:LoadVelocityEstimator",
-                   "scitdog_cli.control.feedforward:FeedForward", "scitdog_cli.control.leg_controller:LegController")
-
-
 @contextlib.contextmanager
 def reference_path():
-    """The numpy reference path inside the block: no fused tick, no per-block kernels."""
-    import importlib
-
+    """The block-by-block path inside the block: no fused tick (the controller's and the
+    backend's objects call the owners' kernels one by one)."""
     from scitdog_cli.backends.sim.backend import SimBackend
     from scitdog_cli.control.leg_controller import LegController
 
-    flags = [(LegController, "use_fused"), (SimBackend, "use_fused")]
-    for spec in _KERNEL_CLASSES:
-        mod, cls = spec.split(":")
-        flags.append((getattr(importlib.import_module(mod), cls), "use_kernel"))
+    flags = [(LegController, "use_fused"), (SimBackend, "use_fused"), (LegController, "use_kernel")]
     saved = [(c, n, c.__dict__[n]) for c, n in flags]
     try:
         for c, n in flags:
@@ -354,7 +344,7 @@ def _robot():
 
 
 # (the firmware's block-of-ticks fast path is gone with the motor electrics: the firmware needs the
-# plant's current every tick; tests/test_kernels.py checks its numba tick against the numpy one)
+# plant's current every tick; control/inner_loop.py's firmware_tick is its one implementation)
 
 
 def test_shared_kinematics_equals_separate_kernels():

@@ -42,17 +42,19 @@ def test_the_compile_wait_is_announced_once_with_its_duration():
     assert buf.getvalue() == ""
 
 
-def _fake_cache(root: Path, names: dict[str, tuple[str, ...]], mtime: float | None = None) -> Path:
-    src = Path(kernel_cache._fused.__file__).resolve().parent
-    d = root / f"{src.name}_{hashlib.sha1(str(src).encode()).hexdigest()}"
-    d.mkdir(parents=True, exist_ok=True)
-    for mod, ks in names.items():
+def _fake_cache(root: Path, names: dict[str, tuple[str, ...]], mtime: float | None = None) -> dict[str, Path]:
+    dirs = {}
+    for rel, ks in names.items():
+        src = (kernel_cache.PKG / rel).resolve()
+        d = root / f"{src.parent.name}_{hashlib.sha1(str(src.parent).encode()).hexdigest()}"
+        d.mkdir(parents=True, exist_ok=True)
+        dirs[rel] = d
         for i, k in enumerate(ks):
-            p = d / f"{mod}.{k}-{100 + i}.py311.nbi"
+            p = d / f"{src.stem}.{k}-{100 + i}.py311.nbi"
             p.write_bytes(b"")
             if mtime is not None:
                 os.utime(p, (mtime, mtime))
-    return d
+    return dirs
 
 
 def test_kernels_cached_reads_numbas_index_files(tmp_path, monkeypatch):
@@ -63,7 +65,7 @@ def test_kernels_cached_reads_numbas_index_files(tmp_path, monkeypatch):
     assert not kernel_cache.kernels_cached()                         # empty cache
     d = _fake_cache(tmp_path, kernel_cache.CORE_KERNELS)
     assert kernel_cache.kernels_cached()
-    next(d.glob("_fused.fw_tick-*.nbi")).unlink()                   # one entry point missing
+    next(d["backends/sim/tick.py"].glob("tick.fw_tick-*.nbi")).unlink()     # one entry point missing
     assert not kernel_cache.kernels_cached()
     old = time.time() - 10 * 365 * 86400                             # older than the sources: stale
     _fake_cache(tmp_path, kernel_cache.CORE_KERNELS, mtime=old)

@@ -20,18 +20,16 @@ This module computes the bracketed spring-damper term; the feed-forward ``tau_al
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, cast
+import math
 
 import numpy as np
 
-from .. import N_LEGS, _kernels
-from ..model.kinematics import LegGeometry, LegKinematics, as_q, dr_dq, foot_jacobian
-from .gains import make_schedule, wire_compensation
+from .. import N_LEGS
+from ..model.kernel_cache import njit
+from ..model.kinematics import C0, S0, LegGeometry, LegKinematics, as_q, dr_dq, foot_jacobian
+from .gains import gain, make_schedule, wire_compensated, wire_compensation
 
-if TYPE_CHECKING:
-    from ..model.leg_dynamics import LegModelKinematics
-
-__all__ = ["ComplianceLaw", "radial_wire_stiffness", "joint_space_gains"]
+__all__ = ["ComplianceLaw", "radial_wire_stiffness", "joint_space_gains", "compliance_leg", "compliance_array"]
 
 
 class ComplianceLaw:
@@ -94,6 +92,10 @@ class ComplianceLaw:
         if self.K_w_cart is not None and not np.isfinite(self.stiffness.bounds()[1]):
             self._k_des_cap = 0.5 * self.K_w_cart
 
+        #: the stiffness's and the damping's kernel_params (compliance_leg's G)
+        self._gains = np.array(self.stiffness.kernel_params + self.damping.kernel_params, dtype=float)
+        self._sd = np.ascontiguousarray(geom.side_d_m, dtype=float)
+        self._K_w_or_zero = np.zeros(N_LEGS) if self.K_w_cart is None else np.ascontiguousarray(self.K_w_cart)
         self._kin = LegKinematics(geom) if kinematics is None else kinematics
         self.x = self._kin.p
         self.xd = self._kin.pdot
@@ -142,74 +144,127 @@ class ComplianceLaw:
         return self.compute_shared(x_des, xd_des)
 
     def compute_shared(self, x_des, xd_des) -> np.ndarray:
-        """:meth:`compute` after the caller has updated the shared ``kinematics`` itself."""
-        if self.use_kernel and getattr(self._kin, "use_kernel", False) and hasattr(self._kin, "_SD"):
-            return self._compute_shared_kernel(x_des, xd_des)
-        return self._compute_shared_numpy(x_des, xd_des)
-
-    #: run the elementwise parts of :meth:`compute_shared` in :mod:`scitdog_cli._kernels`
-    #: (numba) when available and the kinematics is a kernel-backed ``LegModelKinematics``;
-    #: the einsums, matmuls and gain schedules stay in numpy. Same results as the numpy path.
-    use_kernel = _kernels.AVAILABLE
-
-    def _compute_shared_kernel(self, x_des, xd_des) -> np.ndarray:
-        kin = cast("LegModelKinematics", self._kin)     # compute_shared checked: kernel-backed
-        k = _kernels
-        d, ddot = kin.d_radial, kin.ddot_radial
-        k.law_pre(x_des, xd_des, self.x, self.xd, self.e, self.edot, kin.sd_trig, kin.dq, d, ddot, kin.odot)
-        np.einsum("ij,ij->i", d, ddot, out=self.rdot_des)
-        np.einsum("ij,ij->i", d, d, out=self.r_des)
-        k.law_mid(self.r_des, self.rdot_des, self.r, self.rdot, self.e_r, self.edot_r)
-        self.stiffness.evaluate(self.e_r, out=self.k_des)
-        if self.K_w_cart is None:
-            np.copyto(self.k_vs, self.k_des)
-            np.multiply(self.e, self._k_vs_col, out=self._ke)
-        else:
-            cap = self._k_des_cap
-            if not k.law_wire(self.k_des, self.K_w_cart if cap is None else cap, cap is not None,
-                              self.K_w_cart, self.k_vs, self.e, self._ke):
-                wire_compensation(self.k_des, self.K_w_cart, out=self.k_vs)      # raises the ValueError
-        self.damping.evaluate(self.edot_r, out=self.k_d)
-        np.matmul(self._ke_row, self.J, out=self._tau_spring_row)
-        np.matmul(self._edot_row, self.J, out=self._tau_damper_row)
-        k.law_post(self.tau_spring, self.tau_damper, self.k_span, self.k_d, self.tau)
-        return self.tau
-
-    def _compute_shared_numpy(self, x_des, xd_des) -> np.ndarray:
+        """:meth:`compute` after the caller has updated the shared ``kinematics`` itself
+        (:func:`compliance_array`: :func:`compliance_leg` of each leg)."""
         kin = self._kin
-        np.subtract(x_des, self.x, out=self.e)
-        np.subtract(xd_des, self.xd, out=self.edot)
-        kin.radial_of_point(x_des, xd_des, self.r_des, self.rdot_des)
-        np.subtract(self.r_des, self.r, out=self.e_r)
-        np.subtract(self.rdot_des, self.rdot, out=self.edot_r)
-        # gains: eq. (11)/(Fig. 6) on e_r, eq. (12) on edot_r, eq. (10) wire compensation
-        self.stiffness.evaluate(self.e_r, out=self.k_des)
-        if self.K_w_cart is None:
-            np.copyto(self.k_vs, self.k_des)
-        else:
-            if self._k_des_cap is not None:
-                np.minimum(self.k_des, self._k_des_cap, out=self.k_des)
-            # paper eq. (10), wire_compensation()'s in-place branch inline (its check allocates)
-            K_w = self.K_w_cart
-            np.greater_equal(self.k_des, K_w, out=self._k_ge)
-            if self._k_ge.tobytes() != self._no_ge:
-                wire_compensation(self.k_des, K_w, out=self.k_vs)      # raises the ValueError
-            kv = self.k_vs
-            np.divide(self.k_des, K_w, out=kv)
-            np.subtract(1.0, kv, out=kv)
-            np.reciprocal(kv, out=kv)
-            kv -= 1.0
-            kv *= K_w
-        self.damping.evaluate(self.edot_r, out=self.k_d)
-        # spring: J^T (k_vs e), as the row vector (k_vs e)^T J
-        np.multiply(self.e, self._k_vs_col, out=self._ke)
-        np.matmul(self._ke_row, self.J, out=self._tau_spring_row)
-        # damper: k (J^T edot) with k = k_span on the span joint, k_d on swing and knee
-        np.matmul(self._edot_row, self.J, out=self._tau_damper_row)
-        self._tau_damper_span *= self.k_span
-        self._tau_damper_rest *= self._k_d_col
-        np.add(self.tau_spring, self.tau_damper, out=self.tau)
+        K_w = self._K_w_or_zero
+        cap = self._k_des_cap
+        ok = compliance_array(
+            _as43(x_des), _as43(xd_des), self.x, self.xd, self.J, self.r, self.rdot, kin.trig[S0], kin.trig[C0],
+            self._sd, kin.dq[:, 0], self._gains, self.K_w_cart is not None, cap is not None,
+            K_w if cap is None else cap, K_w, self.span_damping_const, self.e, self.edot, self.r_des, self.rdot_des,
+            self.e_r, self.edot_r, self.k_des, self.k_vs, self.k_d, self.tau_spring, self.tau_damper, self.tau)
+        if not ok:
+            wire_compensation(self.k_des.copy(), self.K_w_cart)      # raises paper eq. (10)'s ValueError
         return self.tau
+
+
+def _as43(x) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    return a if a.shape == (N_LEGS, 3) else np.broadcast_to(a, (N_LEGS, 3))
+
+
+@njit
+def compliance_leg(xdes0, xdes1, xdes2, vdes0, vdes1, vdes2, px, py, pz, xd0, xd1, xd2,
+                   j00, j01, j02, j10, j11, j12, j20, j21, j22, rr, rd, s0, c0, sd, w0, G, go,
+                   use_wc, use_cap, cap, K_w, k_span):
+    """Paper eq. (9) of one leg, ``J^T [k_vs (x_des - x) + k_d (xdot_des - xdot)]``, with the
+    stiffness scheduled on the radial error (paper eq. (11) / Fig. 6), the damping on the
+    radial rate error (paper eq. (12)) except the span joint's (``k_span``), and the wire
+    compensation of paper eq. (10) (``use_wc``; the desired stiffness first capped at ``cap``
+    with ``use_cap``). ``x``, ``xdot``, ``J``, ``r``, ``rdot``: the foot's kinematics at
+    ``q`` (``s0, c0``: the span angle's sine and cosine, ``w0`` its rate, ``sd``: side x span
+    offset); ``G[go:go + 10]``: the stiffness's and the damping's ``kernel_params``.
+    Returns ``(e0, e1, e2, ed0, ed1, ed2, r_des, rdot_des, e_r, edot_r, k_des, k_vs, k_d,
+    ts0, ts1, ts2, td0, td1, td2, ok)``; ok is False if ``k_des >= K_w`` (eq. (10) undefined)."""
+    e0 = xdes0 - px
+    e1 = xdes1 - py
+    e2 = xdes2 - pz
+    ed0 = vdes0 - xd0
+    ed1 = vdes1 - xd1
+    ed2 = vdes2 - xd2
+    # the target's radial coordinate: distance from the swing origin o = [0, c0 sd, s0 sd]
+    sd0 = s0 * sd
+    sd1 = c0 * sd
+    d0 = xdes0
+    d1 = xdes1 - sd1
+    d2 = xdes2 - sd0
+    X0 = sd0 * w0
+    X1 = sd1 * w0
+    dd0 = vdes0
+    dd1 = vdes1 + X0
+    dd2 = vdes2 - X1
+    rdot_des = d0 * dd0 + d1 * dd1 + d2 * dd2
+    r_des = d0 * d0 + d1 * d1 + d2 * d2
+    r_des = math.sqrt(r_des)
+    rdot_des = rdot_des / r_des
+    e_r = r_des - rr
+    edot_r = rdot_des - rd
+    ok = True
+    k_des = gain(G[go], G[go + 1], G[go + 2], G[go + 3], G[go + 4], e_r)
+    if use_wc:
+        if use_cap:
+            if not (k_des <= cap or k_des != k_des):
+                k_des = cap
+        if k_des >= K_w:
+            ok = False
+        kv = wire_compensated(k_des, K_w)
+    else:
+        kv = k_des
+    k_d = gain(G[go + 5], G[go + 6], G[go + 7], G[go + 8], G[go + 9], edot_r)
+    ke0 = e0 * kv
+    ke1 = e1 * kv
+    ke2 = e2 * kv
+    ts0 = ke0 * j00 + ke1 * j10 + ke2 * j20
+    ts1 = ke0 * j01 + ke1 * j11 + ke2 * j21
+    ts2 = ke0 * j02 + ke1 * j12 + ke2 * j22
+    td0 = ed0 * j00 + ed1 * j10 + ed2 * j20
+    td0 = td0 * k_span
+    td1 = ed0 * j01 + ed1 * j11 + ed2 * j21
+    td1 = td1 * k_d
+    td2 = ed0 * j02 + ed1 * j12 + ed2 * j22
+    td2 = td2 * k_d
+    return (e0, e1, e2, ed0, ed1, ed2, r_des, rdot_des, e_r, edot_r, k_des, kv, k_d,
+            ts0, ts1, ts2, td0, td1, td2, ok)
+
+
+@njit
+def compliance_array(x_des, xd_des, p, pdot, J, r, rdot, s0, c0, sd, dq0, G, use_wc, use_cap, cap, K_w, k_span,
+                     e, edot, r_des, rdot_des, e_r, edot_r, k_des, k_vs, k_d, tau_spring, tau_damper, tau):
+    """:meth:`ComplianceLaw.compute_shared`: :func:`compliance_leg` of every leg into the
+    law's arrays. Returns False if some leg's desired stiffness reached the wire's."""
+    ok_all = True
+    for l in range(p.shape[0]):
+        (e0, e1, e2, ed0, ed1, ed2, rd_, rdd, er, edr, kd_, kv, kdm, ts0, ts1, ts2, td0, td1, td2,
+         lok) = compliance_leg(x_des[l, 0], x_des[l, 1], x_des[l, 2], xd_des[l, 0], xd_des[l, 1], xd_des[l, 2],
+                               p[l, 0], p[l, 1], p[l, 2], pdot[l, 0], pdot[l, 1], pdot[l, 2],
+                               J[l, 0, 0], J[l, 0, 1], J[l, 0, 2], J[l, 1, 0], J[l, 1, 1], J[l, 1, 2],
+                               J[l, 2, 0], J[l, 2, 1], J[l, 2, 2], r[l], rdot[l], s0[l], c0[l], sd[l], dq0[l], G, 0,
+                               use_wc, use_cap, cap[l], K_w[l], k_span)
+        e[l, 0] = e0
+        e[l, 1] = e1
+        e[l, 2] = e2
+        edot[l, 0] = ed0
+        edot[l, 1] = ed1
+        edot[l, 2] = ed2
+        r_des[l] = rd_
+        rdot_des[l] = rdd
+        e_r[l] = er
+        edot_r[l] = edr
+        k_des[l] = kd_
+        k_vs[l] = kv
+        k_d[l] = kdm
+        tau_spring[l, 0] = ts0
+        tau_spring[l, 1] = ts1
+        tau_spring[l, 2] = ts2
+        tau_damper[l, 0] = td0
+        tau_damper[l, 1] = td1
+        tau_damper[l, 2] = td2
+        for i in range(3):
+            tau[l, i] = tau_spring[l, i] + tau_damper[l, i]
+        if not lok:
+            ok_all = False
+    return ok_all
 
 
 def radial_wire_stiffness(K_w, geom: LegGeometry, q_nominal) -> np.ndarray:

@@ -14,13 +14,17 @@ simulation); ``sensors.contact: ideal`` replaces it with the simulator's true sw
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .. import N_LEGS, _kernels
-from ..model.kinematics import LegGeometry
-from ..model.leg_dynamics import LegMassModel, LegModelKinematics
+from .. import N_LEGS
+from ..model.kernel_cache import njit
+from ..model.kinematics import LegGeometry, point_jac
+from ..model.leg_dynamics import LegMassModel, gravity_point_torque
 
-__all__ = ["TorqueContactEstimator", "contact_detection_stats"]
+__all__ = ["TorqueContactEstimator", "contact_detection_stats", "contact_normal", "contact_update",
+           "gravity_in_body"]
 
 
 class TorqueContactEstimator:
@@ -44,36 +48,110 @@ class TorqueContactEstimator:
         self.normal_force_N = np.zeros(N_LEGS)
         self._g = np.array([0.0, 0.0, -g])
         self._ghat = np.zeros(3)
-        self._kin = LegModelKinematics(self.geom, self.mass)   # foot Jacobian + mass-weighted point
-        self._zero = np.zeros((N_LEGS, 3))
-        self._tau_g = np.zeros((N_LEGS, 3))
-        self._rhs = np.zeros((N_LEGS, 3))
-        self._on = np.zeros(N_LEGS, dtype=bool)
-        self._off = np.zeros(N_LEGS, dtype=bool)
-        self._ok = np.zeros(N_LEGS, dtype=bool)
+        ma, mb, msd = self.mass.weighted_point
+        self._ma, self._mb = float(ma), float(mb)
+        self._msd = np.ascontiguousarray(msd, dtype=float)
+        self._sd = np.ascontiguousarray(self.geom.side_d_m, dtype=float)
+        self._cw = np.zeros(51)
 
     def reset(self) -> None:
         self.contact[:] = False
         self.normal_force_N[:] = 0.0
 
     def update(self, q_motor: np.ndarray, tau_measured: np.ndarray, g_body: np.ndarray | None = None) -> np.ndarray:
-        q = np.asarray(q_motor, float).reshape(N_LEGS, 3)
-        tau = np.asarray(tau_measured, float).reshape(N_LEGS, 3)
+        """One estimate (:func:`contact_update`); returns ``contact``."""
+        q = np.ascontiguousarray(np.reshape(q_motor, -1), dtype=float)
+        tau = np.ascontiguousarray(np.reshape(tau_measured, -1), dtype=float)
         g = self._g if g_body is None else g_body
-        kin = self._kin
-        kin.update(q, self._zero)
-        np.subtract(tau, kin.gravity_torque(g, self._tau_g), out=self._rhs)
-        # f = J^-T rhs; the ground's push on the foot is -f, its component along "up" (-g) is f . g_hat
-        gh = self._ghat
-        np.multiply(g, 1.0 / float(np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])), out=gh)
-        fn = self.normal_force_N
-        (_kernels.contact_normal if _kernels.AVAILABLE else _kernels.contact_normal_py)(kin.J, self._rhs, gh, fn)
-        np.isfinite(fn, out=self._ok)                           # a straight (singular) leg: keep the state
-        np.greater(fn, self.on_N, out=self._on)
-        np.greater(fn, self.off_N, out=self._off)
-        new = np.where(self.contact, self._off, self._on)
-        np.copyto(self.contact, new, where=self._ok)
+        contact_update(q, tau, float(g[0]), float(g[1]), float(g[2]), self.geom.l1_m, self.geom.l2_m, self._ma,
+                       self._mb, self._sd, self._msd, self.on_N, self.off_N, self._cw, self.normal_force_N,
+                       self.contact)
         return self.contact
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def contact_normal(J, rhs, ghat, fn):
+    """Normal foot force of each leg from ``J^T f = rhs`` (Cramer's rule on the 3x3 system,
+    ``A = J^T``) and ``fn = f . ghat``. A singular leg (stretched straight) gives NaN."""
+    for l in range(J.shape[0]):
+        a00 = J[l, 0, 0]; a01 = J[l, 1, 0]; a02 = J[l, 2, 0]
+        a10 = J[l, 0, 1]; a11 = J[l, 1, 1]; a12 = J[l, 2, 1]
+        a20 = J[l, 0, 2]; a21 = J[l, 1, 2]; a22 = J[l, 2, 2]
+        b0 = rhs[l, 0]; b1 = rhs[l, 1]; b2 = rhs[l, 2]
+        m0 = a11 * a22 - a12 * a21
+        m1 = a10 * a22 - a12 * a20
+        m2 = a10 * a21 - a11 * a20
+        det = a00 * m0 - a01 * m1 + a02 * m2
+        if det == 0.0:
+            fn[l] = math.nan
+            continue
+        n0 = b1 * a22 - a12 * b2
+        n1 = b1 * a21 - a11 * b2
+        n2 = a10 * b2 - b1 * a20
+        x0 = (b0 * m0 - a01 * n0 + a02 * n1) / det
+        x1 = (a00 * n0 - b0 * m1 + a02 * n2) / det
+        x2 = (-a00 * n1 - a01 * n2 + b0 * m2) / det
+        fn[l] = x0 * ghat[0] + x1 * ghat[1] + x2 * ghat[2]
+
+
+@njit
+def gravity_in_body(qw, qx, qy, qz, g):
+    """Gravity ``R^T [0, 0, -g]`` in the body frame of the attitude quaternion ``(w, x, y, z)``
+    (the estimator's input from the IMU)."""
+    gb0 = -g * 2.0 * (qx * qz - qw * qy)
+    gb1 = -g * 2.0 * (qy * qz + qw * qx)
+    gb2 = -g * (1.0 - 2.0 * (qx * qx + qy * qy))
+    return gb0, gb1, gb2
+
+
+@njit
+def contact_update(q, tau, gb0, gb1, gb2, l1, l2, ma, mb, sd, msd, on_N, off_N, cw, fn, contact):
+    """:meth:`TorqueContactEstimator.update` (module docstring): per leg the foot Jacobian and the
+    legs' own gravity torque (the mass-weighted point ``(ma, mb)``, ``msd``), ``f`` from
+    ``J^T f = tau - tau_g`` (:func:`contact_normal`), its component along ``-g``, and the
+    hysteresis (a non-finite force keeps the state). ``q``, ``tau``: (12,) joint space;
+    ``sd``, ``msd``: (4,); ``cw`` (51,) scratch; ``fn``, ``contact``: (4,) written."""
+    inv = 1.0 / math.sqrt(gb0 * gb0 + gb1 * gb1 + gb2 * gb2)
+    Jc = cw[0:36].reshape((4, 3, 3))
+    rhs = cw[36:48].reshape((4, 3))
+    gh = cw[48:51]
+    gh[0] = gb0 * inv
+    gh[1] = gb1 * inv
+    gh[2] = gb2 * inv
+    for l in range(4):
+        j0 = 3 * l
+        q0 = q[j0]
+        q1 = q[j0 + 1]
+        q2 = q[j0 + 2]
+        s0 = math.sin(q0)
+        c0 = math.cos(q0)
+        s1 = math.sin(q1)
+        c1 = math.cos(q1)
+        q12 = q1 + q2
+        s12 = math.sin(q12)
+        c12 = math.cos(q12)
+        px, py, pz, j10, j20, j01, j11, j21, j02, j12, j22 = point_jac(s0, c0, s1, c1, s12, c12, l1, l2, sd[l])
+        Jc[l, 0, 0] = 0.0
+        Jc[l, 0, 1] = j01
+        Jc[l, 0, 2] = j02
+        Jc[l, 1, 0] = j10
+        Jc[l, 1, 1] = j11
+        Jc[l, 1, 2] = j12
+        Jc[l, 2, 0] = j20
+        Jc[l, 2, 1] = j21
+        Jc[l, 2, 2] = j22
+        mx, my, mz, m10, m20, m01, m11, m21, m02, m12, m22 = point_jac(s0, c0, s1, c1, s12, c12, ma, mb, msd[l])
+        g0, g1, g2 = gravity_point_torque(gb0, gb1, gb2, m10, m20, m01, m11, m21, m02, m12, m22)
+        rhs[l, 0] = tau[j0] - g0
+        rhs[l, 1] = tau[j0 + 1] - g1
+        rhs[l, 2] = tau[j0 + 2] - g2
+    contact_normal(Jc, rhs, gh, fn)
+    for l in range(4):
+        f = fn[l]
+        if math.isfinite(f):
+            contact[l] = (f > off_N) if contact[l] else (f > on_N)
 
 
 def _edges(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

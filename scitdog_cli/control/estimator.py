@@ -34,10 +34,10 @@ import functools
 import numpy as np
 import scipy.linalg
 
-from scitdog_cli import _kernels
+from scitdog_cli.model.kernel_cache import njit
 from scitdog_cli.model.motor_leg import MotorLegParams
 
-__all__ = ["LoadVelocityEstimator"]
+__all__ = ["LoadVelocityEstimator", "estimator_zoh", "estimator_reset"]
 
 
 @functools.lru_cache(maxsize=256)
@@ -129,7 +129,7 @@ class LoadVelocityEstimator:
         the exact discretisation, the (6, n) state rows ``x1 x2 t1 t2 omega_m_held omega_l_hat``
         that :meth:`step` (``hold="zoh"``) updates in place, and the (n,) ``c_w / J_l`` of the
         state shift (:meth:`reset`). For a compiled caller that fuses this step into a larger
-        one (the leg controller's tick, :mod:`scitdog_cli._fused`); the arrays are live."""
+        one (the leg controller's tick, :mod:`scitdog_cli.control.outer_tick`); the arrays are live."""
         return self._coef, self._state, self._shift
 
     def step(self, omega_m) -> np.ndarray:
@@ -139,18 +139,16 @@ class LoadVelocityEstimator:
         ramps linearly from the previous sample to this one and the estimate is at this
         sample's time (no dt/2 timing error).
         """
-        w = omega_m
-        if self.use_kernel and self.hold == "zoh" and getattr(w, "shape", None) == self._x1.shape \
-                and getattr(w, "dtype", None) == np.float64:
-            _kernels.estimator_zoh(w, self._coef, self._state)
+        if self.hold == "zoh":
+            w = omega_m
+            if not (type(w) is np.ndarray and w.dtype == np.float64 and w.shape == self._x1.shape):
+                w = np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=float), self._x1.shape))
+            estimator_zoh(w, self._coef, self._state)
             return self.omega_l_hat
-        return self._step_numpy(omega_m)
+        return self._step_foh(omega_m)
 
-    #: run :meth:`step` (``hold="zoh"``) in :func:`scitdog_cli._kernels.estimator_zoh` (numba)
-    #: when available; the numpy code is the reference and the fallback (same results)
-    use_kernel = _kernels.AVAILABLE
-
-    def _step_numpy(self, omega_m) -> np.ndarray:
+    def _step_foh(self, omega_m) -> np.ndarray:
+        """``hold="foh"`` (not the paper's; no compiled twin): the held input plus the ramp terms."""
         x1 = self._x1
         x2 = self._x2
         t1 = self._t1
@@ -170,13 +168,12 @@ class LoadVelocityEstimator:
         x2 += t2
         np.multiply(self._b2, u, out=t2)
         x2 += t2
-        if self.hold == "foh":
-            np.subtract(u, self._omega_m_prev, out=du)
-            np.multiply(self._d1, du, out=t2)
-            t1 += t2
-            np.multiply(self._d2, du, out=t2)
-            x2 += t2
-            np.copyto(self._omega_m_prev, u)
+        np.subtract(u, self._omega_m_prev, out=du)
+        np.multiply(self._d1, du, out=t2)
+        t1 += t2
+        np.multiply(self._d2, du, out=t2)
+        x2 += t2
+        np.copyto(self._omega_m_prev, u)
         np.copyto(x1, t1)
         np.copyto(self.omega_l_hat, x1)
         return self.omega_l_hat
@@ -185,3 +182,40 @@ class LoadVelocityEstimator:
     def domega_l_hat(self) -> np.ndarray:
         """Estimated load acceleration (allocates; 0 on rigid joints under the held input)."""
         return np.where(self.rigid, 0.0, self._x2 + self._shift * self._omega_m_held)
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def estimator_zoh(omega_m, coef, state):
+    """Paper eq. (8), one cycle with ``omega_m`` held (:meth:`LoadVelocityEstimator.step`,
+    ``hold="zoh"``), joint by joint: ``x1+ = a11 x1 + a12 x2 + b1 u``, ``x2+ = a22 x2 + a21 x1
+    + b2 u``, ``omega_l_hat = x1+``. ``coef`` rows: a11 a12 a21 a22 b1 b2; ``state`` rows: x1 x2
+    t1 t2 u (held omega_m) omega_l_hat (:meth:`LoadVelocityEstimator.zoh_arrays`)."""
+    a11, a12, a21, a22, b1, b2 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    x1, x2, t1, t2, u, out = state[0], state[1], state[2], state[3], state[4], state[5]
+    for i in range(x1.shape[0]):
+        ui = omega_m[i]
+        u[i] = ui
+        x1i = x1[i]
+        t = a11[i] * x1i
+        t = t + a12[i] * x2[i]
+        t = t + b1[i] * ui
+        w = x2[i] * a22[i]
+        w = w + a21[i] * x1i
+        t2[i] = b2[i] * ui
+        w = w + t2[i]
+        x2[i] = w
+        t1[i] = t
+        x1[i] = t
+        out[i] = t
+
+
+@njit
+def estimator_reset(state, shift, j, w):
+    """:meth:`LoadVelocityEstimator.reset` of joint ``j`` to the motor velocity ``w``
+    (``omega_l = w``, ``domega_l/dt = 0``: ``x2 = -(c_w / J_l) w``; stance start, paper Sec. 3.B)."""
+    state[0, j] = w
+    state[1, j] = -shift[j] * w
+    state[4, j] = w
+    state[5, j] = w

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from scitdog_cli import _kernels
-from scitdog_cli.model.motor_leg import MotorLegParams, load_friction, motor_friction
+from scitdog_cli.model.kernel_cache import njit
+from scitdog_cli.model.motor_leg import MotorLegParams, friction_smooth, load_friction, motor_friction
 from scitdog_cli.model.transmission import KneeDrive
 
-__all__ = ["FeedForward"]
+__all__ = ["FeedForward", "feedforward_joint", "feedforward_array"]
 
 
 class FeedForward:
@@ -68,6 +68,7 @@ class FeedForward:
         self._kargs_cache = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(v, float), (n,)))
                                   for v in (fp.tau_cfm, fp.tau_cfl, fp.B_m, fp.B_l))
         self._J = np.ascontiguousarray(np.broadcast_to(self._J, (n,)))
+        self._eps = float(eps)
 
     def compute(self, alpha_ref, omega_m, omega_l_hat, tau_cor=0.0, tau_g=0.0) -> np.ndarray:
         """Feed-forward torque ``tau_alpha`` (n,) of paper eq. (7); returns ``total_Nm``.
@@ -79,21 +80,16 @@ class FeedForward:
         """
         if self.drive is not None:        # each motor's own velocity: T omega (module docstring)
             omega_m = self.drive.joint_to_motor(omega_m, out=self._omega_motor)
-        if self._kargs is not None and tau_cor is not None and tau_g is not None:
-            fp = self._fparams
-            th_m, th_l = self._th_m, self._th_l
-            np.divide(omega_m, fp.coulomb_eps_radps, out=th_m)        # coulomb()'s numpy calls
-            np.tanh(th_m, out=th_m)
-            np.divide(omega_l_hat, fp.coulomb_eps_radps, out=th_l)
-            np.tanh(th_l, out=th_l)
-            if (getattr(alpha_ref, "shape", None) == self._shape and getattr(tau_cor, "shape", None) == self._shape
-                    and getattr(tau_g, "shape", None) == self._shape):
-                k = self._kargs
-                _kernels.feedforward(self._J, alpha_ref, omega_m, omega_l_hat, th_m, th_l, k[0], k[1], k[2], k[3],
-                                     tau_cor, tau_g, self.inertia_Nm, self.friction_motor_Nm,
-                                     self.friction_load_Nm, self.coriolis_Nm, self.gravity_Nm, self.total_Nm,
-                                     self._work)
-                return self._couple_motor_friction()
+        if self._eps > 0.0:
+            n = self._shape
+            tc = 0.0 if tau_cor is None else tau_cor
+            tg = 0.0 if tau_g is None else tau_g
+            k = self._kargs_cache
+            feedforward_array(self._J, _as_n(alpha_ref, n), _as_n(omega_m, n), _as_n(omega_l_hat, n), self._eps,
+                              k[0], k[1], k[2], k[3], _as_n(tc, n), _as_n(tg, n), self.inertia_Nm,
+                              self.friction_motor_Nm, self.friction_load_Nm, self.coriolis_Nm, self.gravity_Nm,
+                              self.total_Nm)
+            return self._couple_motor_friction()
         self._compute_numpy(alpha_ref, omega_m, omega_l_hat, tau_cor, tau_g)
         return self._couple_motor_friction()
 
@@ -106,18 +102,8 @@ class FeedForward:
             tot[1::3] += fm[2::3]
         return self.total_Nm
 
-    #: compute :meth:`compute` in :func:`scitdog_cli._kernels.feedforward` (numba) when available
-    #: (the tanh of the smooth Coulomb sign stays in numpy); the numpy code is the reference
-    #: and the fallback (same results)
-    use_kernel = _kernels.AVAILABLE
-
-    @property
-    def _kargs(self):
-        if not self.use_kernel or not isinstance(self._fparams, _ArrayEpsParams):
-            return None
-        return self._kargs_cache
-
     def _compute_numpy(self, alpha_ref, omega_m, omega_l_hat, tau_cor=0.0, tau_g=0.0) -> np.ndarray:
+        """The exact-sign friction (``coulomb_eps_radps <= 0``; no compiled twin)."""
         np.multiply(self._J, alpha_ref, out=self.inertia_Nm)
         motor_friction(omega_m, self._fparams, out=self.friction_motor_Nm, work=self._work)
         load_friction(omega_l_hat, self._fparams, out=self.friction_load_Nm, work=self._work)
@@ -131,6 +117,13 @@ class FeedForward:
         return tot
 
 
+def _as_n(x, n) -> np.ndarray:
+    """``x`` as a contiguous float64 array of shape ``n`` (itself when it already is one)."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == n and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), n))
+
+
 class _ArrayEpsParams:
     """View of MotorLegParams whose Coulomb eps is an (n,) array (allocation-free ufuncs)."""
 
@@ -139,3 +132,36 @@ class _ArrayEpsParams:
     def __init__(self, p: MotorLegParams):
         self.tau_cfm, self.tau_cfl, self.B_m, self.B_l = p.tau_cfm, p.tau_cfl, p.B_m, p.B_l
         self.coulomb_eps_radps = np.full(p.n, p.coulomb_eps_radps)
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def feedforward_joint(Jff, alpha, omega_m, omega_l, eps, tau_cfm, tau_cfl, B_m, B_l, tau_cor, tau_g):
+    """Paper eq. (7) of one joint: ``(J_m + J_l) alpha_ref`` + the motor friction at the motor's
+    own velocity + the load friction at the estimated load velocity (paper eqs. (3)-(4),
+    :func:`scitdog_cli.model.motor_leg.friction_smooth`) + Coriolis + gravity:
+    (inertia, friction_motor, friction_load, total)."""
+    a = Jff * alpha
+    m = friction_smooth(omega_m, tau_cfm, B_m, eps)
+    f = friction_smooth(omega_l, tau_cfl, B_l, eps)
+    t = a + m
+    t = t + f
+    t = t + tau_cor
+    t = t + tau_g
+    return a, m, f, t
+
+
+@njit
+def feedforward_array(J, alpha, omega_m, omega_l, eps, tau_cfm, tau_cfl, B_m, B_l, tau_cor, tau_g,
+                      inertia, fm, fl, cor, grav, tot):
+    """:meth:`FeedForward.compute`: :func:`feedforward_joint` of every joint into the arrays."""
+    for i in range(tot.shape[0]):
+        a, m, f, t = feedforward_joint(J[i], alpha[i], omega_m[i], omega_l[i], eps, tau_cfm[i], tau_cfl[i],
+                                       B_m[i], B_l[i], tau_cor[i], tau_g[i])
+        inertia[i] = a
+        fm[i] = m
+        fl[i] = f
+        cor[i] = tau_cor[i]
+        grav[i] = tau_g[i]
+        tot[i] = t

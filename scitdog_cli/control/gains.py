@@ -20,10 +20,15 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from scipy import special
+
+from ..model.kernel_cache import njit
 
 __all__ = ["ConstantGain", "SechStiffness", "ErfDamping", "ExponentialSpring", "wire_compensation",
-           "make_schedule", "SCHEDULES"]
+           "make_schedule", "SCHEDULES", "gain", "gain_array", "wire_compensated", "wire_compensation_array",
+           "SCHED_CONSTANT", "SCHED_SECH", "SCHED_ERF", "SCHED_EXP"]
+
+#: the schedules' kinds in the compiled kernels (:func:`gain`; ``kernel_params`` of each class)
+SCHED_CONSTANT, SCHED_SECH, SCHED_ERF, SCHED_EXP = 0, 1, 2, 3
 
 _SECH_ARG_MAX = 700.0  # cosh(700) ~ 5e303 < float max: 1/cosh is 0 to double precision beyond
 
@@ -45,6 +50,19 @@ def _ret(out, fresh):
     return out[()] if (fresh and out.ndim == 0) else out
 
 
+def _evaluate(params, x, out):
+    """:func:`gain_array` of the schedule ``params`` (its ``kernel_params``) at ``x``."""
+    x, out, fresh = _out_like(x, out)
+    xb = np.ascontiguousarray(np.broadcast_to(x, out.shape), dtype=float).reshape(-1)
+    if out.flags.c_contiguous and out.dtype == np.float64:
+        gain_array(*params, xb, out.reshape(-1))
+    else:
+        tmp = np.empty(xb.shape)
+        gain_array(*params, xb, tmp)
+        out[...] = tmp.reshape(out.shape)
+    return _ret(out, fresh)
+
+
 @dataclass(frozen=True)
 class ConstantGain:
     """Linear spring or damper: ``K = k``."""
@@ -56,9 +74,12 @@ class ConstantGain:
         _check("ConstantGain", k=self.k)
 
     def evaluate(self, x, out=None):
-        x, out, fresh = _out_like(x, out)
-        out.fill(self.k)
-        return _ret(out, fresh)
+        return _evaluate(self.kernel_params, x, out)
+
+    @property
+    def kernel_params(self) -> tuple[int, float, float, float, float]:
+        """``(kind, p0, p1, p2, p3)`` of :func:`gain`."""
+        return (SCHED_CONSTANT, float(self.k), 0.0, 0.0, 0.0)
 
     def bounds(self):
         return (float(self.k), float(self.k))
@@ -84,15 +105,12 @@ class SechStiffness:
         _check("SechStiffness", k1=self.k1, k2=self.k2, kc=self.kc)
 
     def evaluate(self, x, out=None):
-        x, out, fresh = _out_like(x, out)
-        np.multiply(x, self.kc, out=out)
-        np.abs(out, out=out)
-        np.minimum(out, _SECH_ARG_MAX, out=out)
-        np.cosh(out, out=out)
-        np.reciprocal(out, out=out)
-        out *= self.k2
-        out += self.k1
-        return _ret(out, fresh)
+        return _evaluate(self.kernel_params, x, out)
+
+    @property
+    def kernel_params(self) -> tuple[int, float, float, float, float]:
+        """``(kind, p0, p1, p2, p3)`` of :func:`gain`."""
+        return (SCHED_SECH, float(self.k1), float(self.k2), float(self.kc), 0.0)
 
     def bounds(self):
         return (float(self.k1), float(self.k1 + self.k2))
@@ -117,13 +135,12 @@ class ErfDamping:
         _check("ErfDamping", k1=self.k1, k2=self.k2, kc=self.kc)
 
     def evaluate(self, x, out=None):
-        x, out, fresh = _out_like(x, out)
-        np.multiply(x, -self.kc, out=out)
-        special.erf(out, out=out)
-        out += 1.0
-        out *= 0.5 * self.k2
-        out += self.k1
-        return _ret(out, fresh)
+        return _evaluate(self.kernel_params, x, out)
+
+    @property
+    def kernel_params(self) -> tuple[int, float, float, float, float]:
+        """``(kind, p0, p1, p2, p3)`` of :func:`gain`."""
+        return (SCHED_ERF, float(self.k1), float(self.k2), float(self.kc), 0.0)
 
     def bounds(self):
         return (float(self.k1), float(self.k1 + self.k2))
@@ -167,13 +184,12 @@ class ExponentialSpring:
         return min(self.e_max_m / self.e_unit_m, _SECH_ARG_MAX)
 
     def evaluate(self, x, out=None):
-        x, out, fresh = _out_like(x, out)
-        np.abs(x, out=out)
-        out *= 1.0 / self.e_unit_m
-        np.minimum(out, self._arg_max, out=out)
-        np.expm1(out, out=out)
-        out *= self.k
-        return _ret(out, fresh)
+        return _evaluate(self.kernel_params, x, out)
+
+    @property
+    def kernel_params(self) -> tuple[int, float, float, float, float]:
+        """``(kind, p0, p1, p2, p3)`` of :func:`gain`: ``p1 = 1 / e_unit``, ``p2`` the argument cap."""
+        return (SCHED_EXP, float(self.k), 1.0 / self.e_unit_m, float(self._arg_max), 0.0)
 
     def bounds(self):
         hi = math.inf if self.e_max_m is None else float(self.k * math.expm1(self._arg_max))
@@ -190,7 +206,8 @@ def wire_compensation(K_des, K_w_cart, out=None):
     gives the desired stiffness ``K_des``. ``K_w_cart`` is the wire stiffness in the same
     (Cartesian, N/m) units (see :func:`scitdog_cli.control.compliance.radial_wire_stiffness`).
     Raises ValueError if any ``K_des >= K_w_cart`` (no finite virtual spring can do it).
-    With ``out`` the result is computed in place (``out`` may be ``K_des`` itself).
+    With ``out`` the result is computed in place (``out`` may be ``K_des`` itself). The
+    arithmetic is :func:`wire_compensated`'s.
     """
     K_des_a = np.asarray(K_des, dtype=float)
     K_w = np.asarray(K_w_cart, dtype=float)
@@ -199,16 +216,16 @@ def wire_compensation(K_des, K_w_cart, out=None):
         i = int(np.argmax((bad[0] >= bad[1]).ravel()))
         raise ValueError(f"wire_compensation: desired stiffness {bad[0].ravel()[i]:g} N/m is not below the "
                          f"wire's {bad[1].ravel()[i]:g} N/m (paper eq. (10) needs K_des < K_w)")
+    kd, kw = np.broadcast_arrays(K_des_a, K_w)
     if out is None:
-        res = K_des_a * K_w / (K_w - K_des_a)
+        res = np.empty(kd.shape)
+        wire_compensation_array(np.ascontiguousarray(kd).reshape(-1), np.ascontiguousarray(kw).reshape(-1),
+                                res.reshape(-1))
         return res[()] if res.ndim == 0 else res
-    # in place (out may alias K_des), no division by K_des (it may be 0): with x = K_des/K_w,
-    # K_vs = K_w x / (1 - x) = K_w (1/(1 - x) - 1)
-    np.divide(K_des_a, K_w, out=out)
-    np.subtract(1.0, out, out=out)
-    np.reciprocal(out, out=out)
-    out -= 1.0
-    out *= K_w
+    res = np.empty(kd.shape)
+    wire_compensation_array(np.ascontiguousarray(kd).reshape(-1), np.ascontiguousarray(kw).reshape(-1),
+                            res.reshape(-1))
+    out[...] = res
     return out
 
 
@@ -244,3 +261,60 @@ def make_schedule(spec):
         return cls(**{k: (None if v is None else float(v)) for k, v in d.items()})
     except (TypeError, ValueError) as exc:
         raise ValueError(f"make_schedule: {kind!r}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def gain(kind, p0, p1, p2, p3, x):
+    """One gain of a schedule at ``x`` (``kind``, ``p0..p3``: the class's ``kernel_params``):
+    constant ``p0``; sech, paper eq. (11) (``p0 + p1 / cosh(min(|p2 x|, 700))``); erf, paper
+    eq. (12) (``p0 + (1 + erf(-p2 x)) (0.5 p1)``); exponential, paper Fig. 6
+    (``p0 expm1(min(|x| p1, p2))`` with ``p1 = 1 / e_unit``, ``p2`` the argument cap)."""
+    if kind == SCHED_CONSTANT:
+        return p0
+    if kind == SCHED_SECH:
+        o = abs(x * p2)
+        if not (o <= 700.0 or o != o):
+            o = 700.0
+        o = math.cosh(o)
+        o = 1.0 / o
+        o = o * p1
+        return o + p0
+    if kind == SCHED_ERF:
+        o = x * (-p2)
+        o = math.erf(o)
+        o = o + 1.0
+        o = o * (0.5 * p1)
+        return o + p0
+    o = abs(x)
+    o = o * p1
+    if not (o <= p2 or o != o):
+        o = p2
+    o = math.expm1(o)
+    return o * p0
+
+
+@njit
+def gain_array(kind, p0, p1, p2, p3, x, out):
+    """:func:`gain` of every element of ``x`` (1-D) into ``out``."""
+    for i in range(x.shape[0]):
+        out[i] = gain(kind, p0, p1, p2, p3, x[i])
+
+
+@njit
+def wire_compensated(k_des, K_w):
+    """Wire compensation, paper eq. (10), of one desired stiffness: ``K_vs = K_w (1 / (1 -
+    k_des / K_w) - 1)`` (``= k_des K_w / (K_w - k_des)`` without dividing by ``k_des``)."""
+    kv = k_des / K_w
+    kv = 1.0 - kv
+    kv = 1.0 / kv
+    kv = kv - 1.0
+    return kv * K_w
+
+
+@njit
+def wire_compensation_array(k_des, K_w, out):
+    """:func:`wire_compensated` elementwise (1-D arrays)."""
+    for i in range(k_des.shape[0]):
+        out[i] = wire_compensated(k_des[i], K_w[i])

@@ -53,7 +53,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _fused, _kernels
+from ..model.kernel_cache import njit
+from ..model.motor_electrics import winding_step
 
 __all__ = ["InnerLoopParams", "InnerLoop", "closed_loop_tf", "closed_loop_tf_rl", "torque_tracking_metrics"]
 
@@ -163,20 +164,20 @@ class InnerLoop:
         self._a = params.filter_alpha
         self._inv_KI = 1.0 / params.K_I_NmPerA
         n = self.n
-        # the float state as rows of one array (rows: scitdog_cli._fused.FW_*), so that a fused
+        # the float state as rows of one array (rows: scitdog_cli.FW_*), so that a fused
         # caller (the simulated robot's firmware tick) passes the whole loop as one argument
-        self.state_rows = np.zeros((_fused.FW_ROWS, n))
+        self.state_rows = np.zeros((FW_ROWS, n))
         r = self.state_rows
-        self.i_des_A = r[_fused.FW_IDES]
-        self.i_meas_A = r[_fused.FW_IMEAS]
-        self.i_out_A = r[_fused.FW_IOUT]
-        self.tau_filtered_Nm = r[_fused.FW_TAUF]
-        self.tau_out_Nm = r[_fused.FW_TAUO]
-        self.voltage_V = r[_fused.FW_VOLT]
+        self.i_des_A = r[FW_IDES]
+        self.i_meas_A = r[FW_IMEAS]
+        self.i_out_A = r[FW_IOUT]
+        self.tau_filtered_Nm = r[FW_TAUF]
+        self.tau_out_Nm = r[FW_TAUO]
+        self.voltage_V = r[FW_VOLT]
         self.saturated = np.zeros(n, dtype=bool)
-        self.integral_As = r[_fused.FW_INTEG]
-        self.noise_A = r[_fused.FW_NOISE]   # the current-sensor noise of the last tick (drawn by tick())
-        self._y = r[_fused.FW_Y]            # filter state [A]
+        self.integral_As = r[FW_INTEG]
+        self.noise_A = r[FW_NOISE]   # the current-sensor noise of the last tick (drawn by tick())
+        self._y = r[FW_Y]            # filter state [A]
         self._e = np.zeros(n)
         self._u = np.zeros(n)
         self._tmp = np.zeros(n)
@@ -230,67 +231,6 @@ class InnerLoop:
         ``noise_A`` (n,): the current-sensor noise to use (already scaled, A); ``None`` draws
         ``N(0, current_noise_A^2)`` from the loop's generator (nothing when the std is 0).
         """
-        if self.use_kernel:
-            return self._tick_kernel(tau_ref_Nm, noise_A)
-        e, u, tmp, y = self._e, self._u, self._tmp, self._y
-        np.multiply(tau_ref_Nm, self._c_invKI, out=self.i_des_A)
-        i_des = self.i_des_A
-        if self.rl:                     # the current limit acts on the request
-            np.minimum(i_des, self._c_imax, out=i_des)
-            np.maximum(i_des, self._c_nimax, out=i_des)
-        # measured current: the winding current now (rl) or the last tick's output (ideal)
-        if self.rl:
-            assert self.elec is not None
-            i_now = self.elec.i_A
-        else:
-            i_now = self.i_out_A
-        if noise_A is not None:
-            np.copyto(self.noise_A, noise_A)
-            np.add(i_now, self.noise_A, out=self.i_meas_A)
-        elif self._sigma > 0.0:
-            self.rng.standard_normal(out=self.noise_A)
-            self.noise_A *= self._c_sigma
-            np.add(i_now, self.noise_A, out=self.i_meas_A)
-        else:
-            np.copyto(self.i_meas_A, i_now)
-        np.subtract(i_des, self.i_meas_A, out=e)
-        # conditional integration: freeze while saturated and e pushes further out
-        np.greater(e, self._c_zero, out=self._push)
-        np.greater(y, self._c_zero, out=self._push2)
-        np.equal(self._push, self._push2, out=self._push)     # sign(e) == sign(y) (approx.)
-        np.logical_and(self._push, self.saturated, out=self._push)
-        np.logical_not(self._push, out=self._push)              # integrate where allowed
-        np.copyto(self._push_f, self._push)
-        np.multiply(e, self._c_dt, out=tmp)
-        tmp *= self._push_f
-        self.integral_As += tmp
-        # PI
-        np.multiply(e, self._c_kp, out=u)
-        np.multiply(self.integral_As, self._c_ki, out=tmp)
-        u += tmp
-        # first-order low-pass, exact ZOH: y += a (u - y)
-        np.subtract(u, y, out=tmp)
-        tmp *= self._c_a
-        y += tmp
-        np.multiply(y, self._c_KI, out=self.tau_filtered_Nm)
-        # output limit on the filter variable (clamped in place: no wind-up of the filter):
-        # ideal: the current limit; rl: the bus voltage, y = v / R up to +-V_max / R
-        np.minimum(y, self._c_ymax, out=tmp)
-        np.maximum(tmp, self._c_nymax, out=tmp)
-        np.not_equal(tmp, y, out=self.saturated)
-        np.copyto(y, tmp)
-        if self.rl:
-            # the voltage that drives the filtered current through the winding at standstill
-            np.multiply(y, self._c_R, out=self.voltage_V)
-        else:
-            np.copyto(self.i_out_A, y)
-            np.multiply(y, self._c_KI, out=self.tau_out_Nm)
-
-    #: run :meth:`tick` through :func:`scitdog_cli._kernels.firmware_tick` (numba) when available;
-    #: the numpy code is the reference and the fallback (bit-for-bit the same results)
-    use_kernel = _kernels.AVAILABLE
-
-    def _tick_kernel(self, tau_ref_Nm, noise_A) -> None:
         use_noise = False
         if noise_A is not None:
             np.copyto(self.noise_A, noise_A)
@@ -305,9 +245,11 @@ class InnerLoop:
             i_now = self.elec.i_A
         else:
             i_now = self.i_out_A
-        _kernels.firmware_tick(
-            np.asarray(tau_ref_Nm, dtype=float), self.noise_A, use_noise, self.rl, self._inv_KI, p.i_max_A,
-            self.dt_s, p.kp, p.ki, self._a, p.K_I_NmPerA, float(self._c_ymax), self.R_ohm,
+        tau = tau_ref_Nm
+        if not (type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (self.n,)):
+            tau = np.ascontiguousarray(np.broadcast_to(np.asarray(tau, dtype=float), (self.n,)))
+        firmware_tick(
+            tau, self.noise_A, use_noise, self.rl, self._inv_KI, p.i_max_A, self.dt_s, p.kp, p.ki, self._a, p.K_I_NmPerA, float(self._c_ymax), self.R_ohm,
             i_now, self.i_des_A, self.i_meas_A, self.integral_As,
             self._y, self.saturated, self.tau_filtered_Nm, self.voltage_V, self.i_out_A, self.tau_out_Nm)
 
@@ -318,19 +260,78 @@ class InnerLoop:
             el = self.elec
             assert el is not None
             w = self._zeros if omega_radps is None else omega_radps
-            if self.use_kernel:
-                _kernels.winding_advance(self.voltage_V, w, el.K, el.inv_R, el.E, el.F, self.params.K_I_NmPerA,
-                                         el.i_A, el.i_mean_A, self.tau_out_Nm, self.i_out_A)
-                return self.tau_out_Nm
-            i_mean = el.advance(self.voltage_V, w)
-            np.multiply(i_mean, self._c_KI, out=self.tau_out_Nm)
-            np.copyto(self.i_out_A, el.i_A)
+            if not (type(w) is np.ndarray and w.dtype == np.float64 and w.shape == (self.n,)):
+                w = np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=float), (self.n,)))
+            winding_advance(self.voltage_V, w, el.K, el.inv_R, el.E, el.F, self.params.K_I_NmPerA, el.i_A,
+                            el.i_mean_A, self.tau_out_Nm, self.i_out_A)
         return self.tau_out_Nm
 
     def step(self, tau_ref_Nm, omega_radps=None) -> np.ndarray:
         """One firmware tick and one physics step of the same length (``physics_dt_s = dt_s``)."""
         self.tick(tau_ref_Nm)
         return self.advance(omega_radps)
+
+
+# Rows of the firmware state array (InnerLoop.state_rows, (FW_ROWS, n)): its public arrays
+(FW_IDES, FW_IMEAS, FW_IOUT, FW_TAUF, FW_TAUO, FW_VOLT, FW_INTEG, FW_Y, FW_NOISE) = range(9)
+FW_ROWS = 9
+
+
+@njit
+def firmware_tick(tau_ref, noise, use_noise, rl, invKI, imax, dt, kp, ki, a, KI, ymax, R, i_now,
+                  i_des, i_meas, integ, y, sat, tau_f, volt, i_out, tau_out):
+    """:meth:`InnerLoop.tick`, joint by joint (paper Fig. 4; module docstring): the request
+    ``tau_ref / K_I`` (limited to ``imax`` with the winding), the measured current (plus
+    ``noise``), the PI with conditional integration (frozen while saturated and pushing
+    further), the first-order filter, the output limit (``ymax``), the voltage (``rl``) or the
+    current and torque (ideal)."""
+    for j in range(y.shape[0]):
+        d = tau_ref[j] * invKI
+        if rl:
+            if d > imax:
+                d = imax
+            if d < -imax:
+                d = -imax
+        i_des[j] = d
+        im = i_now[j] + noise[j] if use_noise else i_now[j]
+        i_meas[j] = im
+        e = d - im
+        yj = y[j]
+        tmp = e * dt
+        if sat[j] and ((e > 0.0) == (yj > 0.0)):
+            tmp = tmp * 0.0              # the frozen integral: + 0 (x 0.0 keeps -0.0 and NaN as before)
+        else:
+            tmp = tmp * 1.0
+        ig = integ[j] + tmp
+        integ[j] = ig
+        u = e * kp
+        u = u + ig * ki
+        yj = yj + (u - yj) * a
+        tau_f[j] = yj * KI
+        c = yj
+        if c > ymax:
+            c = ymax
+        if c < -ymax:
+            c = -ymax
+        sat[j] = c != yj
+        y[j] = c
+        if rl:
+            volt[j] = c * R
+        else:
+            i_out[j] = c
+            tau_out[j] = c * KI
+
+
+@njit
+def winding_advance(v, omega, K, inv_R, E, F, KI, i, i_mean, tau_out, i_out):
+    """:meth:`InnerLoop.advance`: each winding over one physics step
+    (:func:`scitdog_cli.model.motor_electrics.winding_step`) and the torque ``K_I i_mean``."""
+    for j in range(i.shape[0]):
+        ij, im = winding_step(v[j], omega[j], K, inv_R, E, F, i[j])
+        i_mean[j] = im
+        i[j] = ij
+        tau_out[j] = im * KI
+        i_out[j] = ij
 
 
 def closed_loop_tf(params: InnerLoopParams) -> tuple[np.ndarray, np.ndarray]:

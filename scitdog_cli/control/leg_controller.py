@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import N_JOINTS, N_LEGS, _fused, _kernels
+from .. import N_JOINTS, N_LEGS
 from ..config.spec import to_plain
 from ..interfaces import Action, Observation
+from ..model.kernel_cache import AVAILABLE, njit
 from ..model.kinematics import (
     JointReferences,
     LegGeometry,
@@ -33,10 +34,11 @@ from ..model.kinematics import (
 from ..model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque  # noqa: F401
 from ..model.motor_leg import MotorLegParams
 from ..model.transmission import KneeDrive
+from . import outer_tick as _ot
 from .compliance import ComplianceLaw, radial_wire_stiffness
 from .estimator import LoadVelocityEstimator
 from .feedforward import FeedForward
-from .gains import ConstantGain, ErfDamping, ExponentialSpring, SechStiffness, make_schedule, wire_compensation
+from .gains import make_schedule, wire_compensation
 
 G = 9.81   # only the default when a robot config has no sim.gravity_mps2
 
@@ -185,7 +187,7 @@ class LegController:
         self._law_tau_flat = self.law.tau.reshape(-1)
         if not np.shares_memory(self._law_tau_flat, self.law.tau):
             self.use_kernel = False
-        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+        self._fz = self._fused_setup() if AVAILABLE else None
         self._fz_obs: tuple | None = None
 
     def limit_torque(self, tau_max_Nm: float) -> None:
@@ -195,31 +197,19 @@ class LegController:
             raise ValueError(f"torque limit must be > 0 Nm, got {tau_max_Nm!r}")
         self.tau_max = min(self.tau_max, float(tau_max_Nm))
         self._clamp_joint = np.inf if self.drive.coupled else self.tau_max
-        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+        self._fz = self._fused_setup() if AVAILABLE else None
 
-    #: run the whole tick in :mod:`scitdog_cli._fused` (one numba call, two around a task-force
+    #: run the whole tick in :mod:`scitdog_cli.control.outer_tick` (one numba call, two around a task-force
     #: callback) when available and the configuration is supported; the block-by-block path
     #: below is the reference and the fallback (same results to rounding, tests/test_kernels.py)
-    use_fused = _fused.AVAILABLE
+    use_fused = AVAILABLE
 
     def _fused_setup(self):
         """The fused tick's parameter vector, work vector and offsets (None: not supported)."""
-        F = _fused
+        F = _ot
         P = np.zeros(F.P_SIZE)
         g, m, mlp, law = self.geom, self.mass, self.mlp, self.law
-        sched = []
-        for sc in (law.stiffness, law.damping):
-            if isinstance(sc, ConstantGain):
-                sched.append((F.SCHED_CONSTANT, sc.k, 0.0, 0.0, 0.0))
-            elif isinstance(sc, SechStiffness):
-                sched.append((F.SCHED_SECH, sc.k1, sc.k2, sc.kc, 0.0))
-            elif isinstance(sc, ErfDamping):
-                sched.append((F.SCHED_ERF, sc.k1, sc.k2, sc.kc, 0.0))
-            elif isinstance(sc, ExponentialSpring):
-                cap = 700.0 if sc.e_max_m is None else min(sc.e_max_m / sc.e_unit_m, 700.0)   # gains: arg cap
-                sched.append((F.SCHED_EXP, sc.k, 1.0 / sc.e_unit_m, cap, 0.0))
-            else:
-                return None
+        sched = [sc.kernel_params for sc in (law.stiffness, law.damping)]      # control/gains.py
         eps = float(mlp.coulomb_eps_radps)
         if self.est.hold != "zoh" or not eps > 0.0 or m.masses_kg.size != 4:
             return None
@@ -280,22 +270,22 @@ class LegController:
         out = self._action.tau_ref_Nm
         contact = obs.foot_contact
         if self.task_force is None:
-            rc = _fused.outer_tick(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor,
+            rc = _ot.outer_tick(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor,
                                    obs.dq_motor, obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro, contact,
                                    self._prev_contact, self._start, self._xdd_des, self._R, float(t_s), out)
-            if rc != _fused.OK:
+            if rc != _ot.OK:
                 self._fused_error(rc)
             return self._action
-        rc = _fused.outer_pre(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor, obs.dq_motor,
+        rc = _ot.outer_pre(sv, fz["off"], fz["P"], fz["W"], fz["coef"], fz["state"], obs.q_motor, obs.dq_motor,
                               obs.tau_measured_Nm, obs.imu_quat, obs.imu_gyro, contact, self._prev_contact,
                               self._start, self._xdd_des, self._R, float(t_s))
-        if rc != _fused.OK:
+        if rc != _ot.OK:
             self._fused_error(rc)
         # the foot positions and velocities of this tick are in the /outer signals already
         f = self.task_force(t_s, contact, self._R, self._x_sig, self._xd_sig, obs.imu_gyro)
         if not (type(f) is np.ndarray and f.dtype == np.float64 and f.shape == (N_LEGS, 3) and f.flags.c_contiguous):
             f = np.ascontiguousarray(np.reshape(f, (N_LEGS, 3)), dtype=float)
-        _fused.outer_post(sv, fz["off"], fz["P"], fz["W"], f, True, obs.q_motor, obs.dq_motor, contact, self._start,
+        _ot.outer_post(sv, fz["off"], fz["P"], fz["W"], f, True, obs.q_motor, obs.dq_motor, contact, self._start,
                           obs.imu_quat, obs.imu_gyro, out)
         return self._action
 
@@ -303,15 +293,15 @@ class LegController:
         """Raise the owner's error for a fused tick that could not finish."""
         fz = self._fz
         assert fz is not None
-        if rc == _fused.ERR_WIRE:            # paper eq. (10): K_des >= K_w
-            k = fz["W"][_fused.W_KDES:_fused.W_KDES + N_LEGS].copy()
-            wire_compensation(k, fz["P"][_fused.P_KW:_fused.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
+        if rc == _ot.ERR_WIRE:            # paper eq. (10): K_des >= K_w
+            k = fz["W"][_ot.W_KDES:_ot.W_KDES + N_LEGS].copy()
+            wire_compensation(k, fz["P"][_ot.P_KW:_ot.P_KW + N_LEGS].copy(), out=k)   # K_w_cart
         raise RuntimeError(f"fused outer tick failed with code {rc}")  # pragma: no cover
 
     #: run the end of :meth:`step` (torque sum, clamp, signal copies) in
-    #: :func:`scitdog_cli._kernels.controller_tail` (numba) when available; the numpy code is
+    #: :func:`controller_tail` (numba) when available; the numpy code is
     #: the reference and the fallback (same results)
-    use_kernel = _kernels.AVAILABLE
+    use_kernel = AVAILABLE
 
     def _ref_cached(self) -> bool:
         """True if the foot reference is unchanged since the last IK (holding still)."""
@@ -360,7 +350,7 @@ class LegController:
         start = self._start
         if self.use_kernel and q_ref.shape == dq_ref.shape == alpha_ref.shape == (N_LEGS, 3) \
                 and contact.dtype == np.bool_ and contact.shape == (N_LEGS,):
-            if _kernels.controller_head(self.sig_vector, self._head_off, q_ref, dq_ref, alpha_ref, contact,
+            if controller_head(self.sig_vector, self._head_off, q_ref, dq_ref, alpha_ref, contact,
                                         self._prev_contact, self._not_prev, start):
                 mask = self._reset_mask
                 np.copyto(mask.reshape(N_LEGS, 3), start[:, None])
@@ -424,7 +414,7 @@ class LegController:
 
         # 5. torque reference and clamp, and the remaining signals for the log
         if self.use_kernel:
-            _kernels.controller_tail(self.sig_vector, self._tail_off, self._law_tau_flat, tau_alpha, tau_task,
+            controller_tail(self.sig_vector, self._tail_off, self._law_tau_flat, tau_alpha, tau_task,
                                      self._clamp_joint, self._action.tau_ref_Nm, law.x, law.xd, law.r, obs.q_motor,
                                      obs.dq_motor, dq_l, contact, start, obs.imu_quat, obs.imu_gyro)
             self._clamp_motors()
@@ -497,3 +487,67 @@ class TorqueSineController:
 
     def record_applied(self, applied: Action) -> None:
         self.sig["tau_applied"][:] = applied.tau_ref_Nm
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+# the block path's bookkeeping (the fused tick does the same in control/outer_tick.py)
+
+@njit
+def controller_tail(sig, off, law_tau, tau_alpha, tau_task, tau_max, out, x, xd, r, q_m, dq_m, dql,
+                     contact, start, quat, gyro):
+    """The end of :meth:`LegController.step`: ``tau_ref = law.tau + tau_alpha + tau_task``
+    clamped to +-tau_max into ``out``, and the remaining /outer signals copied into ``sig``
+    (``off``: start offsets of tau_ref, x, xd, r, q_motor, dq_motor, dq_load_est, contact,
+    stance_start, imu_quat, imu_gyro)."""
+    o_tau = off[0]
+    hi = tau_max
+    lo = -tau_max
+    for i in range(law_tau.shape[0]):
+        t = law_tau[i] + tau_alpha[i]
+        t = t + tau_task[i]
+        sig[o_tau + i] = t
+        v = t
+        if not (v <= hi or v != v):            # np.minimum then np.maximum, NaN propagating
+            v = hi
+        if not (v >= lo or v != v):
+            v = lo
+        out[i] = v
+    nl = x.shape[0]
+    for l in range(nl):
+        for j in range(3):
+            sig[off[1] + 3 * l + j] = x[l, j]
+            sig[off[2] + 3 * l + j] = xd[l, j]
+        sig[off[3] + l] = r[l]
+        sig[off[7] + l] = 1.0 if contact[l] else 0.0
+        sig[off[8] + l] = 1.0 if start[l] else 0.0
+    for i in range(q_m.shape[0]):
+        sig[off[4] + i] = q_m[i]
+        sig[off[5] + i] = dq_m[i]
+        sig[off[6] + i] = dql[i]
+    for i in range(quat.shape[0]):
+        sig[off[9] + i] = quat[i]
+    for i in range(gyro.shape[0]):
+        sig[off[10] + i] = gyro[i]
+
+
+@njit
+def controller_head(sig, off, q_ref, dq_ref, alpha_ref, contact, prev, not_prev, start):
+    """Step 1-2 bookkeeping of :meth:`LegController.step`: the joint references into ``sig``
+    (``off``: start offsets of q_ref, dq_ref, alpha_ref), ``start = contact & ~prev``,
+    ``prev = contact``. Returns True if some leg starts a stance."""
+    for l in range(q_ref.shape[0]):
+        for j in range(3):
+            sig[off[0] + 3 * l + j] = q_ref[l, j]
+            sig[off[1] + 3 * l + j] = dq_ref[l, j]
+            sig[off[2] + 3 * l + j] = alpha_ref[l, j]
+    any_start = False
+    for l in range(contact.shape[0]):
+        c = contact[l]
+        npv = not prev[l]
+        not_prev[l] = npv
+        s = c and npv
+        start[l] = s
+        if s:
+            any_start = True
+        prev[l] = c
+    return any_start

@@ -27,11 +27,13 @@ the same formula with ``(l1, l2) -> (a, b)``; the foot is ``(a, b) = (l1, l2)``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import LEGS, N_LEGS
+from .kernel_cache import njit
 
 __all__ = [
     "LegGeometry",
@@ -47,6 +49,11 @@ __all__ = [
     "dr_dq",
     "joint_velocity_from_foot",
     "joint_acceleration_from_foot",
+    "point_jac",
+    "solve3",
+    "joint_references_leg",
+    "radial_leg",
+    "radial_of_knee_array",
 ]
 
 _SIDE = np.array([1.0, -1.0, 1.0, -1.0])  # FL, FR, RL, RR
@@ -444,6 +451,7 @@ class LegKinematics:
         self.r = np.zeros(N_LEGS)
         self.rdot = np.zeros(N_LEGS)
         self._T = np.zeros((8, N_LEGS))
+        self.trig = self._T             # the trig rows of the last update (S0, C0, ...): read-only use
         self._w = np.zeros((3, N_LEGS))
         self._tmp = np.zeros(N_LEGS)
         self.d_radial = np.zeros((N_LEGS, 3))
@@ -469,13 +477,9 @@ class LegKinematics:
 
 def radial_of_knee(q_knee, geom: LegGeometry, out) -> np.ndarray:
     """:func:`radial`'s ``r`` (4,) from the knee angles alone (``q_knee`` (4,), any strides),
-    into ``out``: the same operations as :class:`LegKinematics` (bit-for-bit), no allocation."""
+    into ``out``, through :func:`radial_of_knee_array` (no allocation)."""
     l1, l2 = geom.l1_m, geom.l2_m
-    np.cos(q_knee, out=out)
-    out *= 2.0 * l1 * l2
-    out += l1 * l1 + l2 * l2
-    np.maximum(out, 0.0, out=out)
-    np.sqrt(out, out=out)
+    radial_of_knee_array(np.asarray(q_knee, dtype=float), 2.0 * l1 * l2, l1 * l1 + l2 * l2, out)
     return out
 
 
@@ -566,3 +570,189 @@ class JointReferences:
         mul(c0, u2, out=t)
         out[:, 2] += t
         return out
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+# One leg at a time, scalar arithmetic in a fixed order (numba, fastmath off): the fused outer
+# tick (control/outer_tick.py), the simulated robot's contact estimate and the recorder call
+# these; the array functions above are the vectorised reference of the same formulas.
+
+@njit
+def point_jac(s0, c0, s1, c1, s12, c12, a, b, sd):
+    """The point ``(a, b)`` of one leg (:func:`point_kernel`'s formulas): position and the
+    Jacobian entries (the (0, 0) entry is 0): (px, py, pz, j10, j20, j01, j11, j21, j02, j12, j22)."""
+    as1 = s1 * a
+    ac1 = c1 * a
+    bs12 = s12 * b
+    bc12 = c12 * b
+    v0 = -(as1 + bs12)
+    v2 = -(ac1 + bc12)
+    sd0 = s0 * sd
+    sd1 = c0 * sd
+    py = sd1 - s0 * v2
+    pz = sd0 + c0 * v2
+    return v0, py, pz, -pz, py, v2, s0 * v0, -(c0 * v0), -bc12, -(s0 * bs12), c0 * bs12
+
+
+@njit
+def mod2pi(x):
+    """``np.mod(x, 2 pi)``: Python's float ``%`` (fmod, then the divisor's sign), as numpy's."""
+    return x % (2.0 * math.pi)
+
+
+@njit
+def solve3(A, ao, S, so, b0, b1, b2):
+    """``J^-1 b`` for the 3x3 row-major ``J = A[ao:ao + 9]``, by Gaussian elimination with
+    partial pivoting (LAPACK ``dgesv``'s algorithm for n = 3: ``numpy.linalg.solve``), in the
+    scratch ``S[so:so + 12]``. Returns (ok, x0, x1, x2); ok is False for an exactly singular
+    matrix (numpy raises LinAlgError)."""
+    for i in range(3):
+        for j in range(3):
+            S[so + 4 * i + j] = A[ao + 3 * i + j]
+    S[so + 3] = b0
+    S[so + 7] = b1
+    S[so + 11] = b2
+    for k in range(3):
+        p = k
+        m = abs(S[so + 4 * k + k])
+        for i in range(k + 1, 3):
+            v = abs(S[so + 4 * i + k])
+            if v > m:
+                m = v
+                p = i
+        if S[so + 4 * p + k] == 0.0:
+            return False, 0.0, 0.0, 0.0
+        if p != k:
+            for j in range(4):
+                t = S[so + 4 * k + j]
+                S[so + 4 * k + j] = S[so + 4 * p + j]
+                S[so + 4 * p + j] = t
+        inv = 1.0 / S[so + 4 * k + k]
+        for i in range(k + 1, 3):
+            f = S[so + 4 * i + k] * inv
+            for j in range(k + 1, 4):
+                S[so + 4 * i + j] = S[so + 4 * i + j] - f * S[so + 4 * k + j]
+    x2 = S[so + 11] / S[so + 10]
+    x1 = (S[so + 7] - S[so + 6] * x2) / S[so + 5]
+    x0 = (S[so + 3] - S[so + 1] * x1 - S[so + 2] * x2) / S[so + 0]
+    return True, x0, x1, x2
+
+
+@njit
+def joint_references_leg(l1, l2, d, side, sd, p0, p1, p2, v0, v1, v2, a0, a1, a2, S, jo, so):
+    """Joint references of one leg from its foot target (:class:`JointReferences`:
+    :func:`inverse_kinematics`, ``dq = J^-1 pdot``, ``alpha = J^-1 (pddot - Jdot dq)`` with
+    :func:`point_acceleration_bias`'s ``Jdot dq``): ``(ok, q0, q1, q2, w0, w1, w2, al0, al1,
+    al2)``; ok is False where the array functions raise (unreachable target, singular leg).
+    ``p``, ``v``, ``a``: target position, velocity, acceleration; ``d`` the span offset, ``sd``
+    ``side d``; ``S[jo:jo + 9]`` receives the Jacobian, ``S[so:so + 12]`` scratch."""
+    bad = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if not (math.isfinite(p0) and math.isfinite(p1) and math.isfinite(p2)):
+        return bad
+    rho = math.hypot(p1, p2)
+    if rho < d - 1e-12 or rho != rho:
+        return bad
+    rr = rho if rho >= 1e-300 else 1e-300
+    cphi = side * d / rr
+    if cphi > 1.0:
+        cphi = 1.0
+    if cphi < -1.0:
+        cphi = -1.0
+    q0 = math.atan2(p2, p1) + math.acos(cphi)
+    q0 = mod2pi(q0 + math.pi) - math.pi
+    s0 = math.sin(q0)
+    c0 = math.cos(q0)
+    vx = p0
+    vz = -s0 * p1 + c0 * p2
+    r2 = vx * vx + vz * vz
+    c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    if not (c2 >= -1.0 - 1e-9 and c2 <= 1.0 + 1e-9):
+        return bad
+    cc = c2
+    if cc > 1.0:
+        cc = 1.0
+    if cc < -1.0:
+        cc = -1.0
+    q2 = -math.acos(cc)
+    q1 = math.atan2(-vx, -vz) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+    q1 = mod2pi(q1 + math.pi) - math.pi
+    # Jacobian at q (trig_full + point_kernel of the foot)
+    s1 = math.sin(q1)
+    c1 = math.cos(q1)
+    q12 = q1 + q2
+    s12 = math.sin(q12)
+    c12 = math.cos(q12)
+    px, py, pz, j10, j20, j01, j11, j21, j02, j12, j22 = point_jac(s0, c0, s1, c1, s12, c12, l1, l2, sd)
+    S[jo + 0] = 0.0
+    S[jo + 1] = j01
+    S[jo + 2] = j02
+    S[jo + 3] = j10
+    S[jo + 4] = j11
+    S[jo + 5] = j12
+    S[jo + 6] = j20
+    S[jo + 7] = j21
+    S[jo + 8] = j22
+    ok, w0, w1, w2 = solve3(S, jo, S, so, v0, v1, v2)
+    if not ok:
+        return bad
+    # Jdot dq of the foot (JointReferences._acceleration_bias, operation for operation)
+    a = l1
+    b = l2
+    w12 = w1 + w2
+    w1s = w1 * w1
+    w12s = w12 * w12
+    w0s = w0 * w0
+    u2v = -a * c1
+    u2v = u2v - b * c12
+    vd2 = a * s1
+    vd2 = vd2 * w1
+    t = b * s12
+    t = t * w12
+    vd2 = vd2 + t
+    u0 = a * s1
+    u0 = u0 * w1s
+    t = b * s12
+    t = t * w12s
+    u0 = u0 + t
+    u1 = (-2.0 * w0) * vd2
+    u1 = u1 - w0s * sd
+    u2 = a * c1
+    u2 = u2 * w1s
+    t = b * c12
+    t = t * w12s
+    u2 = u2 + t
+    u2 = u2 - w0s * u2v
+    bias0 = u0
+    bias1 = c0 * u1 - s0 * u2
+    bias2 = s0 * u1 + c0 * u2
+    ok, al0, al1, al2 = solve3(S, jo, S, so, a0 - bias0, a1 - bias1, a2 - bias2)
+    if not ok:
+        return bad
+    return True, q0, q1, q2, w0, w1, w2, al0, al1, al2
+
+
+@njit
+def radial_r(c2, c_r2, c_r0):
+    """The radial coordinate ``r = sqrt(max(cos(q2) 2 l1 l2 + l1^2 + l2^2, 0))`` (:func:`radial`;
+    ``c_r2 = 2 l1 l2``, ``c_r0 = l1^2 + l2^2``; ``c2 = cos q2``)."""
+    rr = c2 * c_r2
+    rr = rr + c_r0
+    if rr < 0.0:                    # np.maximum(r, 0.0), NaN propagating
+        rr = 0.0
+    return math.sqrt(rr)
+
+
+@njit
+def radial_leg(c2, s2, w2, c_r2, c_r0, c_rd):
+    """:func:`radial_r` and its rate ``rdot = -l1 l2 s2 dq2 / r`` (``c_rd = -l1 l2``): (r, rdot)."""
+    rr = radial_r(c2, c_r2, c_r0)
+    rd = s2 * c_rd
+    rd = rd * w2
+    return rr, rd / rr
+
+
+@njit
+def radial_of_knee_array(q_knee, c_r2, c_r0, out):
+    """:func:`radial_r` of each knee angle ``q_knee`` into ``out``."""
+    for l in range(out.shape[0]):
+        out[l] = radial_r(math.cos(q_knee[l]), c_r2, c_r0)

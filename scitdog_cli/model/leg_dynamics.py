@@ -25,13 +25,25 @@ model per thread.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import N_LEGS, _kernels
-from .kinematics import LegGeometry, as_cart, as_q, foot_jacobian, point_acceleration_bias, point_kernel, trig_full
+from .. import N_LEGS
+from .kernel_cache import njit
+from .kinematics import (
+    LegGeometry,
+    as_cart,
+    as_q,
+    foot_jacobian,
+    point_acceleration_bias,
+    point_jac,
+    point_kernel,
+    radial_leg,
+    trig_full,
+)
 
 __all__ = ["LegMassModel", "link_positions", "mass_matrix", "gravity_torque", "coriolis_torque",
            "body_weight_torque"]
@@ -254,6 +266,7 @@ class LegModelKinematics:
         self.q = np.zeros((N_LEGS, 3))
         self.dq = np.zeros((N_LEGS, 3))
         self._T = np.zeros((8, N_LEGS))
+        self.trig = self._T             # the trig rows of the last update (S0, C0, ...): read-only use
         self._Tb = self._T[:, :, None]                 # (8, 4, 1): broadcasts over the batch
         self._tmp = np.zeros(N_LEGS)
         self._w = np.zeros((3, N_LEGS, nb))
@@ -304,61 +317,10 @@ class LegModelKinematics:
     def update(self, q, dq) -> None:
         """FK, Jacobians (foot, mass-weighted point, links), ``pdot``, ``r``, ``rdot`` for ``q``, ``dq``.
 
-        :func:`kinematics._point_kernel`'s operations, with the products that share a factor
-        computed in one call over stacked rows (``[s1, c1] * a``, ``[s0, c0] * v2``, ...).
+        One call of :func:`leg_kin_update` (compiled), then ``pdot = J dq``.
         """
-        if self.use_kernel:
-            k = self._kargs
-            _kernels.leg_kin_update(np.reshape(q, (N_LEGS, 3)), np.reshape(dq, (N_LEGS, 3)), *k)
-            np.matmul(self.J, self._dq_col, out=self._pdot_col)
-            return
-        self._update_numpy(q, dq)
-
-    #: compute :meth:`update` (and the elementwise part of :meth:`coriolis_torque`) in
-    #: :func:`scitdog_cli._kernels.leg_kin_update` (numba) when available; the numpy code is the
-    #: reference and the fallback (same results)
-    use_kernel = _kernels.AVAILABLE
-
-    def _update_numpy(self, q, dq) -> None:
-        from .kinematics import radial_kernel
-
-        np.copyto(self.q, np.reshape(q, (N_LEGS, 3)))
-        np.copyto(self.dq, np.reshape(dq, (N_LEGS, 3)))
-        g = self.geom
-        T = self._T
-        trig_full(self.q, T, self._tmp)
-        Tb = self._Tb
-        sc0 = Tb[0:2]                    # [s0, c0]
-        mul, add, sub, neg, copyto = np.multiply, np.add, np.subtract, np.negative, np.copyto
-        AB, BB, V = self._AB, self._BB, self._V
-        mul(Tb[2:4], self._a, out=AB)    # [s1 a, c1 a]
-        mul(Tb[6:8], self._b, out=BB)    # [s12 b, c12 b]
-        add(AB, BB, out=V)
-        neg(V, out=V)                    # v0 = -(a s1 + b s12), v2 = -(a c1 + b c12)
-        v0, v2 = V[0], V[1]
-        pos, jac = self._pos, self._jac
-        copyto(pos[..., 0], v0)
-        SD, SV = self.sd_trig, self._SV
-        mul(sc0, self._sdb, out=SD)      # [s0 sd, c0 sd]
-        mul(sc0, v2, out=SV)             # [s0 v2, c0 v2]
-        sub(SD[1], SV[0], out=pos[..., 1])   # p_y = c0 sd - s0 v2
-        add(SD[0], SV[1], out=pos[..., 2])   # p_z = s0 sd + c0 v2
-        neg(pos[..., 2], out=jac[..., 1, 0])
-        copyto(jac[..., 2, 0], pos[..., 1])
-        # swing column: Rx(q0) [v2, 0, -v0]
-        copyto(jac[..., 0, 1], v2)
-        S0V0 = self._S0V0
-        mul(sc0, v0, out=S0V0)
-        copyto(jac[..., 1, 1], S0V0[0])
-        neg(S0V0[1], out=jac[..., 2, 1])
-        # knee column: Rx(q0) [-b c12, 0, b s12]
-        neg(BB[1], out=jac[..., 0, 2])
-        S0T = self._S0T
-        mul(sc0, BB[0], out=S0T)
-        neg(S0T[0], out=jac[..., 1, 2])
-        copyto(jac[..., 2, 2], S0T[1])
+        leg_kin_update(np.reshape(q, (N_LEGS, 3)), np.reshape(dq, (N_LEGS, 3)), *self._kargs)
         np.matmul(self.J, self._dq_col, out=self._pdot_col)
-        radial_kernel(T, self.dq[:, 2], g.l1_m, g.l2_m, self.r, self.rdot)
 
     def radial_of_point(self, p, pdot, r_out, rdot_out) -> None:
         """As :meth:`LegKinematics.radial_of_point` (same operations; the swing-origin products
@@ -393,13 +355,11 @@ class LegModelKinematics:
     def coriolis_torque(self, out) -> np.ndarray:
         """:func:`coriolis_torque` at the last :meth:`update` (``out`` (4, 3)).
 
-        The acceleration bias ``Jdot_k dq`` of :func:`kinematics._point_acceleration_bias`,
-        operation for operation, reusing the point kernel's products of the link columns
-        (``a s1``, ``a c1``, ``b s12``, ``b c12``, ``v2``).
+        ``sum_k J_k^T (m_k Jdot_k dq)``: the mass-weighted link accelerations come from
+        :func:`leg_kin_update` (:func:`link_coriolis_acc`).
         """
-        if self.use_kernel:                          # acc was computed by update()
-            np.matmul(self._acc_row, self._link_J_rows, out=out[:, None, :])
-            return out
+        np.matmul(self._acc_row, self._link_J_rows, out=out[:, None, :])      # acc: by update()
+        return out
         mul, add, sub = np.multiply, np.add, np.subtract
         sc0 = self._Tb[0:2]
         AB, BB = self._AB[:, :, 2:], self._BB[:, :, 2:]
@@ -439,3 +399,142 @@ class LegModelKinematics:
         acc *= self._m_col
         np.matmul(self._acc_row, self._link_J_rows, out=out[:, None, :])
         return out
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def link_coriolis_acc(s0, c0, as1, ac1, bs12, bc12, w1, w12, w1s, w12s, w0s, m2w0, sd, mk):
+    """``m Jdot dq`` of one point mass (:func:`point_acceleration_bias`'s formula) from the point
+    kernel's products ``a s1``, ``a c1``, ``b s12``, ``b c12`` and the rates ``w1``,
+    ``w12 = w1 + w2``, their squares, ``w0^2`` and ``-2 w0``: the mass-weighted acceleration
+    bias (3 values) whose ``J^T`` sum is :func:`coriolis_torque`."""
+    v2 = -(ac1 + bc12)
+    vd2 = as1 * w1 + bs12 * w12
+    R0 = as1 * w1s + bs12 * w12s
+    R1 = ac1 * w1s + bc12 * w12s
+    u1 = m2w0 * vd2 - w0s * sd
+    u2 = R1 - w0s * v2
+    return R0 * mk, (c0 * u1 - s0 * u2) * mk, (s0 * u1 + c0 * u2) * mk
+
+
+@njit
+def gravity_point_torque(gb0, gb1, gb2, m10, m20, m01, m11, m21, m02, m12, m22):
+    """:func:`gravity_torque` of one leg, ``-(g_body . Jm)``, from the Jacobian entries of the
+    mass-weighted point (``point_jac`` with ``LegMassModel.weighted_point``)."""
+    return (-(gb0 * 0.0 + gb1 * m10 + gb2 * m20), -(gb0 * m01 + gb1 * m11 + gb2 * m21),
+            -(gb0 * m02 + gb1 * m12 + gb2 * m22))
+
+
+@njit
+def coriolis_leg(s0, c0, s1, c1, s12, c12, w0, w1, w2, sd, P, o_a, o_b, o_m, nk, W, o_acc, o_lj):
+    """:func:`coriolis_torque` of one leg, ``sum_k m_k J_k^T (Jdot_k dq)`` over its ``nk`` link
+    masses (offsets along thigh and shank ``P[o_a:]``, ``P[o_b:]``, masses ``P[o_m:]``), with the
+    links' accelerations and Jacobians in the scratch ``W[o_acc:]`` (3 nk) and ``W[o_lj:]``
+    (9 nk), summed in index order: (t0, t1, t2)."""
+    w12 = w1 + w2
+    w1s = w1 * w1
+    w12s = w12 * w12
+    w0s = w0 * w0
+    m2w0 = w0 * -2.0
+    for k in range(nk):
+        a = P[o_a + k]
+        b = P[o_b + k]
+        kx, ky, kz, k10, k20, k01, k11, k21, k02, k12, k22 = point_jac(s0, c0, s1, c1, s12, c12, a, b, sd)
+        as1 = s1 * a
+        ac1 = c1 * a
+        bs12 = s12 * b
+        bc12 = c12 * b
+        x0, x1, x2 = link_coriolis_acc(s0, c0, as1, ac1, bs12, bc12, w1, w12, w1s, w12s, w0s, m2w0, sd, P[o_m + k])
+        W[o_acc + 3 * k] = x0
+        W[o_acc + 3 * k + 1] = x1
+        W[o_acc + 3 * k + 2] = x2
+        o = o_lj + 9 * k
+        W[o + 0] = 0.0
+        W[o + 1] = k01
+        W[o + 2] = k02
+        W[o + 3] = k10
+        W[o + 4] = k11
+        W[o + 5] = k12
+        W[o + 6] = k20
+        W[o + 7] = k21
+        W[o + 8] = k22
+    t0 = 0.0
+    for k in range(nk):
+        for i in range(3):
+            t0 = t0 + W[o_acc + 3 * k + i] * W[o_lj + 9 * k + 3 * i]
+    t1 = 0.0
+    for k in range(nk):
+        for i in range(3):
+            t1 = t1 + W[o_acc + 3 * k + i] * W[o_lj + 9 * k + 3 * i + 1]
+    t2 = 0.0
+    for k in range(nk):
+        for i in range(3):
+            t2 = t2 + W[o_acc + 3 * k + i] * W[o_lj + 9 * k + 3 * i + 2]
+    return t0, t1, t2
+
+
+@njit
+def leg_kin_update(q_in, dq_in, q, dq, T, a, b, sdb, c_r2, c_r0, c_rd, AB, BB, V, SD, pos, jac,
+                   r, rdot, sd_link, m, acc):
+    """:meth:`LegModelKinematics.update`: the trig rows, the point kernel over the (4, 2 + K)
+    batch (foot, mass-weighted point, links), the radial coordinate (:func:`radial_leg`) and
+    the mass-weighted link accelerations ``acc`` of :meth:`LegModelKinematics.coriolis_torque`
+    (:func:`link_coriolis_acc`). The products ``J dq``, ``g J`` and ``acc J`` stay in numpy
+    (BLAS/einsum summation order)."""
+    nl = q.shape[0]
+    nb = a.shape[0]
+    for l in range(nl):
+        for i in range(3):
+            q[l, i] = q_in[l, i]
+            dq[l, i] = dq_in[l, i]
+        s0 = math.sin(q[l, 0]); c0 = math.cos(q[l, 0])
+        s1 = math.sin(q[l, 1]); c1 = math.cos(q[l, 1])
+        s2 = math.sin(q[l, 2]); c2 = math.cos(q[l, 2])
+        q12 = q[l, 1] + q[l, 2]
+        s12 = math.sin(q12); c12 = math.cos(q12)
+        T[0, l] = s0; T[1, l] = c0; T[2, l] = s1; T[3, l] = c1
+        T[4, l] = s2; T[5, l] = c2; T[6, l] = s12; T[7, l] = c12
+        for c in range(nb):
+            as1 = s1 * a[c]
+            ac1 = c1 * a[c]
+            bs12 = s12 * b[c]
+            bc12 = c12 * b[c]
+            AB[0, l, c] = as1; AB[1, l, c] = ac1
+            BB[0, l, c] = bs12; BB[1, l, c] = bc12
+            v0 = -(as1 + bs12)
+            v2 = -(ac1 + bc12)
+            V[0, l, c] = v0; V[1, l, c] = v2
+            sd0 = s0 * sdb[l, c]
+            sd1 = c0 * sdb[l, c]
+            SD[0, l, c] = sd0; SD[1, l, c] = sd1
+            py = sd1 - s0 * v2
+            pz = sd0 + c0 * v2
+            pos[l, c, 0] = v0; pos[l, c, 1] = py; pos[l, c, 2] = pz
+            jac[l, c, 1, 0] = -pz
+            jac[l, c, 2, 0] = py
+            jac[l, c, 0, 1] = v2
+            jac[l, c, 1, 1] = s0 * v0
+            jac[l, c, 2, 1] = -(c0 * v0)
+            jac[l, c, 0, 2] = -bc12
+            jac[l, c, 1, 2] = -(s0 * bs12)
+            jac[l, c, 2, 2] = c0 * bs12
+        rr, rd = radial_leg(c2, s2, dq[l, 2], c_r2, c_r0, c_rd)
+        r[l] = rr
+        rdot[l] = rd
+        # Coriolis: Jdot_k dq of every link mass, times its mass (coriolis_torque)
+        w1 = dq[l, 1]
+        w12 = dq[l, 1] + dq[l, 2]
+        w0 = dq[l, 0]
+        w1s = w1 * w1
+        w12s = w12 * w12
+        w0s = w0 * w0
+        m2w0 = w0 * -2.0
+        sdl = sd_link[l, 0]
+        for kk in range(nb - 2):
+            c = kk + 2
+            x0, x1, x2 = link_coriolis_acc(s0, c0, AB[0, l, c], AB[1, l, c], BB[0, l, c], BB[1, l, c], w1, w12,
+                                           w1s, w12s, w0s, m2w0, sdl, m[kk])
+            acc[l, kk, 0] = x0
+            acc[l, kk, 1] = x1
+            acc[l, kk, 2] = x2

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernel_cache import njit
+
 __all__ = ["ElectricalParams", "MotorElectrics", "available_torque_Nm", "no_load_speed_radps"]
 
 
@@ -98,13 +100,34 @@ class MotorElectrics:
 
     def advance(self, v_V, omega_radps) -> np.ndarray:
         """One step with voltage ``v`` and output speed ``omega`` held; returns the mean current."""
-        ss, d = self._ss, self._d
-        np.multiply(omega_radps, self.K, out=ss)       # back-EMF
-        np.subtract(v_V, ss, out=ss)
-        ss *= self.inv_R                               # i_ss = (v - K omega) / R
-        np.subtract(self.i_A, ss, out=d)               # i0 - i_ss
-        np.multiply(d, self.F, out=self.i_mean_A)
-        self.i_mean_A += ss
-        d *= self.E
-        np.add(ss, d, out=self.i_A)
+        n = self.n
+        v = np.broadcast_to(np.asarray(v_V, dtype=float), (n,))
+        w = np.broadcast_to(np.asarray(omega_radps, dtype=float), (n,))
+        winding_array(v, w, self.K, self.inv_R, self.E, self.F, self.i_A, self.i_mean_A)
         return self.i_mean_A
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def winding_step(v, omega, K, inv_R, E, F, i):
+    """One winding over one step with the voltage ``v`` and the speed ``omega`` held (exact):
+    ``i_ss = (v - K omega) / R``, ``i+ = i_ss + (i - i_ss) E``, the step's mean current
+    ``i_ss + (i - i_ss) F``: (i+, i_mean)."""
+    ss = omega * K
+    ss = v - ss
+    ss = ss * inv_R
+    d = i - ss
+    im = d * F
+    im = im + ss
+    d = d * E
+    return ss + d, im
+
+
+@njit
+def winding_array(v, omega, K, inv_R, E, F, i, i_mean):
+    """:func:`winding_step` of every winding, in place in ``i`` and ``i_mean``."""
+    for j in range(i.shape[0]):
+        ij, im = winding_step(v[j], omega[j], K, inv_R, E, F, i[j])
+        i_mean[j] = im
+        i[j] = ij

@@ -25,12 +25,15 @@ they oppose motion, so here ``tau_c * sign(omega)``. With ``eps > 0`` the sign i
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 import scipy.linalg
+
+from .kernel_cache import njit
 
 __all__ = [
     "MotorLegParams",
@@ -445,3 +448,14 @@ class MotorLegPlant:
         p = self.params
         acc = (self._u_m - p.B_m * self.omega_m - self.tau_wire) / p.J_m
         return acc
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def friction_smooth(omega, tau_c, B, eps):
+    """Paper eqs. (3)-(4) of one joint with the smooth sign (``eps > 0``): Coulomb
+    ``tanh(omega / eps) tau_c`` plus viscous ``B omega`` (:func:`motor_friction`,
+    :func:`load_friction`)."""
+    f = math.tanh(omega / eps) * tau_c
+    return f + B * omega

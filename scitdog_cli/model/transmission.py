@@ -36,8 +36,9 @@ from __future__ import annotations
 import numpy as np
 
 from .. import N_JOINTS, N_LEGS
+from .kernel_cache import njit
 
-__all__ = ["KneeDrive", "KNEE_DRIVES"]
+__all__ = ["KneeDrive", "KNEE_DRIVES", "clamp", "clamp_motor_torques", "knee_inertia_coupling"]
 
 #: ``robot.leg.knee_drive`` values -> coupling coefficient ``c``
 KNEE_DRIVES = {"hip": 1.0, "thigh": 0.0}
@@ -117,7 +118,42 @@ class KneeDrive:
         a = np.asarray(alpha_q, dtype=float).reshape(-1, 3)
         jk = np.asarray(J_m, dtype=float).reshape(-1, 3)[:, 2]
         o[:, 0] = 0.0
-        np.add(a[:, 1], a[:, 2], out=o[:, 1])
+        np.add(a[:, 1], a[:, 2], out=o[:, 1])             # knee_inertia_coupling's operations
         np.multiply(o[:, 1], jk, out=o[:, 1])
         np.multiply(a[:, 1], jk, out=o[:, 2])
         return out
+
+
+# ----------------------------------------------------------------------------- compiled kernels
+
+@njit
+def clamp(v, hi):
+    """``np.maximum(np.minimum(v, hi), -hi)`` (NaN propagating)."""
+    if not (v <= hi or v != v):
+        v = hi
+    if not (v >= -hi or v != v):
+        v = -hi
+    return v
+
+
+@njit
+def clamp_motor_torques(t0, t1, t2, hi, coupled):
+    """One leg's joint torques ``(t0, t1, t2)`` through the knee drive: the motor torques
+    ``T^-T tau`` clamped to ``+-hi`` and the joint torques ``T^T`` of them:
+    ``(m0, m1, m2, tau0, tau1, tau2)`` (the decoupled drive: each joint its own motor)."""
+    m1 = t1 - t2 if coupled else t1
+    m0 = clamp(t0, hi)
+    m1 = clamp(m1, hi)
+    m2 = clamp(t2, hi)
+    return m0, m1, m2, m0, (m1 + m2 if coupled else m1), m2
+
+
+@njit
+def knee_inertia_coupling(a1, a2, jk):
+    """:meth:`KneeDrive.motor_inertia_coupling` of one leg with the knee motor on the hip (the
+    knee motor's inertia ``jk`` turns with the swing): the torques on swing and knee from the
+    swing and knee accelerations ``a1``, ``a2``: (e1, e2)."""
+    e1 = a1 + a2
+    e1 = e1 * jk
+    e2 = a1 * jk
+    return e1, e2

@@ -114,9 +114,9 @@ def _maxrss_mb() -> float:
 def bench_experiment(project, exp_name: str, controller: str | None = None, *, seconds: float | None = None,
                      overrides=(), repeat: int = 3, out_dir: Path | None = None, progress=None) -> dict:
     """Benchmark one experiment (see module docstring); returns a plain dict."""
-    from .. import _fused
     from ..backends.sim.backend import SimBackend, raw_mj_step_rate
     from ..backends.sim.mjcf import stand_qpos
+    from ..model.kernel_cache import AVAILABLE as fused_available
     from .assembly import build_setup
     from .run import run_experiment
 
@@ -181,8 +181,8 @@ def bench_experiment(project, exp_name: str, controller: str | None = None, *, s
         "instrumented_wall_s": round(r_prof.wall_s, 4),
         "memory": {"peak_traced_MB": round(peak_traced / 2 ** 20, 2), "maxrss_MB": _maxrss_mb()},
         "repeat": int(repeat),
-        # the fused tick (scitdog_cli._fused) ran: numba available and SCITDOG_NO_NUMBA unset
-        "fused_tick": _fused.AVAILABLE,
+        # the fused ticks (control/outer_tick.py, backends/sim/tick.py) ran: numba there, SCITDOG_NO_NUMBA unset
+        "fused_tick": fused_available,
     }
     return out
 

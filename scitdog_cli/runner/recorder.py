@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import JOINT_NAMES, LEGS, N_LEGS, __version__, _fused
+from .. import JOINT_NAMES, LEGS, N_LEGS, __version__
 from ..logs.schema import ChannelSpec, Field
 from ..logs.writer import RunLogWriter, compression_options
 from .versions import package_versions
@@ -68,17 +68,10 @@ def git_commit(root: Path) -> str:
 
 def knee_radial_function(geom):
     """``f(q_knee, geom, out)``: ``/truth r_true`` from the knee angles
-    (:func:`scitdog_cli.model.kinematics.radial_of_knee`; compiled, the same operations, when
-    numba is there: one call instead of five numpy ones)."""
+    (:func:`scitdog_cli.model.kinematics.radial_of_knee`, one compiled call)."""
     from ..model.kinematics import radial_of_knee
 
-    if not _fused.AVAILABLE:
-        return radial_of_knee
-    c_r2, c_r0 = 2.0 * geom.l1_m * geom.l2_m, geom.l1_m * geom.l1_m + geom.l2_m * geom.l2_m
-
-    def rk(q, g, out, _k=_fused.radial_of_knee):
-        _k(q, c_r2, c_r0, out)
-    return rk
+    return radial_of_knee
 
 
 def end_events(event, n_done: int, n_ticks: int, dt_s: float) -> None:

@@ -1,6 +1,6 @@
 """The numba kernels' first compilation, said and done ahead (issue 24, point 6).
 
-The fused kernels (:mod:`scitdog_cli._fused`, :mod:`scitdog_cli._kernels`) compile on their
+The compiled kernels (the fused ticks and the owners' kernels they call) compile on their
 first call and are cached on disk (numba ``cache=True``), so the first run on a machine waits
 for them (measured in docs/BENCHMARKS.md) and every later run loads them in milliseconds.
 

@@ -55,9 +55,10 @@ from math import cos, exp, isfinite, pi, sin, sqrt
 
 import numpy as np
 
-from ... import JOINT_NAMES, N_JOINTS, N_LEGS, _fused, _kernels
+from ... import JOINT_NAMES, N_JOINTS, N_LEGS
 from ...errors import ScitdogError, SimulationDiverged
 from ..base import Action, Backend, Observation, register_backend
+from . import tick as _tk
 from .mjcf import SimSetup, build_mjcf, model_index, reflected_motor_inertia, stand_qpos, wire_damping
 
 INNER_FIELDS: tuple[tuple[str, int], ...] = (
@@ -248,14 +249,14 @@ class SimBackend(Backend):
         self._Sv[np.arange(N_JOINTS), ix.motor_dadr] = 1.0
         if ix.knee_coupling != self.drive.c:
             raise ScitdogError("MuJoCo model and robot.leg.knee_drive disagree (internal error)")
-        # encoder, drive and winding state as rows of one array (rows: scitdog_cli._fused.EN_*)
-        self._en = np.zeros((_fused.EN_ROWS, N_JOINTS))
-        self._omega = self._en[_fused.EN_OMEGA]        # motor speeds of the physics step
-        self._theta = self._en[_fused.EN_THETA]        # encoder sample (quantised), motor space
-        self._theta_prev = self._en[_fused.EN_PREV]
-        self._vel_f = self._en[_fused.EN_VELF]         # firmware velocity (filtered difference)
+        # encoder, drive and winding state as rows of one array (rows: scitdog_cli.backends.sim.tick.EN_*)
+        self._en = np.zeros((_tk.EN_ROWS, N_JOINTS))
+        self._omega = self._en[_tk.EN_OMEGA]        # motor speeds of the physics step
+        self._theta = self._en[_tk.EN_THETA]        # encoder sample (quantised), motor space
+        self._theta_prev = self._en[_tk.EN_PREV]
+        self._vel_f = self._en[_tk.EN_VELF]         # firmware velocity (filtered difference)
         self._vtmp = np.zeros(N_JOINTS)
-        self._tau_m = self._en[_fused.EN_TAUM]         # motor torque references
+        self._tau_m = self._en[_tk.EN_TAUM]         # motor torque references
         self._cur_noise = np.zeros((self.n_sub, N_JOINTS))
         self._enc_noise = np.zeros((self.n_sub, N_JOINTS))
 
@@ -349,13 +350,13 @@ class SimBackend(Backend):
         self._epoch = 0
         self._truth_at: tuple[int, int] | None = None
         self.profiler = profiler
-        self._fz = self._fused_setup() if _fused.AVAILABLE else None
+        self._fz = self._fused_setup() if _tk.AVAILABLE else None
 
-    #: run each outer period through the fused kernels of :mod:`scitdog_cli._fused` (one call
+    #: run each outer period through the fused kernels of :mod:`scitdog_cli.backends.sim.tick` (one call
     #: per firmware tick and physics step between the MuJoCo calls, one for the period's end:
     #: rows, divergence test, sensors, latency, contact) when available; the numpy code below
     #: is the reference and the fallback (same results to rounding, tests/test_kernels.py)
-    use_fused = _fused.AVAILABLE
+    use_fused = _tk.AVAILABLE
 
     #: the fused period's MuJoCo calls merged (``mj_step2``, then ``mj_step`` per firmware tick,
     #: then ``mj_step1``: the same work as ``mj_step2`` + ``mj_step1`` per step, in fewer calls;
@@ -363,7 +364,7 @@ class SimBackend(Backend):
     merged_steps = True
 
     def _fused_setup(self) -> dict:
-        F = _fused
+        F = _tk
         il = self.inner_loop
         p = il.params
         B = np.zeros(F.B_SIZE)
@@ -623,7 +624,7 @@ class SimBackend(Backend):
         return self._applied
 
     def _apply_fused(self, action: Action) -> Action:
-        """:meth:`apply_action` through :mod:`scitdog_cli._fused` (same operations, same random
+        """:meth:`apply_action` through :mod:`scitdog_cli.backends.sim.tick` (same operations, same random
         streams in the same order)."""
         prof = self.profiler
         if prof is not None:
@@ -631,7 +632,7 @@ class SimBackend(Backend):
             t_fw = 0
         fz = self._fz
         assert fz is not None               # apply_action takes this path only with the fused set-up
-        F = _fused
+        F = _tk
         m, d = self.model, self.data
         tau_ref = action.tau_ref_Nm
         if not (type(tau_ref) is np.ndarray and tau_ref.dtype == np.float64 and tau_ref.shape == (N_JOINTS,)
@@ -740,7 +741,7 @@ class SimBackend(Backend):
         t, d = self._truth, self.data
         if self.use_fused and self._fz is not None:
             fz = self._fz
-            _fused.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], fz["xpos"], fz["xquat"],
+            _tk.truth(self.truth_vector, fz["toff"], self._last_load, self._sd, fz["s_com"], fz["xpos"], fz["xquat"],
                          self.ix.trunk_body, self._site_xpos, fz["foot_site"], self._grf, self._contact_N,
                          t["contact"])
             return t
@@ -793,27 +794,11 @@ class SimBackend(Backend):
             np.rint(x, out=x)
             x *= self._enc_res
 
-    #: run :meth:`_encoder_tick` through :func:`scitdog_cli._kernels.encoder_tick` (numba) when
-    #: available; the numpy code is the reference and the fallback (bit-for-bit the same)
-    use_kernel = _kernels.AVAILABLE
-
     def _encoder_tick(self, k: int) -> None:
-        """The firmware's encoder sample and velocity estimate at the start of tick ``k``."""
-        th, prev, vf, tmp = self._theta, self._theta_prev, self._vel_f, self._vtmp
-        if self.use_kernel:
-            _kernels.encoder_tick(self._qpos, self.ix.motor_qadr, self._enc_noise[k], self._sd_q > 0.0,
-                                  self._enc_res, self._enc_inv, self._inv_dt_fw, self._vel_a, th, prev, vf)
-            return
-        np.take(self._qpos, self.ix.motor_qadr, out=th)
-        if self._sd_q > 0.0:
-            th += self._enc_noise[k]
-        self._quantise(th)
-        np.subtract(th, prev, out=tmp)
-        tmp *= self._inv_dt_fw                 # difference over the tick
-        tmp -= vf
-        tmp *= self._vel_a                     # first-order low-pass, exact ZOH coefficient
-        vf += tmp
-        np.copyto(prev, th)
+        """The firmware's encoder sample and velocity estimate at the start of tick ``k``
+        (:func:`scitdog_cli.backends.sim.tick.encoder_tick`)."""
+        _tk.encoder_tick(self._qpos, self.ix.motor_qadr, self._enc_noise[k], self._sd_q > 0.0, self._enc_res,
+                         self._enc_inv, self._inv_dt_fw, self._vel_a, self._theta, self._theta_prev, self._vel_f)
 
     def _measure(self) -> None:
         """Fill the measurement vector from the state after the last physics step."""
