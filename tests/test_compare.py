@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from helpers import QUICK_IMPACT
 from scitdog_cli.cli import main
-from scitdog_cli.cli_analysis import _split_peaks
+from scitdog_cli.cli.analysis import _split_peaks
 from scitdog_cli.config import Project
 from scitdog_cli.errors import ScitdogError
 from scitdog_cli.runner.executor import LogIndex, read_log_header

@@ -157,9 +157,14 @@ def test_small_solve_and_radial_against_numpy():
 def test_joint_references_kernel_against_the_array_functions():
     """kinematics.joint_references_leg (the fused tick's IK, J^-1 pdot, J^-1 (pddot - Jdot dq))
     against inverse_kinematics, joint_velocity_from_foot and joint_acceleration_from_foot."""
-    from scitdog_cli.model.kinematics import (LegGeometry, foot_position, inverse_kinematics,
-                                              joint_acceleration_from_foot, joint_velocity_from_foot,
-                                              joint_references_leg)
+    from scitdog_cli.model.kinematics import (
+        LegGeometry,
+        foot_position,
+        inverse_kinematics,
+        joint_acceleration_from_foot,
+        joint_references_leg,
+        joint_velocity_from_foot,
+    )
 
     geom = LegGeometry.from_robot(_robot())
     rng = np.random.default_rng(12)
@@ -171,13 +176,13 @@ def test_joint_references_kernel_against_the_array_functions():
         q = inverse_kinematics(p, geom)
         dq = joint_velocity_from_foot(q, v, geom)
         al = joint_acceleration_from_foot(q, dq, a, geom)
-        for l in range(4):
-            res = joint_references_leg(geom.l1_m, geom.l2_m, geom.span_offset_m, geom.side[l], geom.side_d_m[l],
-                                       *p[l], *v[l], *a[l], S, 0, 9)
+        for leg in range(4):
+            res = joint_references_leg(geom.l1_m, geom.l2_m, geom.span_offset_m, geom.side[leg], geom.side_d_m[leg],
+                                       *p[leg], *v[leg], *a[leg], S, 0, 9)
             assert res[0]
-            assert np.allclose(res[1:4], q[l], rtol=1e-12, atol=1e-12)
-            assert np.allclose(res[4:7], dq[l], rtol=1e-9, atol=1e-10)
-            assert np.allclose(res[7:10], al[l], rtol=1e-8, atol=1e-8)
+            assert np.allclose(res[1:4], q[leg], rtol=1e-12, atol=1e-12)
+            assert np.allclose(res[4:7], dq[leg], rtol=1e-9, atol=1e-10)
+            assert np.allclose(res[7:10], al[leg], rtol=1e-8, atol=1e-8)
     assert not joint_references_leg(geom.l1_m, geom.l2_m, geom.span_offset_m, 1.0, geom.side_d_m[0],
                                     0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, S, 0, 9)[0]   # out of reach
 

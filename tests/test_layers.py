@@ -1,4 +1,5 @@
-"""The package's layers point one way, and no module uses another module's private names.
+"""The package's layers point one way, no module uses another module's private names, and no
+modules import each other in a circle.
 
 Every import statement of every module is walked (top-level and inside functions), so a lazy
 import cannot hide an upward dependency. The layers, top to bottom (docs/ARCHITECTURE.md):
@@ -10,6 +11,11 @@ A module may import its own layer or any layer below it. A private name (``_x``)
 in the module that defines it: ``from m import _x`` across modules is refused, and so is
 ``obj._x`` when no ``_x`` is defined in the module doing it (another module's or a library's
 internals).
+
+Cycles: the graph of every intra-package import. An import executed when the module loads (at
+the top, in a class body, under a module-level ``if``/``try``) must never close a circle; an
+import inside a function (lazy) may close one only if it is one of :data:`KNOWN_LAZY_CYCLES`,
+each of which must still be a cycle (the list only shrinks).
 """
 from __future__ import annotations
 
@@ -20,7 +26,7 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "scitdog_cli"
 
 LAYERS = [
-    ("cli", ["scitdog_cli.cli", "scitdog_cli.cli_*", "scitdog_cli.__main__", "scitdog_cli.api"]),
+    ("cli", ["scitdog_cli.cli", "scitdog_cli.__main__", "scitdog_cli.api"]),
     ("runner", ["scitdog_cli.runner"]),
     ("experiments", ["scitdog_cli.experiments"]),
     ("backends | logs | analysis", ["scitdog_cli.backends", "scitdog_cli.logs", "scitdog_cli.analysis"]),
@@ -72,6 +78,82 @@ def imports_of(path: Path, root: Path = PKG):
                 yield a.name, None
 
 
+def _resolve(node, pkg: str, root: Path) -> list[str]:
+    """The modules an import statement ``node`` (of a module in package ``pkg``) loads."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    if node.level:
+        base = pkg.split(".")[: len(pkg.split(".")) - (node.level - 1)]
+        mod = ".".join(base + ([node.module] if node.module else []))
+    else:
+        mod = node.module or ""
+    return [f"{mod}.{a.name}" if is_module(f"{mod}.{a.name}", root) else mod for a in node.names]
+
+
+def import_graph(root: Path = PKG, lazy: bool = True) -> dict[str, set[str]]:
+    """module -> the package's modules it imports (``lazy``: also inside functions)."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted(root.rglob("*.py")):
+        me = module_name(path, root)
+        pkg = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+        out: set[str] = set()
+        todo = [(ast.parse(path.read_text()), False)]
+        while todo:
+            node, in_function = todo.pop()
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and (lazy or not in_function):
+                out.update(m for m in _resolve(node, pkg, root) if m.startswith(root.name) and m != me)
+            inner = in_function or isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            todo.extend((child, inner) for child in ast.iter_child_nodes(node))
+        graph[me] = out
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in graph:
+                continue
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    return sorted(out)
+
+
+#: lazy (function-level) import circles still to break (issue 23), each a sorted module list
+KNOWN_LAZY_CYCLES: list[list[str]] = [
+    ["scitdog_cli.backends.can.config", "scitdog_cli.backends.can.protocol", "scitdog_cli.backends.can.vendors"],
+    ["scitdog_cli.backends.imu.base", "scitdog_cli.backends.imu.mip", "scitdog_cli.backends.imu.udp"],
+    ["scitdog_cli.config", "scitdog_cli.config.can_schema", "scitdog_cli.config.schema", "scitdog_cli.config.study"],
+    ["scitdog_cli.runner.clean", "scitdog_cli.runner.dask_executor", "scitdog_cli.runner.executor"],
+]
+
+
 def defined_names(tree) -> set[str]:
     """Every name a module defines or assigns (functions, classes, attributes, variables)."""
     out = set()
@@ -120,6 +202,33 @@ def violations(pkg: Path = PKG) -> list[str]:
 def test_layers_point_one_way_and_privates_stay_private():
     v = violations()
     assert not v, "\n".join(v)
+
+
+def test_no_import_cycles():
+    eager = import_cycles(import_graph(lazy=False))
+    assert not eager, f"modules importing each other when they load: {eager}"
+    lazy = import_cycles(import_graph(lazy=True))
+    unknown = [c for c in lazy if c not in KNOWN_LAZY_CYCLES]
+    assert not unknown, f"import circles (lazy imports included): {unknown}"
+    gone = [c for c in KNOWN_LAZY_CYCLES if c not in lazy]
+    assert not gone, f"no longer cycles (remove them from KNOWN_LAZY_CYCLES): {gone}"
+
+
+def test_the_cycle_finder_sees_eager_and_lazy_circles(tmp_path):
+    import shutil
+
+    pkg = tmp_path / "scitdog_cli"
+    shutil.copytree(PKG, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "model" / "_probe_a.py").write_text("from . import _probe_b\n")
+    (pkg / "model" / "_probe_b.py").write_text("def f():\n    from ._probe_a import x\n")
+    (pkg / "model" / "_probe_c.py").write_text("from ._probe_d import y\n")
+    (pkg / "model" / "_probe_d.py").write_text("try:\n    from . import _probe_c\nexcept ImportError:\n    pass\n")
+    probe = lambda cs: [c for c in cs if any("_probe" in m for m in c)]  # noqa: E731
+    assert probe(import_cycles(import_graph(pkg, lazy=False))) == [["scitdog_cli.model._probe_c",
+                                                                     "scitdog_cli.model._probe_d"]]
+    assert probe(import_cycles(import_graph(pkg, lazy=True))) == [
+        ["scitdog_cli.model._probe_a", "scitdog_cli.model._probe_b"],
+        ["scitdog_cli.model._probe_c", "scitdog_cli.model._probe_d"]]
 
 
 def test_the_walker_sees_nested_and_relative_imports(tmp_path):

@@ -126,7 +126,7 @@ def test_stability_json_names_carry_units():
 def test_bench_and_sweep_tables_fit_100_columns():
     """The bench's per-tick table (12 experiments x 7 parts) and a sweep table, from hand-built
     results, at 100 columns: nothing cut, every part's unit in its header."""
-    from scitdog_cli.cli_speed import print_bench, print_sweep_table
+    from scitdog_cli.cli.speed import print_bench, print_sweep_table
     from scitdog_cli.runner.bench import SLOTS
     from scitdog_cli.runner.sweep import SweepPoint
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, executor_options, load_project, main, parse_overrides, warn_doc_versions
+from .common import emit_json, executor_options, load_project, parse_overrides, warn_doc_versions
 
 
-@main.command("bench")
+@click.command("bench")
 @click.option("--experiment", "-e", "experiments", multiple=True,
               help="experiment to benchmark (repeatable); default: every simulation experiment")
 @click.option("--controller", "-c", help="controller (default: the experiment's first)")
@@ -45,7 +45,7 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     metrics from memory, no logs; its aggregate physics steps/s against bare mj_step on one
     core (sweep_vs_raw_core), memory per robot, and mujoco.rollout's physics-alone ceiling.
     """
-    from .runner.bench import bench
+    from ..runner.bench import bench
 
     if seconds is not None and not seconds > 0:
         raise click.BadParameter("must be > 0", param_hint="--seconds")
@@ -58,7 +58,7 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
                      lockstep)
         return
     if logs_mode:
-        from .runner.bench import bench_logs
+        from ..runner.bench import bench_logs
 
         lres = bench_logs(project, experiment=experiments[0] if experiments else "impact",
                           controller=controller or "nonlinear", repeat=repeat, progress=say)
@@ -77,8 +77,8 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
 
 def print_bench_logs(res: dict, con=None) -> None:
     """``scitdog bench --logs``: size and write cost per tick of each compression setting."""
-    from .analysis.tables import fmt_value, print_fitted
-    from .cli import console
+    from ..analysis.tables import fmt_value, print_fitted
+    from .common import console
 
     con = con or console()
     rows = res["settings"]
@@ -103,9 +103,9 @@ def print_bench_logs(res: dict, con=None) -> None:
 def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None:
     """``scitdog bench``'s tables, fitted to the terminal: throughput per experiment, then the
     per-tick cost of each part (one row per experiment, one column per part, microseconds)."""
-    from .analysis.tables import fmt_value, print_fitted
-    from .cli import console
-    from .runner.bench import SLOTS
+    from ..analysis.tables import fmt_value, print_fitted
+    from ..runner.bench import SLOTS
+    from .common import console
 
     con = con or console()
     m = res["machine"]
@@ -133,7 +133,7 @@ def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None
 
 def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say, lockstep):
     """``scitdog bench --sweep N``: the batched engine's aggregate throughput."""
-    from .runner.bench import bench_sweep, machine_info
+    from ..runner.bench import bench_sweep, machine_info
 
     exp = experiments[0] if experiments else "impact"
     res = bench_sweep(project, n, jobs=jobs, threads=threads, seconds=seconds, overrides=ov, repeat=repeat,
@@ -161,7 +161,7 @@ def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, exp
     click.echo(f"sweep_vs_raw_core: {out['sweep_vs_raw_core']}  target {out['target_sweep_vs_raw_core']}")
 
 
-@main.command("sweep")
+@click.command("sweep")
 @click.argument("experiment")
 @click.option("--grid", "grids", multiple=True, required=True, metavar="NAME=START:STOP:NUM",
               help="a grid axis (repeatable): k_vs, k_d (constant gains) or any --set key; "
@@ -186,7 +186,7 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
 
     Example: scitdog sweep impact --grid k_vs=500:1000:6 --grid k_d=50:150:5 --ci
     """
-    from .runner.sweep import DEFAULT_X, DEFAULT_Y, pareto_plot, parse_grid, run_sweep
+    from ..runner.sweep import DEFAULT_X, DEFAULT_Y, pareto_plot, parse_grid, run_sweep
 
     grid = [parse_grid(g) for g in grids]
     ov = parse_overrides(sets, peak)
@@ -212,7 +212,7 @@ def sweep_cmd(experiment, grids, base, peak, sets, jobs, executor, scheduler, ba
                    "named": [p.to_dict() for p in res["named"]],
                    "pareto": [p.label for p in res["pareto"]]})
         return
-    from .cli import console
+    from .common import console
 
     con = console()
     print_sweep_table(res, keys, con, ci=ci)
@@ -233,7 +233,7 @@ GRID_UNITS = {"k_vs": "N/m", "k_d": "N s/m"}
 
 def grid_header(name: str) -> str:
     """A grid axis with its unit: ``k_vs [N/m]``, ``inputs.peak_N [N]``."""
-    from .analysis.tables import metric_header, metric_unit
+    from ..analysis.tables import metric_header, metric_unit
 
     unit = GRID_UNITS.get(name) or metric_unit(name.rsplit(".", 1)[-1])
     return metric_header(name, unit)
@@ -242,7 +242,7 @@ def grid_header(name: str) -> str:
 def print_sweep_table(res: dict, keys: list[str], con, *, ci: bool = False, wide: bool = False) -> None:
     """The sweep's table fitted to the terminal: one row per grid point and named controller,
     the grid values and metrics with units, the Pareto mark."""
-    from .analysis.tables import fmt_value, metric_header, print_fitted
+    from ..analysis.tables import fmt_value, metric_header, print_fitted
 
     names = list(res["grid"])
     pts = list(res["points"]) + list(res["named"])
@@ -262,7 +262,7 @@ def print_sweep_table(res: dict, keys: list[str], con, *, ci: bool = False, wide
                         "named controller is that grid point",))
 
 
-@main.command("warmup")
+@click.command("warmup")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def warmup_cmd(as_json):
     """Compile the numba kernels now, so that no run waits for them.
@@ -271,8 +271,8 @@ def warmup_cmd(as_json):
     stderr); they are cached on disk for every later run (numba cache=True). Runs a few ticks
     of impact, pi_torque, spring_characteristic and trot without a log.
     """
-    from .model.kernel_cache import kernels_cached
-    from .runner.warmup import warmup
+    from ..model.kernel_cache import kernels_cached
+    from ..runner.warmup import warmup
 
     project = load_project()
     was = kernels_cached()

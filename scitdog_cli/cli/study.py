@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .cli import console, emit_json, executor_options, load_project, main
-from .errors import ScitdogError
+from ..errors import ScitdogError
+from .common import console, emit_json, executor_options, load_project
 
 
 def _say(as_json: bool):
@@ -30,7 +30,7 @@ def _fmt(v, scale: float = 1.0, nd: int = 3) -> str:
     return f"{v * scale:.{nd}g}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
 
 
-@main.command("schema")
+@click.command("schema")
 @click.argument("kind", type=click.Choice(["study", "robot", "controllers", "experiment", "can"]))
 def schema_cmd(kind):
     """Print the JSON Schema of a kind of scitdog file (generated from the spec that validates it).
@@ -38,12 +38,12 @@ def schema_cmd(kind):
     \b
     scitdog schema study > studies/study.schema.json   # what the studies' first line points the editor to
     """
-    from .config.jsonschema import document_text
+    from ..config.jsonschema import document_text
 
     click.echo(document_text(kind), nl=False)
 
 
-@main.command("sensitivity")
+@click.command("sensitivity")
 @click.argument("study")
 @click.option("--phase", type=click.Choice(["all", "morris", "sobol"]), default="all", show_default=True,
               help="morris: the screening only; sobol: the indices (the screening's runs are reused or run first)")
@@ -73,7 +73,7 @@ def sensitivity_cmd(study, phase, jobs, executor, scheduler, batch, threads, log
     scitdog sensitivity impact_unknowns --jobs 2 --phase morris
     """
     _need("SALib")
-    from .runner.sensitivity import sensitivity
+    from ..runner.sensitivity import sensitivity
 
     phases = ("morris", "sobol") if phase == "all" else (phase,)
     project = load_project()
@@ -91,7 +91,7 @@ def _print_sensitivity(res: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from .analysis.study_plots import quantity_text
+    from ..analysis.study_plots import quantity_text
 
     con = console()
     for phase in ("morris", "sobol"):
@@ -136,7 +136,7 @@ def _print_sensitivity(res: dict) -> None:
 
 
 
-@main.command("design")
+@click.command("design")
 @click.argument("study")
 @click.option("--storage", metavar="URL", help="the optuna storage (default sqlite:///data/studies/NAME.db); "
                                                "browse it with optuna-dashboard URL")
@@ -165,7 +165,7 @@ def design_cmd(study, storage, jobs, executor, scheduler, batch, threads, logs, 
     optuna-dashboard sqlite:///data/studies/impact_unknowns.db     # browse the search (separate install)
     """
     _need("optuna")
-    from .runner.design import design
+    from ..runner.design import design
 
     project = load_project()
     res = design(project, study, storage=storage, out_dir=Path(out_dir) if out_dir else None, fresh=fresh, jobs=jobs,

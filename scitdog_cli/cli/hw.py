@@ -6,10 +6,10 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, load_project, main
+from .common import emit_json, load_project
 
 
-@main.command("preflight")
+@click.command("preflight")
 @click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
 @click.option("--can-interface", help="every bus's python-can interface (e.g. virtual); channels stay as configured")
 @click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
@@ -32,15 +32,15 @@ def preflight_cmd(can_config, can_interface, can_channels, protocols, models, si
     SocketCAN links are checked first (state, bitrate, restart-ms, txqueuelen against
     can.yaml; the fixing `ip link` command is printed). Exit code 4 if any check fails.
     """
-    from .errors import HardwareFault
-    from .runner.hardware import make_can_backend
+    from ..errors import HardwareFault
+    from ..runner.hardware import make_can_backend
 
     p = load_project()
     sim = None
     if simulate_motors and jig:                  # the simulated robot sits in the jig
         import numpy as np
 
-        from .backends.can.config import load_can_config
+        from ..backends.can.config import load_can_config
 
         path = Path(can_config) if can_config else p.root / "configs" / "can.yaml"
         sim = {"q0": np.tile(np.asarray(load_can_config(path).calibration.jig_q_rad, float), 4).tolist()}
@@ -55,7 +55,7 @@ def preflight_cmd(can_config, can_interface, can_channels, protocols, models, si
     if jig:
         import numpy as np
 
-        from . import JOINT_NAMES
+        from .. import JOINT_NAMES
 
         q_jig = np.tile(np.asarray(backend.cfg.calibration.jig_q_rad, float), 4)
         for k, j in enumerate(JOINT_NAMES):
@@ -97,7 +97,7 @@ def preflight_cmd(can_config, can_interface, can_channels, protocols, models, si
         raise HardwareFault("preflight failed: " + "; ".join(rep["problems"]))
 
 
-@main.command("can-bench")
+@click.command("can-bench")
 @click.option("--seconds", type=float, default=5.0, show_default=True, help="loop time per configuration")
 @click.option("--writer", "writers", multiple=True, type=click.Choice(["sync", "async"]),
               help="log writer(s) to measure (default both)")
@@ -115,8 +115,8 @@ def can_bench_cmd(seconds, writers, disk_loads, stall_ms, realtime, out_dir, as_
     measured); the log is written by the control thread (sync) or by the writer thread
     (async). Prints wake-up lateness, late cycles, cycle work and logging time per configuration.
     """
-    from .runner.can_bench import bench_can_logging
-    from .runner.hardware import can_config_for
+    from ..runner.can_bench import bench_can_logging
+    from ..runner.hardware import can_config_for
 
     p = load_project()
     cfg = can_config_for(None, p.root, "virtual")
@@ -148,7 +148,7 @@ def can_bench_cmd(seconds, writers, disk_loads, stall_ms, realtime, out_dir, as_
     Console().print(t)
 
 
-@main.command("calibrate")
+@click.command("calibrate")
 @click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
 @click.option("--can-interface", help="every bus's python-can interface (e.g. virtual); channels stay as configured")
 @click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
@@ -171,11 +171,11 @@ def calibrate_cmd(can_config, can_interface, can_channels, models, simulate_moto
     pose. --flash-zero also writes the zero into the firmware of motors whose model says
     set_zero: flash (bgkatz), after a confirmation. Exit code 4 if the verification fails.
     """
-    from .config.can_schema import calibration_path
-    from .config.schema import read_yaml
-    from .errors import HardwareFault
-    from .runner.calibrate import calibrate
-    from .runner.hardware import make_can_backend
+    from ..config.can_schema import calibration_path
+    from ..config.schema import read_yaml
+    from ..errors import HardwareFault
+    from ..runner.calibrate import calibrate
+    from ..runner.hardware import make_can_backend
 
     p = load_project()
     path = Path(can_config) if can_config else p.root / "configs" / "can.yaml"
@@ -184,7 +184,7 @@ def calibrate_cmd(can_config, can_interface, can_channels, models, simulate_moto
     if simulate_motors:
         import numpy as np
 
-        from .backends.can.config import load_can_config
+        from ..backends.can.config import load_can_config
 
         jig = np.tile(np.asarray(load_can_config(path).calibration.jig_q_rad, float), 4)
         sim = {"q0": jig.tolist(), "actuator": "ideal"}
@@ -226,7 +226,7 @@ def calibrate_cmd(can_config, can_interface, can_channels, models, simulate_moto
                             f"mrad); the overlay {rep['overlay']} was written: check the jig and run again")
 
 
-@main.command("imu")
+@click.command("imu")
 @click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
 @click.option("--plugin", help="IMU plugin (udp, mip) instead of can.yaml's imu.plugin")
 @click.option("--seconds", type=float, default=2.0, show_default=True, help="how long to listen")
@@ -238,9 +238,9 @@ def imu_cmd(can_config, plugin, seconds, as_json):
 
     import numpy as np
 
-    from .backends.can.config import load_can_config
-    from .backends.imu import get_imu
-    from .errors import ConfigError, HardwareFault
+    from ..backends.can.config import load_can_config
+    from ..backends.imu import get_imu
+    from ..errors import ConfigError, HardwareFault
 
     p = load_project()
     path = Path(can_config) if can_config else p.root / "configs" / "can.yaml"

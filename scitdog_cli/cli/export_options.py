@@ -11,8 +11,8 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json
-from .errors import ScitdogError
+from ..errors import ScitdogError
+from .common import emit_json
 
 
 class ExportUsageError(ScitdogError):
@@ -48,7 +48,7 @@ def handle_export(logs, merge=False, output=None, csv_dir=None, parquet_dir=None
             raise ExportUsageError("--merge writes an MCAP (-o FILE); export tables from the merged file afterwards")
         if not output:
             raise ExportUsageError("--merge: give the output file with -o FILE.mcap")
-        from .logs.merge import merge_runs
+        from ..logs.merge import merge_runs
 
         res = merge_runs(logs, output)
         if as_json:
@@ -63,8 +63,8 @@ def handle_export(logs, merge=False, output=None, csv_dir=None, parquet_dir=None
         raise ExportUsageError("--csv/--parquet export one log at a time")
     import warnings
 
-    from .errors import BadInput
-    from .logs.reader import read_run
+    from ..errors import BadInput
+    from ..logs.reader import read_run
 
     with warnings.catch_warnings(record=True) as caught:       # a cut file is salvaged: say so in one line
         warnings.simplefilter("always")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, main
-from .errors import ScitdogError
+from ..errors import ScitdogError
+from .common import emit_json
 
 #: What ``init`` copies out of the packaged defaults.
 PROJECT_DIRS = ("configs", "experiments", "layouts", "studies")
@@ -21,7 +21,7 @@ class InitError(ScitdogError):
 def init_project(dest, force: bool = False) -> list[Path]:
     """Copy the packaged configs/, experiments/, layouts/ and studies/ into ``dest``; refuses to overwrite
     an existing file unless ``force``. Returns the files written."""
-    from .config import packaged_defaults
+    from ..config import packaged_defaults
 
     src = packaged_defaults()
     dest = Path(dest)
@@ -38,7 +38,7 @@ def init_project(dest, force: bool = False) -> list[Path]:
     return [t for _, t in files]
 
 
-@main.command("init")
+@click.command("init")
 @click.argument("directory", type=click.Path(file_okay=False), default=".")
 @click.option("--force", is_flag=True, help="overwrite files that exist")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
@@ -58,7 +58,7 @@ def init_cmd(directory, force, as_json):
     click.echo(f"next: cd {directory} && scitdog experiments && scitdog run impact", err=True)
 
 
-@main.command("completion")
+@click.command("completion")
 @click.argument("shell", type=click.Choice(["bash", "zsh", "fish"]))
 def completion_cmd(shell):
     """Print the shell completion script (commands, options, experiment and controller names).
@@ -71,10 +71,10 @@ def completion_cmd(shell):
     from click.shell_completion import get_completion_class
 
     cls = get_completion_class(shell)
-    click.echo(cls(main, {}, "scitdog", "_SCITDOG_COMPLETE").source())
+    click.echo(cls(click.get_current_context().find_root().command, {}, "scitdog", "_SCITDOG_COMPLETE").source())
 
 
-@main.command("clean")
+@click.command("clean")
 @click.option("--keep", type=click.IntRange(0, 100000), default=20, show_default=True, metavar="N",
               help="keep the N newest logs besides the referenced ones")
 @click.option("--runs-dir", type=click.Path(file_okay=False), help="the runs directory (default data/runs)")
@@ -83,8 +83,8 @@ def completion_cmd(shell):
 def clean_cmd(keep, runs_dir, dry_run, as_json):
     """Delete the run logs nothing needs: keep those a report (data/reports) or docs/ references,
     those the latest `scitdog results` and `scitdog report` used, and the newest N."""
-    from .cli import load_project
-    from .runner.clean import clean
+    from ..runner.clean import clean
+    from .common import load_project
 
     project = load_project()
     res = clean(project.data_dir, keep=keep, runs_dir=Path(runs_dir) if runs_dir else None,

@@ -5,10 +5,10 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, main
+from .common import emit_json
 
 
-@main.command("ablation")
+@click.command("ablation")
 @click.option("--ci", is_flag=True, help="shortened runs (each experiment's ci_duration_s)")
 @click.option("--seed", type=int, help="sensor-noise seed (default: the experiments')")
 @click.option("--out-dir", type=click.Path(file_okay=False, path_type=Path), help="where the logs go")
@@ -18,7 +18,7 @@ def ablation_cmd(ci, seed, out_dir, as_json):
     with each realism element off (estimated contact, sensors, motor electrics, knee coupling)
     and with all of them off; print a Markdown table of the paper's metrics (and the contact
     estimator's detection delay and false touchdowns)."""
-    from .runner.ablation import ablation, markdown_table
+    from ..runner.ablation import ablation, markdown_table
 
     say = None if as_json else (lambda m: click.echo(m, err=True))
     res = ablation(ci=ci, seed=seed, out_dir=out_dir, progress=say)

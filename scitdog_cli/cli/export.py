@@ -7,19 +7,19 @@ from __future__ import annotations
 
 import click
 
-from .cli import emit_json, main
-from .cli_export_fox import ExportUsageError, export_options, handle_export
-from .errors import ScitdogError  # noqa: F401
+from ..errors import ScitdogError  # noqa: F401
+from .common import emit_json
+from .export_options import ExportUsageError, export_options, handle_export
 
 
 def _export_can(log: str, out: str) -> dict:
     """--can: /can/tx and /can/rx through python-can's ASC/BLF/can-utils writers."""
-    from .logs.can_export import export_can
+    from ..logs.can_export import export_can
 
     return export_can(log, out)
 
 
-@main.command("export")
+@click.command("export")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--can", "can_out", type=click.Path(dir_okay=False), metavar="FILE.asc|.blf|.log",
               help="raw CAN frames (/can/tx, /can/rx) as Vector ASC, Vector BLF or a can-utils log")

@@ -1,6 +1,6 @@
 """``scitdog replay``, ``scitdog compare`` and ``scitdog report``: reading runs back and comparing them.
 
-Registered on the main click group (``cli.py`` imports this module at its end).
+Commands of the lazy table (:data:`scitdog_cli.cli.group.COMMANDS`).
 """
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, executor_options, load_project, main, parse_overrides, warn_doc_versions
-from .errors import ScitdogError
+from ..errors import ScitdogError
+from .common import emit_json, executor_options, load_project, parse_overrides, warn_doc_versions
 
 
 def _note(as_json: bool):
@@ -23,8 +23,8 @@ def _note(as_json: bool):
 # ---------------------------------------------------------------------------------- replay
 def _replay_sim(file, loop, merge_out, as_json):
     """``replay LOG --sim``: the log against its simulation (runner/sim_compare.py)."""
-    from .runner import replay as rp
-    from .runner.sim_compare import sim_against_log
+    from ..runner import replay as rp
+    from ..runner.sim_compare import sim_against_log
 
     rp.load_log(file)                       # missing, not an MCAP, cut: one line, exit 2
     project = load_project()
@@ -35,7 +35,7 @@ def _replay_sim(file, loop, merge_out, as_json):
         return
     from rich.table import Table
 
-    from .cli import console
+    from .common import console
 
     t = Table(title=f"{res['experiment']}: log against the model ({res['loop']} loop)")
     for col in ("signal", "worst element", "RMS", "peak", "lag [s]", "median lag [s]"):
@@ -51,7 +51,7 @@ def _replay_sim(file, loop, merge_out, as_json):
                    err=True)
 
 
-@main.command("replay")
+@click.command("replay")
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), metavar="DIR",
               help="write PNG figures of the key signals to DIR")
@@ -96,13 +96,13 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
       scitdog replay LOG --rerun -c linear-hs-ld       # compare with another controller's commands
       scitdog replay LOG --video out.mp4 --slow 4      # headless render, 4x slow motion
     """
-    from .runner import replay as rp
+    from ..runner import replay as rp
 
     if sim:
         _replay_sim(file, loop, merge_out, as_json)
         return
     if video:
-        from .runner.video import headless_gl
+        from ..runner.video import headless_gl
 
         headless_gl()           # before anything imports mujoco
 
@@ -111,7 +111,7 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
     loaded = rp.load_log(file)
     if "scitdog.merge" in loaded.run.metadata:           # export --merge: several runs in one file
         if plot_dir or rerun or video or salvage_to or salvage_flag:
-            from .errors import BadInput
+            from ..errors import BadInput
 
             raise BadInput(f"{file}: a merged file (export --merge); --plot, --rerun, --video and --salvage take one "
                            "run's own log: replay the source files listed by `scitdog replay " + str(file) + "`")
@@ -147,8 +147,8 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
     # figures -----------------------------------------------------------------------------
     figures = []
     if plot_dir:
-        from .runner.replay import figures_for_log
-        from .runner.run import log_view
+        from ..runner.replay import figures_for_log
+        from ..runner.run import log_view
 
         label = info["controller"] + (f" ({info['variant']})" if info["variant"] else "")
         if "peak" in info["params"]:
@@ -170,7 +170,7 @@ def replay_cmd(file, plot_dir, rerun, controller, sets, rtol, atol, salvage_to, 
 
     vid = None
     if video:
-        from .runner.video import render_video
+        from ..runner.video import render_video
 
         vid = render_video(file, video, slow=slow)
         if not as_json:
@@ -200,9 +200,9 @@ def _print_merged(m: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from .analysis.tables import run_label
-    from .cli import console, print_run_tables
-    from .runner.verdict import status_cell
+    from ..analysis.tables import run_label
+    from ..runner.verdict import status_cell
+    from .common import console, print_run_tables
 
     con = console()
     t = Table(title=escape(f"merged log {Path(m['file']).name}: {len(m['runs'])} runs on one time line"))
@@ -228,9 +228,9 @@ def _print_replay(info: dict) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from .analysis.tables import fmt_value, metric_header, metric_unit, run_label
-    from .runner.compare import wide_console
-    from .runner.verdict import status_cell, threshold_text, verdict_lines
+    from ..analysis.tables import fmt_value, metric_header, metric_unit, run_label
+    from ..runner.compare import wide_console
+    from ..runner.verdict import status_cell, threshold_text, verdict_lines
 
     con = wide_console()
     t = Table(title=f"run log {Path(info['file']).name}", show_header=False)
@@ -364,7 +364,7 @@ def _split_peaks(args, peaks):
     return names, flat + extra
 
 
-@main.command("compare")
+@click.command("compare")
 @click.argument("args", nargs=-1, required=True)
 @click.option("--experiment", "-e", "experiment", metavar="NAME",
               help="experiment to compare on (default: impact, or the experiment of the given log files)")
@@ -416,7 +416,7 @@ def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fre
       scitdog compare linear nonlinear --match-touchdown-speed 1.5 --seeds 5   # all land at 1.5 m/s
       scitdog compare linear nonlinear --match-jump 0.08   # every controller jumps 8 cm
     """
-    from .runner.compare import compare, print_tables, public_row
+    from ..runner.compare import compare, print_tables, public_row
 
     names, peak_list = _split_peaks(args, peaks)
     if match_vtd is not None and match_jump is not None:
@@ -448,7 +448,7 @@ def compare_cmd(args, experiment, peaks, sets, out_dir, fig_dir, no_figures, fre
 
 
 # ---------------------------------------------------------------------------------- report
-@main.command("report")
+@click.command("report")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False),
               help="report directory: report.md + figures/ (default data/reports)")
 @click.option("--ci", is_flag=True, help="shortened durations (each experiment's ci_duration_s)")
@@ -468,7 +468,7 @@ def report_cmd(out_dir, ci, fresh, runs_dir, sets, jobs, strict, seeds, no_progr
     Puts each of the paper's claims beside the simulated result with PASS/FAIL, the figures
     (real plots of these runs), the config (hashes, key numbers) and the code version.
     """
-    from .runner.report import build_report
+    from ..runner.report import build_report
 
     ov = parse_overrides(sets)
     project = load_project(ov)
@@ -482,7 +482,7 @@ def report_cmd(out_dir, ci, fresh, runs_dir, sets, jobs, strict, seeds, no_progr
     else:
         from rich.table import Table
 
-        from .runner.compare import wide_console
+        from ..runner.compare import wide_console
 
         con = wide_console()
         t = Table(title=f"paper claims vs simulation ({res['code_version']})")
@@ -502,7 +502,7 @@ def report_cmd(out_dir, ci, fresh, runs_dir, sets, jobs, strict, seeds, no_progr
 
 
 # --------------------------------------------------------------------------------- results
-@main.command("results")
+@click.command("results")
 @click.option("--out", "out_md", type=click.Path(dir_okay=False), default="docs/RESULTS.md", show_default=True,
               help="the Markdown file to write (figures go to figures/ beside it)")
 @click.option("--seeds", type=click.IntRange(2, 100), default=10, show_default=True,
@@ -523,7 +523,7 @@ def results_cmd(out_md, seeds, runs_dir, fresh, quick, jobs, no_progress, as_jso
     paper, and beyond it the unknown ground (step down at 2, 4 and 6 cm, step up, rough ground)
     and the trot speed ramp with the balance term off and on, with its foot-placement ablation.
     """
-    from .runner.results import build_results
+    from ..runner.results import build_results
 
     project = load_project()
     out = Path(out_md)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import click
 
-from .cli import emit_json, load_project, main
+from .common import emit_json, load_project
 
 
 def _print_result(res, con) -> None:
@@ -33,7 +33,7 @@ def _print_result(res, con) -> None:
                   f"rms residual {lg['rms_residual_rad']:.3g} rad (encoder noise {lg['sigma_encoder_rad']:.3g} rad)")
 
 
-@main.command("identify")
+@click.command("identify")
 @click.argument("logs", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--params", "spec", default="auto", show_default=True, metavar="SPEC",
               help="comma-separated robot.yaml keys (motor.B_m[2], wire.K_w) or short names (J_m, B_m, tau_cfm, K_w, "
@@ -68,12 +68,12 @@ def identify_cmd(logs, spec, model, input_, segments, level, write, study, seeds
       scitdog --robot-overlay identified.yaml compare linear nonlinear
       scitdog identify --study identify.md --seeds 5         # which experiment pins which parameter
     """
-    from .analysis.tables import make_console
-    from .errors import ConfigError
-    from .runner import identify as idf
+    from ..analysis.tables import make_console
+    from ..errors import ConfigError
+    from ..runner import identify as idf
 
     if study:
-        from .runner.results_identify import identify_section, run_identify_study
+        from ..runner.results_identify import identify_section, run_identify_study
 
         project = load_project()
         cases = run_identify_study(project, seeds=seeds, out_dir=project.data_dir / "runs")
