@@ -207,7 +207,7 @@ def test_config_layer_never_imports_the_backends():
 
 
 def test_checking_a_can_map_loads_no_backend_module():
-    code = ("import sys; from scitdog_cli.config.schema import check_file; "
+    code = ("import sys; from scitdog_cli.config.files import check_file; "
             f"assert check_file({str(CAN_YAML)!r}) == 'can'; "
             "bad = sorted(m for m in sys.modules if m.startswith('scitdog_cli.backends')); "
             "assert not bad, bad; print('ok')")

@@ -12,10 +12,9 @@ in the module that defines it: ``from m import _x`` across modules is refused, a
 ``obj._x`` when no ``_x`` is defined in the module doing it (another module's or a library's
 internals).
 
-Cycles: the graph of every intra-package import. An import executed when the module loads (at
-the top, in a class body, under a module-level ``if``/``try``) must never close a circle; an
-import inside a function (lazy) may close one only if it is one of :data:`KNOWN_LAZY_CYCLES`,
-each of which must still be a cycle (the list only shrinks).
+Cycles: the graph of every intra-package import, those inside functions (lazy) included, has
+none: plugins register through name tables (the registry, the IMU and CAN protocol tables, the
+CLI's command table), not through a circular import.
 """
 from __future__ import annotations
 
@@ -146,13 +145,7 @@ def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 #: lazy (function-level) import circles still to break (issue 23), each a sorted module list
-KNOWN_LAZY_CYCLES: list[list[str]] = [
-    ["scitdog_cli.backends.can.config", "scitdog_cli.backends.can.protocol", "scitdog_cli.backends.can.vendors"],
-    ["scitdog_cli.backends.imu.base", "scitdog_cli.backends.imu.mip", "scitdog_cli.backends.imu.udp"],
-    ["scitdog_cli.config", "scitdog_cli.config.can_schema", "scitdog_cli.config.schema", "scitdog_cli.config.study"],
-    ["scitdog_cli.runner.clean", "scitdog_cli.runner.dask_executor", "scitdog_cli.runner.executor"],
-]
-
+KNOWN_LAZY_CYCLES: list[list[str]] = []
 
 def defined_names(tree) -> set[str]:
     """Every name a module defines or assigns (functions, classes, attributes, variables)."""
@@ -208,10 +201,7 @@ def test_no_import_cycles():
     eager = import_cycles(import_graph(lazy=False))
     assert not eager, f"modules importing each other when they load: {eager}"
     lazy = import_cycles(import_graph(lazy=True))
-    unknown = [c for c in lazy if c not in KNOWN_LAZY_CYCLES]
-    assert not unknown, f"import circles (lazy imports included): {unknown}"
-    gone = [c for c in KNOWN_LAZY_CYCLES if c not in lazy]
-    assert not gone, f"no longer cycles (remove them from KNOWN_LAZY_CYCLES): {gone}"
+    assert not lazy, f"import circles (imports inside functions included): {lazy}"
 
 
 def test_the_cycle_finder_sees_eager_and_lazy_circles(tmp_path):

@@ -84,7 +84,7 @@ def experiments_cmd(as_json):
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def check_cmd(files, as_json):
     """Validate config or experiment files (robot, controllers, can, experiment) before running."""
-    from ..config.schema import check_file
+    from ..config.files import check_file
 
     results = []
     for f in files:

@@ -1,6 +1,6 @@
 """The one validated schema for every scitdog YAML file, and the loaders.
 
-``load_robot``, ``load_controllers``, ``load_experiment`` (and ``check_file`` for any of them)
+``load_robot``, ``load_controllers``, ``load_experiment`` (``config/files.py::check_file`` for any of them)
 return frozen dataclasses whose attribute names are the YAML keys. Invalid input raises
 :class:`scitdog_cli.errors.ConfigError` with ``file: key.path: expected ...`` (exit code 2).
 Cross-field physics checks (cutoff below Nyquist, K_des below the wire stiffness, ...) run after
@@ -377,35 +377,3 @@ __all__ = [
     "load_robot", "load_controllers", "load_experiment", "validate_experiment", "read_yaml",
     "kind_of", "to_plain", "ROBOT", "CONTROLLERS", "EXPERIMENT", "BALANCE", "FOOT_PLACEMENT",
 ]
-
-
-def check_file(path: str | Path) -> str:
-    """Validate any scitdog YAML file by its ``kind``; returns the kind. Raises ConfigError."""
-    kind = kind_of(path)
-    if kind == "robot":
-        load_robot(path)
-    elif kind == "controllers":
-        load_controllers(path)
-    elif kind == "experiment":
-        exp = load_experiment(path)
-        from . import Project
-
-        try:
-            proj = Project.load()
-        except ConfigError:
-            return kind
-        for i, name in enumerate(exp.controllers):
-            try:
-                proj.resolve_controllers([name], exp.type)
-            except Exception as e:  # unknown name
-                raise ConfigError(str(path), f"controllers[{i}]", f"expected a controller or group name ({e})") from None
-    elif kind == "can":
-        from .can_schema import load_can
-
-        load_can(path)
-    elif kind == "study":
-        from . import Project
-        from .study import check_study_project, load_study
-
-        check_study_project(load_study(path), Project.load(), str(path))
-    return kind

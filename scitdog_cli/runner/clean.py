@@ -127,7 +127,7 @@ def clean(data_dir: Path, *, keep: int = 20, runs_dir: Path | None = None, docs:
         return plan
     for d in plan["delete"]:
         Path(d["log"]).unlink(missing_ok=True)
-    from .executor import LogIndex
+    from .log_index import LogIndex
 
     runs = Path(plan["runs_dir"])
     if runs.is_dir():

@@ -13,13 +13,33 @@ byte 0). The backend builds one ``key -> motor`` table per bus from :attr:`Motor
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable
-from typing import TYPE_CHECKING, ClassVar, NamedTuple
+import importlib
+from collections.abc import Callable, Mapping
+from typing import ClassVar, NamedTuple, Protocol
 
 from . import mit
+from .models import FirmwareModel
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .config import MotorConfig
+
+class MotorConfig(Protocol):
+    """What a protocol reads of a motor's configuration (:class:`scitdog_cli.backends.can.config.
+    MotorConfig` has it; named here so that the protocols need not import the CAN map, which
+    looks them up by name)."""
+
+    @property
+    def can_id(self) -> int: ...
+    @property
+    def gear_ratio(self) -> float: ...
+    @property
+    def torque_limit_Nm(self) -> float: ...
+    @property
+    def ranges(self) -> Mapping[str, tuple[float, float]]: ...
+    @property
+    def reply_effort(self) -> str: ...
+    @property
+    def reply_dlc(self) -> int | None: ...
+    @property
+    def model(self) -> FirmwareModel | None: ...
 
 __all__ = ["Frame", "MotorReply", "MotorProtocol", "MitProtocol", "register_protocol",
            "get_protocol", "protocol_names", "ENTRY_POINT_GROUP"]
@@ -186,9 +206,15 @@ def register_protocol(name: str) -> Callable[[type[MotorProtocol]], type[MotorPr
     return deco
 
 
+#: the vendor plugins shipped with scitdog (``cubemars``, ``damiao``), imported by name on the
+#: first lookup (they register on import; they import this module: a name table, not a circle)
+BUILTIN_MODULES = ("vendors",)
+
+
 def _load_builtin_vendors() -> None:
-    """Register the vendor plugins shipped with scitdog (``cubemars``, ``damiao``)."""
-    from . import vendors  # noqa: F401  (imports register on first use; no import cycle at load)
+    """Register the vendor plugins shipped with scitdog."""
+    for m in BUILTIN_MODULES:
+        importlib.import_module(f"{__package__}.{m}")
 
 
 def _load_entry_points() -> None:

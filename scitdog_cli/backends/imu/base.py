@@ -16,6 +16,7 @@ or through the ``scitdog.imus`` entry-point group.
 from __future__ import annotations
 
 import abc
+import importlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -186,8 +187,14 @@ def register_imu(name: str) -> Callable[[type[ImuSource]], type[ImuSource]]:
     return deco
 
 
+#: the built-in plugins' modules, imported by name on the first lookup (they register on import;
+#: they import this module, so a name table instead of an import circle)
+BUILTIN_MODULES = ("mip", "udp")
+
+
 def _load_builtin() -> None:
-    from . import mip, udp  # noqa: F401  (the built-in plugins register on import)
+    for m in BUILTIN_MODULES:
+        importlib.import_module(f"{__package__}.{m}")
 
 
 def _load_entry_points() -> None:
