@@ -229,6 +229,38 @@ def test_editing_one_kernel_source_invalidates_the_cached_compositions(tmp_path,
     assert kernel_cache.sources_digest(copy) != d0
 
 
+def test_a_composition_recompiles_when_a_kernel_it_calls_changes(tmp_path):
+    """For real, on two small modules: ``b.f`` (cached) calls ``a.k``; after ``a.py`` changes,
+    numba alone loads the stale ``b.f`` (its cache is keyed on ``b.py`` only), with
+    :func:`kernel_cache.invalidate_stale` it compiles again and sees the change."""
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "kpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef k(x):\n    return x + 1.0\n")
+    (pkg / "b.py").write_text("import numba\nfrom .a import k\n\n@numba.njit(cache=True)\ndef f(x):\n"
+                              "    return k(x) * 2.0\n")
+    prog = ("import sys; from pathlib import Path; from scitdog_cli.model import kernel_cache as kc\n"
+            "if sys.argv[1] == '1': kc.invalidate_stale(Path(sys.argv[2]), sources=('a.py', 'b.py'))\n"
+            "sys.path.insert(0, str(Path(sys.argv[2]).parent)); from kpkg.b import f; print(f(1.0))\n")
+    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(ROOT)
+
+    def run(invalidate: bool) -> float:
+        r = subprocess.run([sys.executable, "-c", prog, "1" if invalidate else "0", str(pkg)], env=env,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return float(r.stdout.split()[-1])
+
+    assert run(True) == 4.0                                     # compiled and cached
+    (pkg / "a.py").write_text((pkg / "a.py").read_text().replace("x + 1.0", "x + 2.0 "))
+    assert run(False) == 4.0                                    # numba alone: the stale composition
+    assert run(True) == 6.0                                     # invalidated: compiled again
+    assert run(True) == 6.0                                     # and cached with the new digest
+
+
 # ------------------------------------------------------------------ the fused ticks (issue 14)
 def _scale_close(a, b, rel):
     """``|a - b| <= rel * max|a|`` (the field's scale), NaN where NaN, shapes equal."""

@@ -164,7 +164,7 @@ class InnerLoop:
         self._a = params.filter_alpha
         self._inv_KI = 1.0 / params.K_I_NmPerA
         n = self.n
-        # the float state as rows of one array (rows: scitdog_cli.FW_*), so that a fused
+        # the float state as rows of one array (rows: FW_* below), so that a fused
         # caller (the simulated robot's firmware tick) passes the whole loop as one argument
         self.state_rows = np.zeros((FW_ROWS, n))
         r = self.state_rows
@@ -180,22 +180,9 @@ class InnerLoop:
         self._y = r[FW_Y]            # filter state [A]
         self._e = np.zeros(n)
         self._u = np.zeros(n)
-        self._tmp = np.zeros(n)
-        self._v = np.zeros(n)
-        self._push = np.zeros(n, dtype=bool)
-        self._push2 = np.zeros(n, dtype=bool)
-        self._push_f = np.zeros(n)
-        self._vsat = np.zeros(n, dtype=bool)
         self._sigma = params.current_noise_A
         self.i_max_A = params.i_max_A
         # scalars as 0-d arrays: a Python float ufunc operand allocates a scalar per call
-        self._c_zero = np.array(0.0)
-        self._c_dt = np.array(self.dt_s)
-        self._c_kp = np.array(params.kp)
-        self._c_ki = np.array(params.ki)
-        self._c_a = np.array(self._a)
-        self._c_KI = np.array(params.K_I_NmPerA)
-        self._c_invKI = np.array(self._inv_KI)
         self._c_imax = np.array(params.i_max_A)
         self._c_nimax = np.array(-params.i_max_A)
         self._c_sigma = np.array(params.current_noise_A)
@@ -207,7 +194,6 @@ class InnerLoop:
             self.elec: MotorElectrics | None = MotorElectrics(ep, n, self.physics_dt_s)
             self.V_max_V = ep.V_max_V
             self.R_ohm = ep.R_ohm
-            self._c_R = np.array(ep.R_ohm)
             self._c_ymax = np.array(ep.V_max_V / ep.R_ohm)
             self._c_nymax = np.array(-ep.V_max_V / ep.R_ohm)
         else:

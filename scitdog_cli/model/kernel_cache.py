@@ -80,28 +80,29 @@ def _cache_dirs(src: Path) -> list[Path]:
     return [d / "__pycache__", Path.home() / ".cache" / "numba" / sub]
 
 
-def sources_digest(root: Path = PKG) -> str:
-    """sha256 over the text of every :data:`KERNEL_SOURCES` file (in that order)."""
+def sources_digest(root: Path = PKG, sources: tuple[str, ...] = KERNEL_SOURCES) -> str:
+    """sha256 over the text of every ``sources`` file (:data:`KERNEL_SOURCES`; in that order)."""
     h = hashlib.sha256()
-    for rel in KERNEL_SOURCES:
+    for rel in sources:
         p = root / rel
         h.update(rel.encode() + b"\0")
         h.update(p.read_bytes() if p.exists() else b"")
     return h.hexdigest()
 
 
-def invalidate_stale(root: Path = PKG, digest: str | None = None) -> list[Path]:
-    """Delete the cached kernels of :data:`KERNEL_SOURCES` (``<stem>.*.nbi`` / ``.nbc``) in every
+def invalidate_stale(root: Path = PKG, digest: str | None = None,
+                     sources: tuple[str, ...] = KERNEL_SOURCES) -> list[Path]:
+    """Delete the cached kernels of ``sources`` (``<stem>.*.nbi`` / ``.nbc``) in every
     cache directory whose stamp is not ``digest`` (default :func:`sources_digest`), and stamp
     those directories; returns the deleted files. A directory without a stamp counts as stale
     if it holds any of those files. Errors (a read-only cache) are ignored: numba then falls
     back to its own per-file check."""
     if not AVAILABLE:
         return []
-    digest = digest or sources_digest(root)
+    digest = digest or sources_digest(root, sources)
     by_dir: dict[Path, set[str]] = {}
     first: set[Path] = set()
-    for rel in KERNEL_SOURCES:
+    for rel in sources:
         src = root / rel
         dirs = _cache_dirs(src)
         first.add(dirs[0])
