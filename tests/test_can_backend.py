@@ -405,16 +405,23 @@ def test_injected_faults_end_safe(inject, expect):
                 else:
                     setattr(fb, k, v)
         if "delay_s" in inject:
-            # Whether a late reply is drained as stale depends on when the next cycle starts: right
-            # after the window (unpaced, a busy machine) it may arrive inside the next window and be
-            # taken as that cycle's reply (the test used to race on this). Deterministically: one
-            # cycle (every reply is held past its 0.85 ms window), a pause that lets them all
-            # arrive, one more cycle, which drains exactly those 12 as stale before it sends.
+            # Whether a late reply is drained as stale depends on when the host looks: a reply
+            # held 0.9 ms against a 0.85 ms window is taken if the host thread is descheduled past
+            # 0.9 ms before it checks its deadline (a loaded machine: CI saw 22 of 24 missed). The
+            # stale-draining check therefore holds the replies far past any scheduling delay
+            # (0.25 s): one cycle (all 12 missed), a pause that releases them all, one more cycle,
+            # which drains exactly those 12 as stale before it sends and misses its own 12.
+            # Then the injected 0.9 ms delay for the rest of the run.
+            for fb in b.fault_buses.values():
+                fb.delay_s = 0.25
             _run(b, 1)
             assert b.stats()["missed_replies_total"] == 12 and b.stats()["stale_frames"] == 0
-            time.sleep(5 * inject["delay_s"])
+            time.sleep(0.3)
             _run(b, 1)
             assert b.stats()["stale_frames"] == 12 and b.stats()["missed_replies_total"] == 24
+            time.sleep(0.3)                       # the second cycle's replies arrive, stale
+            for fb in b.fault_buses.values():
+                fb.delay_s = inject["delay_s"]
         at = _run_until_fault(b, 300)
         if expect is not None:
             assert at is not None and expect in b.fault, b.fault
