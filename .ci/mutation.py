@@ -97,14 +97,15 @@ def _changed(diff: str) -> tuple[str, str]:
 
 
 def _tolerance_flip(a: str, b: str) -> bool:
-    """``>=`` -> ``>`` or ``<`` -> ``<=`` right before an operand offset by 1e-12 (``t >= t0 - 1e-12``)."""
+    """A comparison made strict or non-strict (``>=`` <-> ``>``, ``<=`` <-> ``<``) right before an
+    operand offset by 1e-12 (``t >= t0 - 1e-12``, ``t <= t1 + 1e-12``)."""
     sm = difflib.SequenceMatcher(None, a, b, autojunk=False)
     ops = [o for o in sm.get_opcodes() if o[0] != "equal"]
     if len(ops) != 1:
         return False
     tag, i1, i2, j1, j2 = ops[0]
-    if not ((tag == "delete" and a[i1:i2] == "=" and a[i1 - 1:i1] == ">")
-            or (tag == "insert" and b[j1:j2] == "=" and b[j1 - 1:j1] == "<")):
+    if not ((tag == "delete" and a[i1:i2] == "=" and a[i1 - 1:i1] in "<>")
+            or (tag == "insert" and b[j1:j2] == "=" and b[j1 - 1:j1] in "<>")):
         return False
     tail = a[i2:]
     return bool(re.match(r"=? [^&|()]*?[-+] 1e-12", tail))

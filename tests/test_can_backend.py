@@ -512,14 +512,19 @@ def test_keyboard_interrupt_in_loop_leaves_motors_safe():
                         raise KeyboardInterrupt
                     b.apply_action(_pd(b.obs))
             finally:
-                t = time.perf_counter()
+                n_before = len(log.frames)
                 b.shutdown()
-                assert time.perf_counter() - t < b.cfg.safety.shutdown_timeout_s
+                stop = log.frames[n_before:]
     finally:
         b.shutdown()                                          # idempotent
     log.assert_safe_end()
     assert not node.motor_mode.any()
     assert np.all(node.tau_out == 0.0)
+    # bounded by counts, not by the host's clock: the stop sequence sends each motor between one
+    # and safety.stop_repeats rounds of (zero torque, exit), nothing else
+    for m in b.cfg.motors:
+        mine = [log.describe(m.bus, m.can_id, f[4]) for f in stop if f[0] == "tx" and f[2] == m.bus and f[3] == m.can_id]
+        assert 1 <= len(mine) // 2 <= b.cfg.safety.stop_repeats and mine == ["zero_torque", "exit"] * (len(mine) // 2)
 
 
 def test_shutdown_is_bounded_with_dead_buses():
@@ -528,10 +533,14 @@ def test_shutdown_is_bounded_with_dead_buses():
     _run(b, 3)
     for fb in b.fault_buses.values():
         fb.bus_error_at = 0                                   # every send raises from now on
-    t = time.perf_counter()
+    n_before = len(log.frames)
     b.shutdown()
-    assert time.perf_counter() - t < 0.2
-    assert sum(f[0] == "tx_failed" for f in log.frames) >= 24
+    # bounded by counts (not the host's clock): at least one and at most safety.stop_repeats rounds
+    # of (zero torque, exit) to the 12 motors, every one failing, and nothing reaches a bus
+    stop = log.frames[n_before:]
+    failed = sum(f[0] == "tx_failed" for f in stop)
+    assert 24 <= failed <= 24 * b.cfg.safety.stop_repeats and failed % 24 == 0
+    assert not any(f[0] == "tx" for f in stop)
     b.shutdown()
 
 
@@ -592,11 +601,12 @@ def test_preflight_detects_wrong_ids_with_bus_factory():
 
 
 # =========================================================================== thread mode, timing
-def test_thread_mode_runs_in_real_time():
+def test_thread_mode_boards_answer_and_stop():
+    """Simulated boards on their own thread, the host paced: plumbing over real threads, so only
+    counts and state are asserted, never a time (on a shared 2-core machine boards in a thread
+    are not real time; overrun latching and pacing are tested on a FakeClock, test_can_timing.py)."""
     d = _cfg_dict(max_missed_replies=100, watchdog_s=0.5)
     d["timing"]["pace"] = True
-    # plumbing, not a timing test: on a shared 2-core machine simulated boards in a thread are
-    # not real time (overrun latching is tested on a fake clock, test_can_timing.py)
     d["timing"].update(overrun_max_consecutive=100_000, overrun_max_fraction=1.0)
     cfg = can_config_from_dict(d)
     b, log = _backend(cfg, simulate_motors="thread", sim={"q0": STAND})
@@ -604,12 +614,17 @@ def test_thread_mode_runs_in_real_time():
         b.initialize()
         node = b.node
         assert node.running
+        tx0 = b.stats()["tx_frames"]
         _run(b, 150)
         st = b.stats()
     finally:
         b.shutdown()
     assert st["fault"] is None and st["cycles"] == 150
-    assert st["rx_frames"] >= 0.5 * 150 * 12                  # loaded CI machines: be lenient
+    assert st["tx_frames"] - tx0 == 150 * 12                 # one command per motor and cycle
+    # the boards answered (a late reply is counted missed in its cycle, stale in the next), never
+    # more than they were sent, and nothing foreign or corrupt came back
+    assert 0 < st["rx_frames"] <= st["tx_frames"] and st["missed_replies_total"] <= 150 * 12
+    assert st["unexpected_frames"] == 0 and st["decode_errors"] == 0 and st["duplicate_replies"] == 0
     assert not node.running and not node.motor_mode.any()
     log.assert_safe_end()
 

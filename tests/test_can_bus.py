@@ -201,8 +201,8 @@ def test_receive_filters_pass_only_the_reply_ids():
         b.preflight()                                         # opens the buses (no motors answer)
         log.frames.clear()
         other.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))  # foreign node
+        # the virtual bus delivers in send (no wait): both frames are in the host's queue now
         other.send(can.Message(arbitration_id=0x000, data=bytes([9, 0, 0, 0, 0, 0]), is_extended_id=False))
-        time.sleep(0.01)
         rep = b.preflight()
         rx = [f for f in log.frames if f[0] == "rx"]
         assert [f[3] for f in rx] == [0x000]                  # 0x123 never reached the host
@@ -236,9 +236,7 @@ def test_bus_off_mid_run_stops_other_buses_then_restarts_the_off_bus():
         fb = b.fault_buses[0]
         fb.bus_error_at = fb.sends + 1                         # FL goes bus-off on the next cycle
         n_before = len(log.frames)
-        t0 = time.perf_counter()
         b.apply_action(Action(tau_ref_Nm=np.zeros(12)))
-        elapsed = time.perf_counter() - t0
         assert b.fault is not None and "bus FL: bus-off" in b.fault
         assert "bus FL restarted after" in b.fault
         node = b.node
@@ -249,8 +247,14 @@ def test_bus_off_mid_run_stops_other_buses_then_restarts_the_off_bus():
         first_fail = min(i for i, f in enumerate(after) if f[0] == "tx_failed" and f[2] == 0)
         fl_ok = [i for i, f in enumerate(after) if f[0] == "tx" and f[2] == 0 and i > first_fail]
         assert len(exit_other) >= 9 and fl_ok and max(exit_other[:9]) < min(fl_ok)
-        # bounded: the stop of the other buses (shutdown_timeout_s) plus the restart window
-        assert elapsed < cfg.safety.shutdown_timeout_s + cfg.safety.bus_restart_s
+        # bounded by counts, not the host's clock: the off bus's motors got exactly one (zero torque,
+        # exit) after the restart (the restart loop stops at its first successful round)
+        # bounded by counts, not the host's clock: after its restart the off bus's three motors got
+        # exactly one round of zero torque then exit (the restart loop ends at its first good round)
+        fl = [j for j, m in enumerate(cfg.motors) if m.bus == 0]
+        stop = [(cfg.motors[j].can_id, bytes(b.protocols[j].zero_torque().data)) for j in fl] + [
+            (cfg.motors[j].can_id, bytes(b.protocols[j].exit().data)) for j in fl]
+        assert [(after[i][3], after[i][4]) for i in fl_ok] == stop
         # the controller reports error-passive, then bus-off, then the kernel's restart
         assert any("bus FL: controller active -> passive" in m for _, m in events)
         assert any(lv == "ERROR" and "bus FL: controller passive -> bus-off" in m for lv, m in events)

@@ -130,3 +130,75 @@ def test_recovery_time():
     x[-1] = 4.0
     assert math.isnan(steps.recovery_time(t, x, 0.2, -1.0, 1.0))     # still outside at the end
     assert math.isnan(steps.recovery_time(t, x, float("nan"), -1.0, 1.0))
+
+
+# ------------------------------------------------------------------ edges (mutation testing)
+def test_contacts_refuses_a_merge_gap_without_times_by_name():
+    with pytest.raises(ValueError, match=r"^contacts: merge_gap_s needs the time vector t$"):
+        steps.contacts(_contact(), merge_gap_s=0.1)
+
+
+def test_a_gap_of_exactly_merge_gap_s_is_not_merged():
+    # t = k / 8 s (exact binary fractions): RR lifts off at sample 2 (0.25 s) and touches down
+    # again at 6 (0.75 s): a gap of exactly 0.5 s. The docstring's rule is gap < merge_gap_s
+    t = np.arange(10) * 0.125
+    rr = [(k.i0, k.i1) for k in steps.contacts(_contact(), t, merge_gap_s=0.5) if k.leg == 3]
+    assert rr == [(1, 2), (6, 9)]
+    rr = [(k.i0, k.i1) for k in steps.contacts(_contact(), t, merge_gap_s=0.5 + 1e-9) if k.leg == 3]
+    assert rr == [(1, 9)]
+
+
+def test_impulse_of_a_two_sample_contact_is_one_trapezoid():
+    # RR down at samples 1 and 2 only: [1, 3), 6 Nm then 2 Nm over 0.1 s -> 0.1 * (6 + 2) / 2
+    c = np.zeros((6, 4), bool)
+    c[1:3, 3] = True
+    load = np.zeros((6, 4))
+    load[1:3, 3] = (6.0, 2.0)
+    cs = steps.contacts(c)
+    peak, imp = steps.contact_peak_impulse(np.arange(6) * 0.1, load, cs)
+    assert peak.tolist() == [6.0] and imp[0] == pytest.approx(0.4, rel=1e-12)
+
+
+def test_touchdown_speed_at_sample_one_and_none_before_the_first_sample():
+    # RR touches down at sample 1: its speed is over [0, 1]; a contact at sample 0 (built by hand:
+    # contacts() never gives one) has no previous sample: NaN, a float
+    t = np.arange(10) * 0.1
+    p = np.zeros((10, 4, 3))
+    p[0, 3] = (0.0, 0.03, 0.04)                  # 5 cm above/aside the touch point at sample 1
+    cs = steps.contacts(_contact())
+    assert (cs[0].leg, cs[0].i0) == (3, 1)
+    assert steps.touchdown_speed(t, p, cs)[0] == pytest.approx(0.5, rel=1e-12)
+    v = steps.touchdown_speed(t, p, [steps.Contact(0, 0, 3, True)])
+    assert v.dtype == np.float64 and math.isnan(v[0])
+
+
+def test_strides_index_a_signal_even_when_empty():
+    cs = steps.contacts(_contact())
+    x = np.arange(10.0)
+    assert x[steps.strides(cs, 3)].tolist() == [1.0, 6.0]
+    assert x[steps.strides(cs, 2)].tolist() == []          # RL never touches: an empty index
+
+
+def test_stride_oscillation_skips_empty_strides_and_takes_float_indices():
+    x = np.array([0.0, 1.0, 3.0, 2.0, 5.0, 4.0, 9.0])
+    # bounds 0, 3, 3, 6: strides [0, 3) and [3, 6); the repeated 3 is an empty stride, skipped
+    np.testing.assert_array_equal(steps.stride_oscillation(x, [0, 3, 3, 6]), [3.0, 3.0])
+    # indices stored as floats (a float array of sample numbers) are indices all the same
+    np.testing.assert_array_equal(steps.stride_oscillation(x, np.array([0.0, 3.0, 6.0])), [3.0, 3.0])
+
+
+def test_distribution_of_nothing_has_every_key():
+    for empty in ([], [np.nan, np.inf]):
+        d = steps.distribution(empty)
+        assert sorted(d) == ["max", "median", "n", "p95"] and d["n"] == 0.0
+        assert all(math.isnan(d[k]) for k in ("median", "p95", "max"))
+
+
+def test_mean_speed_and_energy_on_two_samples_and_on_one():
+    t = np.array([0.0, 0.5, 1.0, 1.5])
+    x = np.array([0.0, 0.2, 0.6, 0.9])
+    assert steps.mean_speed(t, x, 0.5, 1.0) == pytest.approx(0.8, rel=1e-12)     # two samples
+    assert math.isnan(steps.mean_speed(t, x, 0.5, 0.7))                          # one sample
+    p = np.array([10.0, 20.0, 40.0, 0.0])
+    assert steps.energy_J(t, p, 0.5, 1.0) == pytest.approx(15.0, rel=1e-12)      # one trapezoid
+    assert math.isnan(steps.energy_J(t, p, 0.5, 0.7))                            # no interval
