@@ -108,7 +108,7 @@ def test_sweep_cli_json_and_plot(tmp_path):
     assert len(d["points"]) == 2 and d["named"] == [] and d["aggregate"]["runs"] == 2
     assert d["grid"] == {"k_vs": [600.0, 900.0], "k_d": [100.0]}
     # 30 ms never reaches the landing: no impact metrics, so no plot (and no error)
-    assert d["plot"] is None or Path(d["plot"]).exists()
+    assert d["plot"] is None
 
 
 def test_sweep_rejects_bad_input(project):

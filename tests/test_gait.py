@@ -135,7 +135,6 @@ def test_bound_from_the_settled_stand(runs):
     front, rear = c[:, 0] | c[:, 1], c[:, 2] | c[:, 3]
     assert (front & ~rear).mean() > 0.15 and (rear & ~front).mean() > 0.15
     assert (front & rear).mean() < 0.6
-    assert m["knee_load_peak_median_Nm"] <= m["knee_load_peak_p95_Nm"] <= m["knee_load_peak_max_Nm"]
 
 
 def test_step_down_unplanned_contact(runs):

@@ -79,9 +79,11 @@ def test_measured_signal_metrics_match_the_truth(logs):
     assert mm["knee_load_static_Nm"] == pytest.approx(mt["knee_load_static_Nm"], rel=0.10)
     assert mm["knee_load_peak_Nm"] == pytest.approx(mt["knee_load_peak_Nm"], rel=0.15)
     assert mm["wire_torque_max_Nm"] == pytest.approx(mt["wire_torque_max_Nm"], rel=0.15)
-    # COM: the kinematic estimate against the commanded height is the same signal in both; the
-    # dip below the stand (true COM vs the estimate) within 10 mm
-    assert mm["com_drop_from_ref_max_m"] == pytest.approx(mt["com_drop_from_ref_max_m"], abs=1e-3)
+    # COM: the drop below the commanded height is defined on the controller's kinematic estimate
+    # (/outer), never on /truth: removing /truth leaves it bit for bit (a tolerance here would only
+    # compare a metric with itself); the dip below the stand (true COM vs the estimate) within 10 mm
+    assert mm["com_drop_from_ref_max_m"] == mt["com_drop_from_ref_max_m"]
+    assert mm["com_static_sag_m"] == mt["com_static_sag_m"]
     assert abs(mm["com_dip_below_stand_m"] - mt["com_dip_below_stand_m"]) <= 0.010
     # touchdown speed: ballistic between the estimated lift-off and touch heights (the trunk's, not
     # the COM's: the legs move against the trunk in flight) against the true COM's, within 10 %

@@ -119,12 +119,32 @@ def test_metrics_are_read_back_from_the_log(runs):
         assert all(m[k] == r.metrics[k] or (math.isnan(m[k]) and math.isnan(r.metrics[k])) for k in m)
 
 
-def test_pi_torque_tracks(runs):
+def test_pi_torque_tracks(runs, project):
+    """The phase at the experiment's frequency is the inner loop's transfer function's.
+
+    closed_loop_tf_rl (PI + 20 Hz filter + the RL winding, kp f_c = 60 Hz bandwidth) at 5 Hz:
+    -4.771 deg. The metric compares the 5 kHz torque with the 5 kHz reference (the 1 kHz hold of
+    the outer loop is in both, so it is no lag here). The discrete loop's output sample k is the
+    continuous response at about (k + 1) dt: a lead of 0.4 to 1.2 x w dt over the continuous
+    phase (test_inner_loop::test_sinusoid_gain_phase measures it; w dt = 0.36 deg at 5 Hz and
+    5 kHz), so the phase lies in [phi_c, phi_c + 1.5 w dt]. The current noise (0.05 A over
+    4000 samples) moves the fitted phase by ~0.01 deg. With the lead this run shows (0.17 deg), a
+    loop bandwidth outside about 58-65 Hz fails; the old window (-8, -3 deg) took 36 to 95 Hz."""
+    import scipy.signal
+
+    from scitdog_cli.control.inner_loop import InnerLoopParams, closed_loop_tf_rl
+
     m = runs["pi_torque"].metrics
-    # closed loop of the configured PI + 20 Hz filter: kp*f_c = 60 Hz bandwidth -> at 5 Hz
-    # gain ~0.997 and phase ~ -atan(5/60) = -4.8 deg (plus the 1 kHz hold of the reference)
-    assert 0.97 < m["torque_gain"] < 1.02
-    assert -8.0 < m["torque_phase_deg"] < -3.0
+    f_hz = float(project.experiment("pi_torque")[0].inputs.freq_hz)
+    p = InnerLoopParams.from_robot(project.robot)
+    w = 2 * math.pi * f_hz
+    _, H = scipy.signal.freqresp(closed_loop_tf_rl(p), w=[w])
+    phi_c = math.degrees(float(np.angle(H[0])))
+    lead_max = 1.5 * math.degrees(w * p.dt_s)
+    assert phi_c <= m["torque_phase_deg"] <= phi_c + lead_max, (m["torque_phase_deg"], phi_c, lead_max)
+    # the gain: |H| = 0.998 within the sampling effect (0.4 w dt, test_inner_loop) and the wire's
+    # back-EMF on the moving rotor (the load side is locked, the rotor is not): 1 %
+    assert abs(m["torque_gain"] - abs(H[0])) < 0.4 * w * p.dt_s + 0.01
 
 
 def test_tracking_error_millimetres(runs):
@@ -165,10 +185,26 @@ def test_impact_that_never_settles_fails_with_a_clear_message(project, tmp_path)
 
 
 def test_trot_walks_forward(runs):
+    """The body goes where its feet go. The plan's L / (beta T) is no bound on the compliant legs
+    (their stroke about the hips is ~20 % longer than the planned L and the stance feet slide),
+    so the measured speed is held to the feet: a foot comes back to the same place relative to
+    the body once per period, so over the window (from settle_s + one period to the end, not a
+    whole number of periods) each foot advances as far as the COM within that foot's stroke,
+    the extent of its x relative to the COM over the window."""
     m = runs["trot"].metrics
     assert m["upright"] == 1.0
-    # the feet's stance stroke moves the body at L / (beta T); slip makes it a little slower
-    assert 0.5 * m["speed_planned_mps"] < m["speed_mps"] < 1.2 * m["speed_planned_mps"]
+    assert m["speed_planned_mps"] == pytest.approx(0.06 / (0.6 * 0.4), rel=1e-12)   # trot.yaml's L, beta, T
+    tr = read_run(runs["trot"].log).channels["/truth"].fields
+    t = tr["t_s"].ravel()
+    sel = t >= 0.5 + 0.4 - 1e-9                                    # settle_s + period_s
+    dur = t[sel][-1] - t[sel][0]
+    feet_x = tr["foot_pos_world"][sel].reshape(-1, 4, 3)[:, :, 0]
+    rel = feet_x - tr["com"][sel][:, None, 0]
+    stroke = rel.max(axis=0) - rel.min(axis=0)
+    assert np.all(stroke < 0.1)                                    # a trot, not sliding feet
+    advance = feet_x[-1] - feet_x[0]
+    assert np.all(np.abs(advance - m["speed_mps"] * dur) <= stroke), (advance, m["speed_mps"] * dur, stroke)
+    assert m["speed_mps"] * dur > 2 * stroke.max()                 # and it went forward, several strokes
 
 
 def test_same_seed_same_metrics(project, tmp_path):
