@@ -71,6 +71,7 @@ def test_touchdown_speed_and_slip():
     p[5:8, 0, 0] = 0.1
     p[6, 0, :2] = (0.115, 0.02)
     p[7, 0, :2] = (0.13, 0.04)
+    p[7, 0, 2] = -0.012                  # and sinks 12 mm (soft ground): slip is horizontal, still 5 cm
     cs = steps.contacts(_contact())
     v = steps.touchdown_speed(t, p, cs)
     fl = [k for k, c in enumerate(cs) if c.leg == 0][0]
