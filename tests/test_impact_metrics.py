@@ -547,3 +547,62 @@ def test_com_steady_offset_sign_and_the_default_settling_band():
     assert m["com_settle_time_s"] == pytest.approx(0.197)
     up.experiment["inputs"]["com_settle_band_m"] = 0.05
     assert metrics_impact(up)["com_settle_time_s"] == 0.0
+
+
+def test_interval_functions_refuse_an_unbounded_interval():
+    """A bound that is not finite (an event that did not happen is NaN; an infinite one is no
+    event either) gives no value, even where the samples would allow one: t in 0..0.9 s, a 5 at
+    0.3 s outside every band."""
+    t = np.arange(10) * 0.1
+    x = np.array([0, 0, -1, 5, 0, -1, 5, 0, 0, 0], float)
+    assert band_excursions(t, x, 0.0, 1.0, 0.0, 1.0) == 2               # finite: two excursions
+    for t0, t1 in ((0.0, math.inf), (-math.inf, 1.0)):
+        assert band_excursions(t, x, 0.0, 1.0, t0, t1) == 0
+        assert math.isnan(max_in_interval(t, x, t0, t1))
+        assert all(math.isnan(v) for v in peak_in_interval(t, x, t0, t1))
+        assert math.isnan(rms_about(t, x, 0.0, t0, t1))
+    assert max_in_interval(t, x, 0.0, 1.0) == 5.0 and peak_in_interval(t, x, 0.0, 1.0) == (5.0, pytest.approx(0.3))
+    assert rms_about(t, x, 0.0, 0.0, 1.0) == pytest.approx(math.sqrt(52.0 / 10))   # (1+25+1+25) / 10
+
+
+def test_roll_pitch_of_a_quaternion_a_rounding_off_unit_at_gimbal_lock():
+    # logged quaternions are unit to their precision: (0.70711, 0, +-0.70711, 0) has
+    # 2 (w y - z x) = +-1.00000 36, just outside arcsin's domain: pitch is +-pi/2, not NaN
+    q = np.array([[0.70711, 0.0, 0.70711, 0.0], [0.70711, 0.0, -0.70711, 0.0]])
+    assert abs(2 * q[0, 0] * q[0, 2]) > 1.0
+    _, pitch = roll_pitch(q)
+    np.testing.assert_array_equal(pitch, [math.pi / 2, -math.pi / 2])
+
+
+def test_touchdown_speed_of_a_non_finite_height_is_nan():
+    t = np.arange(20) * 1e-3
+    z = 0.3 - 0.5 * 9.81 * t ** 2
+    for bad in (math.inf, -math.inf, math.nan):
+        for k in (13, 18):                                    # the first (j) and the last (k) sample read
+            zb = z.copy()
+            zb[k] = bad
+            assert math.isnan(touchdown_speed(t, zb, 19, 9.81)), (bad, k)
+
+
+def test_window_mask_of_a_nan_start_selects_nothing():
+    t = np.arange(5) * 0.1
+    from scitdog_cli.analysis.impact import window_mask
+    assert t[window_mask(t, math.nan, 1.0)].size == 0          # a boolean mask: indexes to nothing
+    assert t[window_mask(t, 0.1, 0.2)].tolist() == [0.1, 0.2]
+
+
+def test_settle_detector_without_min_time_settles_before_one_second():
+    # dt 10 ms, window 50 ms: a still robot settles at the first full window, tick 5 (t = 0.05 s)
+    det = SettleDetector(0.01, 0.05, com_speed_mps=0.01, joint_speed_radps=0.1)
+    got = [det.update(0.01 * k, np.zeros(3), np.zeros(12)) for k in range(8)]
+    assert got == [False] * 5 + [True] * 3
+
+
+def test_settle_detector_takes_a_joint_vector_of_another_size():
+    # the joint speeds' size may change between calls (a robot with fewer joints reported): the
+    # largest |speed| of what was given; 0.3 rad/s in a 4-vector is over the 0.2 limit
+    det = SettleDetector(0.01, 0.02, com_speed_mps=1.0, joint_speed_radps=0.2)
+    for k in range(3):
+        assert det.update(0.01 * k, np.zeros(3), np.zeros(12)) == (k == 2)
+    assert not det.update(0.03, np.zeros(3), np.array([0.0, -0.3, 0.0, 0.0]))
+    assert det.joint_speed_radps == 0.3
