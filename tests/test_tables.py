@@ -161,3 +161,141 @@ def test_bench_and_sweep_tables_fit_100_columns():
     flat = " ".join(out.split())
     for h in ("k_vs", "[N/m]", "k_d", "[N·s/m]", "knee_load_mean_Nm", "[Nm]", "settling_time_s", "[s]"):
         assert h in flat, h
+
+
+# ------------------------------------------------------------------ every helper by known answers
+def test_fmt_significant_digits_scale_and_missing():
+    from scitdog_cli.analysis.tables import fmt
+
+    assert fmt(0.0123456) == "0.01235" and fmt(0.0123456, 1e3) == "12.35" and fmt(0.0123456, 1e3, 2) == "12"
+    assert fmt(3) == "3" and fmt(123456.0) == "1.235e+05"
+    assert [fmt(v) for v in (None, True, False, "1.0", float("nan"), float("inf"), -float("inf"))] == ["-"] * 7
+
+
+def test_gain_text_of_every_schedule():
+    from scitdog_cli.analysis.tables import gain_text
+
+    cfg = {"k_vs": {"type": "sech", "k1": 500.0, "k2": 500.0}, "k_d": {"type": "constant", "k": 50.0},
+           "k_e": {"type": "exponential", "k": 125.0}, "k_f": {"type": "erf", "k1": 10.0, "k2": 2.5},
+           "k_x": {"type": "table"}}
+    assert [gain_text(cfg, k) for k in ("k_vs", "k_d", "k_e", "k_f", "k_x", "k_none")] == \
+        ["sech 500-1000", "50", "exp 125", "erf 10-12.5", "table", "None"]
+    assert gain_text(None, "k_vs") == "-" and gain_text({}, "k_vs") == "-"
+
+
+def test_fmt_metric_and_unique_in_order():
+    from scitdog_cli.analysis.tables import fmt_metric, unique_in_order
+
+    assert [fmt_metric(v) for v in (None, float("nan"), float("inf"), 0.0123456, 12345.6, 3, "x", True)] == \
+        ["-", "nan", "nan", "0.01235", "1.235e+04", "3", "x", "True"]
+    assert unique_in_order(["b", "a", "b", "c", "a"]) == ["b", "a", "c"] and unique_in_order([]) == []
+
+
+def test_metric_unit_of_every_rule():
+    # flags, counts (n_ prefix and suffixes), a unit suffix only after an underscore, an indexed
+    # field's base name, dimensionless suffixes and prefix, names that say nothing
+    cases = {"fell": "0/1", "pareto": "0/1", "n_contacts": "count", "n_runs": "count", "physics_steps": "count",
+             "imu_samples": "count", "knee_load_Nm[FL]": "Nm", "q_load_rad[3]": "rad", "wire_peak_p95_Nm": "Nm",
+             "speed_ratio": "-", "duty_planned": "-", "cost_of_transport_regen": "-", "cost_of_transport_x": "-",
+             "m": "", "s": "", "rad": "", "label": "", "freq_hz": "Hz", "rss_MB": "MB", "power_W": "W",
+             "kg": "", "mass_kg": "kg", "flight[0]": "0/1"}
+    assert {k: metric_unit(k) for k in cases} == cases
+
+
+def test_metric_header_with_a_given_unit_and_without_one():
+    assert metric_header("k_d_max_Nspm") == "k_d_max_Nspm [N·s/m]"          # a product never wraps
+    assert metric_header("label") == "label"                                 # no unit, no brackets
+    assert metric_header("x", "mm") == "x [mm]" and metric_header("knee_Nm", "") == "knee_Nm"
+
+
+def test_fmt_value_every_branch():
+    assert [fmt_value(v) for v in (-float("inf"), False, "abc", 999999.0, 1e6, 12345.678, 999.4, 0.00012345,
+                                   -2730.4)] == ["-inf", "0", "abc", "999999", "1e+06", "12346", "999", "0.000123",
+                                                 "-2730"]
+    assert fmt_value(0.054291, sig=2) == "0.054" and fmt_value(273.04, sig=2) == "273"
+
+
+def test_params_text_of_every_condition():
+    from scitdog_cli.analysis.tables import params_text
+
+    assert params_text({"wc": 1, "peak": 500.0, "drop": 0.15, "ground": -0.02, "bal": 1, "fp": 1, "k_vs": 750.0,
+                        "seed": 3}) == ["@ 500 N", "drop 0.15 m", "ground -0.02 m", "balance on",
+                                        "foot placement on", "k_vs 750", "seed 3"]
+    assert params_text({"ground": 0.03}) == ["ground +0.03 m"] and params_text({}) == []
+    assert run_label("", "v") == "- (v)" and run_label("c") == "c"
+
+
+def test_cell_header_and_column_widths():
+    from scitdog_cli.analysis.tables import _cell_width, _header_width, column_width
+
+    assert _cell_width("[bold]12.5[/bold]") == 4 and _cell_width("ab\n[red]abcde[/red]") == 5 and _cell_width("") == 0
+    assert _header_width("knee_load_mean_Nm [Nm]") == 17 and _header_width("nonlinear\n@ 500 N") == 9
+    assert _header_width("") == 0
+    assert column_width("a [Nm]", ["[b]1234567[/b]", "12"]) == 7               # markup is not width
+    assert column_width("a [Nm]", ["[b]1234567[/b]", "12"], plain_cells=True) == 14
+    assert column_width("a_long_header [Nm]", ["1"]) == 13
+    assert column_width("h", ["x\nlonger"], plain_cells=True) == 6 and column_width("h", []) == 1
+
+
+def test_fit_columns_at_the_exact_width():
+    # index 10 (+4), columns 6 (+3 each): 14 + 9 + 9 = 32 fits 32 columns exactly, 33 needs 41
+    assert fit_columns(10, [6, 6, 6], 32) == [[0, 1], [2]]
+    assert fit_columns(10, [6, 6, 6], 31) == [[0], [1], [2]]
+    assert fit_columns(10, [6, 6, 6], 41) == [[0, 1, 2]]
+    assert fit_columns(10, [], 80) == [[]]
+
+
+def test_print_fitted_titles_widths_and_notes():
+    # index column 'run' (3 wide, +4) of 'a', 'bb'; three columns of 10-character cells (+3 each)
+    # in 40 columns: 7 + 13 + 13 = 33 fits two, the third goes on: (1/2), (2/2), each repeating
+    # the index; the note printed once, after them
+    cols = [(f"h{i}", [f"{i}" * 10, f"{i}" * 3]) for i in range(3)]
+    lines, n = _render(40, "T", "run", ["a", "bb"], cols, notes=("-: note",))
+    text = "\n".join(lines)
+    assert n == 2 and "T (1/2)" in text and "T (2/2)" in text
+    assert text.count("bb") == 2 and text.count("-: note") == 1 and lines[-1].strip() == "-: note"
+    assert max(len(line) for line in lines) <= 40
+    # left-justified cells, one table when it fits; [markup] in the title is escaped, not parsed
+    lines, n = _render(80, "T [x]", "run", ["a", "bb"], cols[:1], justify="left")
+    text = "\n".join(lines)
+    assert n == 1 and "T [x]" in text and "(1/1)" not in text
+    row = next(line for line in lines if " bb " in line)
+    assert "│ 000" in row and row.index("000") < row.index("│", row.index("000"))
+    # the room left over goes to a wrapped header: 'long header' stays on one line at 80 columns
+    lines, _ = _render(80, "T", "run", ["a"], [("long header", ["1"])])
+    assert any("long header" in line for line in lines)
+    lines, _ = _render(20, "T", "run", ["a"], [("long header", ["1"])])     # room for 10 of its 11
+    assert not any("long header" in line for line in lines) and any("header" in line for line in lines)
+
+
+def test_print_fitted_wide_is_one_table_at_full_header_width():
+    cols = [(f"header number {i}", ["1"]) for i in range(6)]
+    lines, n = _render(40, "T", "run", ["a"], cols, wide=True)
+    assert n == 1 and max(len(line) for line in lines) == 4 + 3 + 6 * (15 + 3)    # |run| + 6 x |header number i|
+    assert all(f"header number {i}" in "\n".join(lines) for i in range(6))
+
+
+def test_pick_columns_default_all_names_and_refusal():
+    from scitdog_cli.analysis.tables import pick_columns
+    from scitdog_cli.errors import UnknownName
+
+    avail = ["knee_load_mean_Nm", "speed_mps", "flight"]
+    assert pick_columns(None, ["flight"], avail) == ["flight"] and pick_columns("", ["flight"], avail) == ["flight"]
+    assert pick_columns("all", [], avail) == avail
+    assert pick_columns(" speed_mps , ,flight", [], avail) == ["speed_mps", "flight"]
+    with pytest.raises(UnknownName) as e:
+        pick_columns("speed_mp,flight", [], avail)
+    assert str(e.value) == ("--columns: unknown metric 'speed_mp' (did you mean 'speed_mps'?); the runs have: "
+                            "knee_load_mean_Nm, speed_mps, flight")
+
+
+def test_make_console_width_from_columns_or_200_for_a_pipe(monkeypatch):
+    from scitdog_cli.analysis.tables import make_console
+
+    monkeypatch.setenv("COLUMNS", "77")
+    c = make_console()
+    assert c.width == 77 and c.stderr is False
+    assert make_console(stderr=True).stderr is True and make_console(stderr=True).width == 77
+    for bad in ("", "0", "wide"):
+        monkeypatch.setenv("COLUMNS", bad)
+        assert make_console().width == 200                     # pytest's stdout is not a terminal
