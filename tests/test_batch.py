@@ -175,6 +175,20 @@ def test_bench_sweep_json(tmp_path):
     assert s["rollout_physics_only"]["steps_per_s_5_per_call"] > 0
 
 
+def _outer_rows(log) -> int:
+    """Ticks of /outer already on disk in a log being written (salvaged: no footer yet)."""
+    import warnings
+
+    from scitdog_cli.logs.reader import read_run
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return len(read_run(log).channels["/outer"])
+    except Exception:              # nothing complete written yet
+        return 0
+
+
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "SIGINT")])
 def test_a_signal_finishes_every_log_of_a_batch(tmp_path, sig, code, word):
     """Ctrl-C or SIGTERM during a batched comparison: every robot's log is finished and says why."""
@@ -183,10 +197,12 @@ def test_a_signal_finishes_every_log_of_a_batch(tmp_path, sig, code, word):
                           "--jobs", "1", "--no-progress", "--no-figures", "--out", str(tmp_path), "--set",
                           "duration_s=30", "--set", "inputs.after_push_s=28", "--set", "inputs.landing_window_s=9"], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and len(list(tmp_path.glob("*.mcap"))) < 2:
+    # wait for a state, not for a time: both logs exist and the first has more than 100 ticks on
+    # disk (read back as an unfinished file); the deadline only guards against a hang
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (len(list(tmp_path.glob("*.mcap"))) < 2
+                                           or max(_outer_rows(f) for f in tmp_path.glob("*.mcap")) <= 100):
         time.sleep(0.1)
-    time.sleep(1.5)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode == code, err
