@@ -299,3 +299,87 @@ def test_make_console_width_from_columns_or_200_for_a_pipe(monkeypatch):
     for bad in ("", "0", "wide"):
         monkeypatch.setenv("COLUMNS", bad)
         assert make_console().width == 200                     # pytest's stdout is not a terminal
+
+
+def _segments(lines: list[str]) -> list[int]:
+    """The widths (content + padding) of a table's columns, read from its top border."""
+    top = next(line for line in lines if line.startswith("┏"))
+    return [len(s) for s in top[1:-1].split("┳")]
+
+
+def test_print_fitted_gives_spare_room_to_the_header_nearest_one_line():
+    # index 3 (+4), columns at their longest word: 'aaaaa bbbbb' 5 (+3) needs 6 more for one line,
+    # 'eeeeeeeeee f' 10 (+3) needs 2: 28 of 31 columns, 3 to spare. The one needing least is
+    # served first (one line), the other gets the last 1 (still two lines): widths 3, 6, 12
+    lines, _ = _render(31, "T", "run", ["a"], [("aaaaa bbbbb", ["1"]), ("eeeeeeeeee f", ["1"])])
+    assert _segments(lines) == [5, 8, 14]
+    assert any("eeeeeeeeee f" in line for line in lines) and not any("aaaaa bbbbb" in line for line in lines)
+    # one column more of room is exactly what 'long header' (11, at least 6) needs at 7 + 11 + 3
+    lines, _ = _render(21, "T", "run", ["a"], [("long header", ["1"])])
+    assert any("long header" in line for line in lines) and _segments(lines) == [5, 13]
+
+
+def test_print_fitted_index_column_is_plain_text_and_wraps_its_header():
+    # the index labels are plain text (brackets are not markup) and set the index width with
+    # the header's longest word: 'run label' wraps into 'run' / 'label' over the 7-wide labels
+    lines, _ = _render(80, "T", "run label", ["a [b] c", "d"], [("h", ["1", "22"])])
+    text = "\n".join(lines)
+    assert "a [b] c" in text and _segments(lines)[0] == 7 + 2
+    assert "run label" not in text and "label" in text and "run" in lines[2]
+
+
+def test_print_fitted_cells_right_justified_by_default():
+    lines, _ = _render(80, "T", "run", ["a", "b"], [("header", ["1", "22"])])
+    assert "│      1 │" in lines[-3] and "│     22 │" in lines[-2]
+    lines, _ = _render(80, "T", "run", ["a", "b"], [("header", ["1", "22"])], justify="left")
+    assert "│ 1      │" in lines[-3] and "│ 22     │" in lines[-2]
+
+
+def test_print_fitted_multi_line_headers_and_wide_notes():
+    # a header of lines (a run's controller / condition) is as wide as its longest line; a wide
+    # table's notes wrap at the table's width (4 borders + 5 + 11 + 11 = 31), not at the console's 20
+    cols = [("nonlinear\n@ 500 N", ["1"]), ("linear-hs\n@ 200 N", ["2"])]
+    note = "-: " + "word " * 30
+    lines, n = _render(20, "T", "run", ["a"], cols, wide=True, notes=(note,))
+    assert n == 1 and _segments(lines) == [5, 11, 11] and max(len(line) for line in lines) == 31
+    assert len([ln for ln in lines if ln.startswith("-: ") or ln.startswith("word")]) > 1
+
+
+def test_print_fitted_wide_keeps_the_consoles_colour_settings():
+    def render(**kw):
+        buf = io.StringIO()
+        con = Console(file=buf, width=20, force_terminal=True, color_system="standard", **kw)
+        print_fitted(con, "T", "run", ["a"], [("h", ["[red]1[/red]"])], wide=True, notes=("-: 12 runs 0.5 s",))
+        return buf.getvalue()
+
+    out = render()
+    assert "\x1b[31m1\x1b[0m" in out                                   # a terminal: colour codes
+    assert out.endswith("\x1b[2m-: 12 runs 0.5 s\x1b[0m\n")            # notes dim, numbers not highlighted
+    assert "\x1b[31m" not in render(no_color=True)
+
+
+def test_header_width_of_lines_and_fmt_value_between_30_and_1000():
+    from scitdog_cli.analysis.tables import _header_width
+
+    assert _header_width("ab\nc d e f") == 7                 # the longest line, not the longest word
+    assert [fmt_value(v) for v in (45.67, 999.4, 100.5, 30.25)] == ["45.7", "999", "100", "30.2"]
+    assert metric_unit("tau_Nm[0][1]") == "Nm" and metric_unit("n_legs") == "count"
+
+
+def test_make_console_on_a_terminal_and_without_columns(monkeypatch):
+    import sys
+
+    from scitdog_cli.analysis.tables import make_console
+
+    class _Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.delenv("COLUMNS", raising=False)
+    c = make_console(stderr=True)
+    assert c.width == 200 and c.stderr is True                # no $COLUMNS, stderr a pipe
+    monkeypatch.setattr(sys, "stdout", _Tty())
+    assert make_console().width != 200                        # stdout a terminal: its own width
+    assert make_console(stderr=True).width == 200             # stderr still a pipe
+    monkeypatch.setenv("COLUMNS", "1")
+    assert make_console().width == 1
