@@ -89,6 +89,38 @@ def _diff(w: Path, key: str) -> str:
     return "\n".join(ln for ln in r.stdout.splitlines()[1:])
 
 
+def _diffs(w: Path, mod: dict, keys: list[str]) -> dict[str, str]:
+    """Every key's diff against its original function, read from mutmut's mutated copy of the
+    file at once (``mutmut show`` per key starts a process each: minutes for a few hundred);
+    ``mutmut show`` for a key whose function is not found there."""
+    import ast
+
+    src = (w / "mutants" / mod["file"]).read_text()
+    lines = src.splitlines()
+    defs: dict[str, list[str]] = {}
+
+    def walk(node):
+        for n in ast.iter_child_nodes(node):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                defs[n.name] = lines[n.lineno - 1:n.end_lineno]
+            elif isinstance(n, ast.ClassDef):
+                walk(n)
+
+    walk(ast.parse(src))
+    module = mod["file"][:-3].replace("/", ".")
+    out = {}
+    for k in keys:
+        name = k[len(module) + 1:]
+        base = name.rsplit("__mutmut_", 1)[0]
+        a, b = defs.get(base + "__mutmut_orig"), defs.get(name)
+        if a is None or b is None:
+            out[k] = _diff(w, k)
+            continue
+        b = [b[0].replace(name, base + "__mutmut_orig")] + b[1:]
+        out[k] = "\n".join(difflib.unified_diff(a, b, mod["file"], mod["file"], lineterm="", n=2))
+    return out
+
+
 def _changed(diff: str) -> tuple[str, str]:
     """The removed and the added line of a one-line mutant's diff ('' if not one line)."""
     minus = [ln[1:] for ln in diff.splitlines() if ln.startswith("-") and not ln.startswith("---")]
@@ -147,7 +179,7 @@ def run_module(mod: dict, equivalent: dict, patterns: list[dict], jobs: int, rer
         return {"name": mod["name"], "error": f"mutmut exited {rc}", "log_tail": tail, "seconds": dt}
     res = _results(w, mod)
     survived = sorted((k for k, s in res.items() if s not in KILLED), key=_natural)
-    diffs = {k: _diff(w, k) for k in survived}
+    diffs = _diffs(w, mod, survived)
     why = {k: equivalent.get(k) or equivalent_reason(diffs[k], patterns) for k in survived}
     equiv = [k for k in survived if why[k]]
     live = [k for k in survived if not why[k]]
