@@ -3,6 +3,7 @@
 Every number asserted here is computed by hand from the signal definitions in the test (the
 comments give the arithmetic), not by calling the code under test a second way.
 """
+import json
 import math
 
 import numpy as np
@@ -606,3 +607,187 @@ def test_settle_detector_takes_a_joint_vector_of_another_size():
         assert det.update(0.01 * k, np.zeros(3), np.zeros(12)) == (k == 2)
     assert not det.update(0.03, np.zeros(3), np.array([0.0, -0.3, 0.0, 0.0]))
     assert det.joint_speed_radps == 0.3
+
+
+# ------------------------------------------------------------------ hardware logs, windows' edges
+#: a motor model whose eq. (6) load torque is easy by hand: J_m = 1e-4 x 10^2 = 0.01 kg m^2,
+#: B_m = 0.2 N m s/rad, no Coulomb friction: tau_l = tau_measured - 0.2 omega - 0.01 domega/dt
+_HW_ROBOT = {"motor": {"rotor_inertia_kgm2": 1e-4, "gear_ratio": 10.0, "J_l": 0.05, "B_m": 0.2, "B_l": 0.0,
+                       "tau_cfm_Nm": 0.0, "tau_cfl_Nm": 0.0, "coulomb_velocity_eps": 0.01},
+             "wire": {"K_w": 1000.0, "damping_ratio": 0.1, "strength_Nm": 50.0}, "sim": {"gravity_mps2": 9.81},
+             "leg": {"q_min_rad": [-0.6, -1.2, -2.7], "q_max_rad": [0.6, 2.2, -0.25]}}
+
+
+def _hardware_log():
+    """_landing_log as the robot measures it (no /truth): the knee motors turn at omega = 2 + 3 t
+    rad/s (so d omega/dt = 3 exactly) and measure the load plus 0.2 omega + 0.01 x 3; the other
+    motors' columns hold 99 Nm (not knees: never read). The legs are extended 2 cm more at the
+    last sample before the take-off (kinematic height 0.23 m at 0.699 s)."""
+    log = _landing_log()
+    tr = log.channels.pop("/truth")
+    outer = log.channels["/outer"]
+    t = tr["t_s"].ravel()
+    n = t.size
+    w = np.full((n, 12), 5.0)
+    w[:, 2::3] = (2.0 + 3.0 * t)[:, None]
+    tau = np.full((n, 12), 99.0)
+    tau[:, 2::3] = -tr["tau_wire"] + 0.2 * w[:, 2::3] + 0.01 * 3.0     # the load is |tau_wire| >= 0
+    outer.update(dq_motor=w, tau_measured=tau)
+    outer["x"] = outer["x"].copy()
+    outer["x"][699, 2::3] = -0.23
+    log.robot.clear()
+    log.robot.update(json.loads(json.dumps(_HW_ROBOT)))
+    return log
+
+
+def test_hardware_log_metrics_from_what_the_robot_measures():
+    m = metrics_impact(_hardware_log())
+    assert m["measured_signals"] == 1.0 and m["flight"] == 1.0
+    assert (m["t_takeoff_s"], m["t_first_touch_s"]) == (pytest.approx(0.700), pytest.approx(0.900))
+    # the knee load from eq. (6): the same numbers as from the true wire torque
+    assert m["knee_load_static_Nm"] == pytest.approx(4.0)
+    assert m["knee_load_avg_peak_Nm"] == pytest.approx(40.0)
+    assert m["knee_load_avg_peak_compliant_Nm"] == pytest.approx(8.0)
+    assert m["wire_torque_max_flight_Nm"] == pytest.approx(90.0) and m["wire_intact"] == 0.0
+    # "true COM" is the kinematic estimate (COM + 0.01 m where a foot is down, NaN in flight)
+    assert m["standing_com_height_m"] == pytest.approx(0.21) and m["standing_height_kin_m"] == pytest.approx(0.21)
+    assert m["com_height_at_touch_m"] == pytest.approx(0.21)
+    assert m["com_dip_below_stand_m"] == pytest.approx(0.03, abs=1e-12)
+    # jump: lift-off 0.23 - 0.21 stand + g T^2 / 8 (T = 0.2 s); touchdown speed:
+    # g T / 2 + (h_off - h_touch) / T = 0.981 + (0.23 - 0.21) / 0.2
+    assert m["jump_height_m"] == pytest.approx(0.02 + 9.81 * 0.04 / 8, rel=1e-9)
+    assert m["touchdown_speed_mps"] == pytest.approx(0.981 + 0.1, rel=1e-9)
+    # what a robot does not measure
+    assert math.isnan(m["grf_peak_N"]) and math.isnan(m["knee_endstop_flight"])
+    # a drop has no lift-off height to carry: no touchdown speed on hardware
+    log = _hardware_log()
+    log.experiment["inputs"]["drop_height_m"] = 0.15
+    assert math.isnan(metrics_impact(log)["touchdown_speed_mps"])
+
+
+def test_hardware_signals_on_one_and_two_samples_and_without_tau_measured():
+    from scitdog_cli.experiments.impact import impact_signals
+
+    def short(n):
+        t = np.arange(n) * 0.01
+        w = np.zeros((n, 12))
+        w[:, 2::3] = (1.0 + 50.0 * t)[:, None]                 # 50 rad/s^2 over the two samples
+        tau = np.zeros((n, 12))
+        tau[:, 2::3] = [[1.0, 2.0, 3.0, 4.0]] * n
+        outer = {"t_s": t[:, None], "x": np.tile([0, 0, -0.2] * 4, (n, 1)).astype(float),
+                 "imu_quat": np.tile([1.0, 0, 0, 0], (n, 1)), "contact": np.ones((n, 4)),
+                 "dq_motor": w, "tau_measured": tau}
+        return LogView({"/outer": outer}, {"inputs": {}}, None, json.loads(json.dumps(_HW_ROBOT)))
+
+    s = impact_signals(short(2))
+    assert s["measured"] is True and s["com_z"] is None and s["grf_z"] is None
+    np.testing.assert_array_equal(s["contact"], np.ones((2, 4), bool))
+    np.testing.assert_allclose(s["h_kin"], [0.2, 0.2])
+    # two samples: d omega/dt = 50 from their difference: |tau - 0.2 omega - 0.01 x 50|
+    w = 1.0 + 50.0 * np.array([0.0, 0.01])
+    want = np.abs(np.array([1.0, 2.0, 3.0, 4.0])[None, :] - 0.2 * w[:, None] - 0.5)
+    np.testing.assert_allclose(s["knee"], want, rtol=1e-12)
+    # one sample: no derivative (0), only the friction of omega = 1
+    np.testing.assert_allclose(impact_signals(short(1))["knee"], [[0.8, 1.8, 2.8, 3.8]], rtol=1e-12)
+    log = short(2)
+    del log.channels["/outer"]["tau_measured"]
+    with pytest.raises(KeyError, match=r"/outer has no tau_measured \(a log older than the measured-signal "
+                                       r"metrics\) and no /truth"):
+        impact_signals(log)
+
+
+def test_standing_window_edges_and_an_empty_stand():
+    """The stand is [push - settle_window_s, push): 0.450 s included, the push sample 0.500 s
+    not, nothing before 0.450 s. COM 0.25 at 0.450, 0.20 to 0.499, 0.19 before, 0.30 at 0.500."""
+    log = _landing_log()
+    com = log.channels["/truth"]["com"]
+    x = log.channels["/outer"]["x"]
+    for k, z in ((slice(0, 450), 0.19), (450, 0.25), (500, 0.30)):
+        com[k, 2] = z
+        x[k, 2::3] = -(z + 0.01)
+    m = metrics_impact(log)
+    assert m["standing_com_height_m"] == pytest.approx((0.25 + 49 * 0.20) / 50, rel=1e-12)
+    assert m["standing_height_kin_m"] == pytest.approx((0.26 + 49 * 0.21) / 50, rel=1e-12)
+    # a push at 0 s: no stand to average; the COM's first sample stands in, the estimate is NaN
+    log = _landing_log()
+    log.protocol["t_push_start_s"] = 0.0
+    m = metrics_impact(log)
+    assert m["standing_com_height_m"] == 0.20 and m["flight"] == 1.0
+    for k in ("standing_height_kin_m", "knee_load_static_Nm", "knee_load_avg_peak_ratio", "com_static_sag_m"):
+        assert math.isnan(m[k]), k
+
+
+def test_a_drop_stands_on_its_last_200_ms():
+    """A drop (inputs.drop_height_m) has no push: it starts at 0 s, and its stand is the last
+    0.2 s (1.800-1.999 s: 200 samples at 0.198 m); the sample at 1.799 s (0.5 m here) is not in it."""
+    log = _landing_log()
+    log.experiment["inputs"]["drop_height_m"] = 0.15
+    log.channels["/truth"]["com"][1799, 2] = 0.5
+    log.channels["/outer"]["x"][1799, 2::3] = -0.51
+    m = metrics_impact(log)
+    assert m["t_push_start_s"] == 0.0
+    assert m["standing_com_height_m"] == pytest.approx(0.198, rel=1e-12)
+    assert m["standing_height_kin_m"] == pytest.approx(0.208, rel=1e-12)
+    assert m["com_steady_offset_m"] == pytest.approx(0.0, abs=1e-15)
+    assert m["knee_load_static_Nm"] == pytest.approx(4.0)
+
+
+def test_landing_window_edges_of_the_gains_and_the_com():
+    """The landing window is [first touch 0.900, 0.900 + 1.0) s: a sample at 0.899 s or at
+    1.900 s is outside it, 0.900 s and 1.899 s inside."""
+    log = _landing_log()
+    o, com, x = log.channels["/outer"], log.channels["/truth"]["com"], log.channels["/outer"]["x"]
+    o["k_vs"] = o["k_vs"].copy()
+    o["k_d"] = o["k_d"].copy()
+    for k, kvs, kd in ((899, 100.0, 1.0), (900, 650.0, 60.0), (1899, 900.0, 95.0), (1900, 2000.0, 300.0)):
+        o["k_vs"][k] = kvs
+        o["k_d"][k] = kd
+    com[900, 2], com[1900, 2] = 0.16, 0.10        # the touch sample counts, 1.900 s does not
+    x[900, 2::3], x[1900, 2::3] = -0.15, -0.05    # kinematic 0.15 at the touch, 0.05 outside
+    m = metrics_impact(log)
+    assert (m["k_vs_min_Npm"], m["k_vs_max_Npm"], m["k_d_min_Nspm"], m["k_d_max_Nspm"]) == (650.0, 900.0, 60.0, 95.0)
+    assert m["com_dip_below_stand_m"] == pytest.approx(0.04, abs=1e-12)
+    assert m["com_drop_from_ref_max_m"] == pytest.approx(0.25 - 0.15, abs=1e-12)
+
+
+def test_upright_needs_both_roll_and_pitch_small_after_the_push():
+    def tilted(k, axis, angle):
+        log = _landing_log()
+        q = log.channels["/truth"]["trunk_quat_wxyz"] = log.channels["/truth"]["trunk_quat_wxyz"].copy()
+        q[k] = [math.cos(angle / 2), 0, 0, 0]
+        q[k, axis] = math.sin(angle / 2)
+        return metrics_impact(log)
+
+    m = tilted(1100, 1, 0.55)                              # rolled 0.55 rad in the landing
+    assert m["upright"] == 0.0 and m["roll_max_rad"] == pytest.approx(0.55) and m["pitch_max_rad"] == 0.0
+    m = tilted(1100, 2, -0.6)                              # pitched -0.6 rad
+    assert m["upright"] == 0.0 and m["pitch_max_rad"] == pytest.approx(0.6) and m["roll_max_rad"] == 0.0
+    m = tilted(400, 1, 0.9)                                # before the push: not counted
+    assert m["upright"] == 1.0 and m["roll_max_rad"] == 0.0
+    m = tilted(500, 2, 0.45)                               # at the push start, below 0.5: counted
+    assert m["upright"] == 1.0 and m["pitch_max_rad"] == pytest.approx(0.45)
+
+
+def test_end_stop_in_flight_at_either_limit_and_only_in_flight():
+    """Knee limits [-2.7, -0.25] rad, 0.01 rad tolerance, flight [0.700, 0.900) s."""
+    def endstop(k, q, leg=True):
+        log = _landing_log(endstop=False)
+        log.channels["/truth"]["q_load"][k, 8] = q        # RL knee
+        if not leg:
+            del log.robot["leg"]
+        return metrics_impact(log)["knee_endstop_flight"]
+
+    assert endstop(800, -2.695) == 1.0 and endstop(800, -2.685) == 0.0      # near the lower limit
+    assert endstop(800, -0.255) == 1.0 and endstop(800, -0.265) == 0.0      # near the upper limit
+    assert endstop(700, -2.695) == 1.0 and endstop(899, -2.695) == 1.0      # the flight's first, last sample
+    assert endstop(699, -2.695) == 0.0 and endstop(900, -2.695) == 0.0      # the push, the touch
+    assert math.isnan(endstop(800, -2.695, leg=False))                      # no limits: unknown
+
+
+def test_a_robot_without_a_wire_strength_never_breaks_it():
+    log = _landing_log()
+    del log.robot["wire"]
+    m = metrics_impact(log)
+    assert m["wire_torque_max_flight_Nm"] == pytest.approx(90.0)
+    assert (m["wire_intact_push"], m["wire_intact_flight"], m["wire_intact_landing"], m["wire_intact"]) == \
+        (1.0, 1.0, 1.0, 1.0)
