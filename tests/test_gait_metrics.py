@@ -232,3 +232,108 @@ def test_contact_knee_peaks_are_the_measured_contacts():
     # the 14 measured contacts in (touchdown, leg) order: k30 FL RR, k40 FR RL, k50 FL RR, k60 FR
     # RL, k70 FL (25) RR, k80 FR RL, k90 FL RR (30)
     np.testing.assert_allclose(contact_knee_peaks(_gait_log()), [20] * 8 + [25, 20, 20, 20, 20, 30])
+
+
+# ------------------------------------------------------------------ defaults and edges (mutation testing)
+def test_gait_start_from_the_protocol_else_settle_s():
+    log = _gait_log()
+    log.experiment["inputs"]["settle_s"] = 0.05              # the protocol's 0.1 s wins
+    assert gait_metrics(log)["t_gait_start_s"] == 0.1 and gait_metrics(log)["n_contacts"] == 14.0
+    del log.protocol["t_gait_start_s"]                       # an older log: the earliest start, settle_s
+    m = gait_metrics(log)
+    # measured gait from 0.05 + 0.2 = 0.25 s: FR's and RL's k-20 stances (at 0.2 s) still out, 14
+    assert m["t_gait_start_s"] == 0.05 and m["n_contacts"] == 14.0
+    assert m["speed_mps"] == pytest.approx(0.9, rel=1e-12)
+
+
+def test_gait_window_of_a_log_without_truth_reads_outer():
+    from scitdog_cli.experiments.gait import _gait_window
+
+    log = _gait_log()
+    log.channels["/outer"] = {"t_s": (np.arange(50) * 0.02)[:, None]}
+    del log.channels["/truth"]
+    assert _gait_window(log) == (0.1, pytest.approx(0.3), pytest.approx(0.98))
+    log.channels["/outer"] = {"t_s": np.zeros((0, 1))}
+    t0, t1, t_end = _gait_window(log)
+    assert (t0, t1) == (0.1, pytest.approx(0.3)) and math.isnan(t_end)
+
+
+def test_contact_merge_default_is_30_ms():
+    log = _gait_log()
+    del log.experiment["inputs"]["contact_merge_s"]
+    assert gait_metrics(log)["n_contacts"] == 14.0           # FR's 20 ms bounce still merged
+    log.experiment["inputs"]["contact_merge_s"] = 0.01       # a 10 ms gap: the bounce is a contact
+    assert gait_metrics(log)["n_contacts"] == 15.0
+
+
+def test_stable_stage_thresholds_and_their_defaults():
+    """Stage 1 (1.5 m/s commanded, 0.9 reached, tilt 0.05 rad): stable with a tilt limit of
+    0.3 rad and a speed ratio of 0.5 (0.9 >= 0.75); not with a 0.04 rad tilt limit; the defaults
+    (0.3 rad, 0.8) make it unstable (0.9 < 1.2), stage 0 (0.9 >= 0.8 x 1.0) stable."""
+    def stable(**inp):
+        log = _gait_log(ramp=True)
+        for k in ("stable_tilt_rad", "stable_speed_ratio"):
+            del log.experiment["inputs"][k]
+        log.experiment["inputs"].update(inp)
+        return gait_metrics(log)["stages_stable"]
+
+    assert stable(stable_tilt_rad=0.3, stable_speed_ratio=0.5) == 2.0
+    assert stable(stable_tilt_rad=0.04, stable_speed_ratio=0.5) == 1.0
+    assert stable(stable_tilt_rad=0.01, stable_speed_ratio=0.5) == 0.0     # stage 0's 0.02 rad
+    assert stable() == 1.0
+    assert stable(stable_tilt_rad=0.3) == 1.0 and stable(stable_speed_ratio=0.5) == 2.0
+
+
+def test_ramp_stage_ending_on_the_last_tick_and_the_top_command():
+    # stages of 0.45 s from 0.1 s: stage 1 ends at 1.0 s, when the last tick (0.99 s, 10 ms long)
+    # ends: completed. A top command of exactly 1.5 m/s still allows stage 1, 1.49 does not
+    log = _gait_log(ramp=True)
+    log.experiment["inputs"]["ramp_stage_s"] = 0.45
+    m = gait_metrics(log)
+    assert m["stages_completed"] == 2.0 and m["stage1_cmd_mps"] == pytest.approx(1.5)
+    log = _gait_log(ramp=True)
+    log.experiment["inputs"]["ramp_max_mps"] = 1.5
+    assert gait_metrics(log)["stages_completed"] == 2.0
+    log.experiment["inputs"]["ramp_max_mps"] = 1.49
+    assert gait_metrics(log)["stages_completed"] == 1.0
+    # no ramp (0 step or 0 stage length): no stage keys at all
+    for k in ("ramp_step_mps", "ramp_stage_s"):
+        log = _gait_log(ramp=True)
+        log.experiment["inputs"][k] = 0.0
+        assert not any(key.startswith(("stage", "speed_top", "speed_cmd_top", "speed_cmd_stable"))
+                       for key in gait_metrics(log))
+
+
+def test_gait_upright_needs_no_fall_and_small_roll_and_pitch_after_the_start():
+    def m_with(k, quat, fall_s=None):
+        log = _gait_log(fall_s=fall_s)
+        log.channels["/truth"]["trunk_quat_wxyz"][k] = quat
+        return gait_metrics(log)
+
+    assert m_with(70, _quat_roll(0.55))["upright"] == 0.0
+    assert m_with(70, _quat_pitch(0.6))["upright"] == 0.0
+    m = m_with(5, _quat_roll(0.9))                           # before the gait start (0.1 s): ignored
+    assert m["upright"] == 1.0 and m["roll_max_rad"] == pytest.approx(0.03)
+    assert m_with(10, _quat_pitch(0.4))["pitch_max_rad"] == pytest.approx(0.4)     # at the start: counted
+    assert m_with(5, _quat_roll(0.0), fall_s=0.95)["upright"] == 0.0              # a fall
+
+
+def test_terrain_not_reached_has_every_key():
+    log = _gait_log(sink=False)
+    log.experiment["inputs"]["terrain_x_m"] = 5.0
+    none = terrain_metrics(log, {})
+    assert sorted(none) == sorted(["t_unplanned_s", "knee_load_unplanned_Nm", "knee_load_terrain_max_Nm",
+                                   "height_dev_max_m", "roll_dev_max_rad", "pitch_dev_max_rad", "recovery_time_s",
+                                   "reached_terrain"])
+
+
+def test_trunk_height_above_the_feet_in_contact():
+    from scitdog_cli.experiments.gait import trunk_height_above_feet
+
+    feet = np.zeros((3, 4, 3))
+    feet[:, :, 2] = [0.01, 0.03, 0.5, 0.7]                   # RL, RR off the ground where not in contact
+    contact = np.array([[1, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]], float)
+    tr = {"t_s": np.arange(3)[:, None] * 0.01, "contact": contact, "foot_pos_world": feet.reshape(3, 12),
+          "com": np.array([[0, 0, 0.30], [0, 0, 0.31], [0, 0, 0.32]])}
+    h = trunk_height_above_feet(tr)
+    assert h[0] == pytest.approx(0.30 - 0.02) and math.isnan(h[1]) and h[2] == pytest.approx(0.32 - 0.7)
