@@ -337,3 +337,50 @@ def test_trunk_height_above_the_feet_in_contact():
           "com": np.array([[0, 0, 0.30], [0, 0, 0.31], [0, 0, 0.32]])}
     h = trunk_height_above_feet(tr)
     assert h[0] == pytest.approx(0.30 - 0.02) and math.isnan(h[1]) and h[2] == pytest.approx(0.32 - 0.7)
+
+
+def test_terrain_line_is_inclusive_and_the_first_touchdown_is_the_event():
+    # the line exactly at FL's k-70 touchdown x: that contact is beyond it (>=); RR's k-70 stance
+    # moved 10 cm back, so the next contact beyond the line is FR's at k 80
+    log = _gait_log(sink=False)
+    feet = log.channels["/truth"]["foot_pos_world"].reshape(N, 4, 3)
+    feet[69:80, RR, 0] -= 0.1
+    log.experiment["inputs"]["terrain_x_m"] = float(feet[70, FL, 0])
+    m = terrain_metrics(log, {})
+    assert m["t_unplanned_s"] == pytest.approx(0.70) and m["knee_load_unplanned_Nm"] == pytest.approx(25.0)
+
+
+def test_terrain_event_before_the_measured_gait_uses_everything_before_it():
+    """The line at x = 0: the first touchdown beyond it is at k 10 (0.1 s), before the measured
+    gait (0.3 s): the reference is every sample before the event (k 0-9, h 0.20 m, level), the
+    event's own sample (COM 0.25 here) is after it. Height: largest |h - 0.20| after = 0.05;
+    envelope [0.195, 0.205] last left at k 80 (0.19): recovered at k 81, 0.71 s after 0.1 s;
+    pitch envelope [-0.02, 0.02] left at k 65 (0.05): 0.56 s."""
+    log = _gait_log(sink=False)
+    log.channels["/truth"]["com"][10, 2] = 0.25
+    log.experiment["inputs"]["terrain_x_m"] = 0.0
+    m = terrain_metrics(log, {})
+    assert m["t_unplanned_s"] == pytest.approx(0.10)
+    assert m["height_dev_max_m"] == pytest.approx(0.05, abs=1e-12)
+    assert m["roll_dev_max_rad"] == pytest.approx(0.03) and m["pitch_dev_max_rad"] == pytest.approx(0.05)
+    assert m["recovery_time_s"] == pytest.approx(0.71)
+
+
+def test_terrain_deviations_envelopes_and_no_recovery():
+    """On the fixture of test_terrain_metrics_known_answers (event at k 70, reference k 30-69):
+    a roll of 0.01 rad at k 75 deviates 0.01 - 0.03/40 from the reference roll; a height of
+    0.232 at k 85 and a pitch of 0.06 at k 90 stay inside their envelopes ([0.195, 0.235] m,
+    [-0.02, 0.07] rad); no foot down at k 95 (h NaN: read as the reference). A pitch still
+    outside at the last sample: not recovered."""
+    log = _gait_log(sink=False)
+    tr = log.channels["/truth"]
+    tr["trunk_quat_wxyz"][75] = _quat_roll(0.01)
+    tr["com"][85, 2] = 0.232
+    tr["trunk_quat_wxyz"][90] = _quat_pitch(0.06)
+    tr["contact"][95] = 0.0
+    m = terrain_metrics(log, {})
+    assert m["roll_dev_max_rad"] == pytest.approx(0.01 - 0.03 / 40, rel=1e-9)
+    assert m["height_dev_max_m"] == pytest.approx(0.232 - 0.201, rel=1e-9)
+    assert m["recovery_time_s"] == pytest.approx(0.11)
+    tr["trunk_quat_wxyz"][99] = _quat_pitch(0.2)
+    assert math.isnan(terrain_metrics(log, {})["recovery_time_s"])
