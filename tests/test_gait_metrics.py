@@ -384,3 +384,42 @@ def test_terrain_deviations_envelopes_and_no_recovery():
     assert m["recovery_time_s"] == pytest.approx(0.11)
     tr["trunk_quat_wxyz"][99] = _quat_pitch(0.2)
     assert math.isnan(terrain_metrics(log, {})["recovery_time_s"])
+
+
+def test_gait_metrics_without_settled_after_the_end_and_at_other_commands():
+    log = _gait_log()
+    del log.protocol["settled"]
+    log.protocol["t_gait_start_s"] = 2.0                     # after the log's end: nothing after it
+    m = gait_metrics(log)
+    assert math.isnan(m["settled"]) and m["roll_max_rad"] == 0.0 and m["pitch_max_rad"] == 0.0
+    log = _gait_log()
+    log.experiment["trajectory"]["step_length_m"] = 0.2      # 2.0 m/s commanded, 0.9 reached
+    assert gait_metrics(log)["speed_ratio"] == pytest.approx(0.45, rel=1e-12)
+    log.experiment["trajectory"]["step_length_m"] = 0.0      # standing still: no ratio
+    assert math.isnan(gait_metrics(log)["speed_ratio"])
+    for k in ("ramp_step_mps", "ramp_stage_s"):              # half a ramp is no ramp
+        log = _gait_log(ramp=True)
+        del log.experiment["inputs"][k]
+        assert "stages_completed" not in gait_metrics(log)
+
+
+def test_ramp_stage_speed_over_its_second_half_tilt_from_its_first_sample():
+    """COM x = 0.9 t + 0.5 t^2: the mean speed over [a, b] is 0.9 + 0.5 (a + b): stage 0's second
+    half [0.3, 0.5] -> 1.3, stage 1's [0.7, 0.9] -> 1.7 m/s. A pitch of 0.04 rad at the gait
+    start (k 10) is stage 0's; a stage ending 5 ms after the last tick's end (1.005 s) is not
+    complete; the contacts touching down at the stable stage's end (k 50: 0.5 s, FL peak 40 Nm
+    here) are not the stable stage's."""
+    log = _gait_log(ramp=True)
+    tr = log.channels["/truth"]
+    t = tr["t_s"].ravel()
+    tr["com"][:, 0] = 0.9 * t + 0.5 * t ** 2
+    tr["trunk_quat_wxyz"][10] = _quat_pitch(0.04)
+    m = gait_metrics(log)
+    assert m["stage0_speed_mps"] == pytest.approx(1.3, rel=1e-9) and m["stage1_speed_mps"] == pytest.approx(1.7, rel=1e-9)
+    assert m["stage0_tilt_max_rad"] == pytest.approx(0.04)
+    log.experiment["inputs"]["ramp_stage_s"] = 0.4525
+    assert gait_metrics(log)["stages_completed"] == 1.0
+    log = _gait_log(ramp=True)                               # COM x = 0.9 t: stage 0 stable, to 0.5 s
+    log.channels["/truth"]["tau_wire"][52, FL] = -40.0
+    m = gait_metrics(log)
+    assert m["stages_stable"] == 1.0 and m["knee_load_peak_p95_stable_Nm"] == pytest.approx(20.0)
