@@ -237,3 +237,27 @@ def test_contact_estimate_metrics_known_answers():
     v = _contact_view()
     v.channels["/truth"]["contact"] = v.channels["/truth"]["contact"][:50]
     assert contact_estimate_metrics(v) == {}
+
+
+def test_pi_torque_joint_side_metrics_of_other_knees():
+    # the FR knee (joint 5: column 1 of the wire torques) and the RR knee (joint 11: column 3)
+    for j in (5, 11):
+        m = PiTorque().metrics(_pi_log(joint=j))
+        assert m["joint_torque_gain"] == pytest.approx(0.8, rel=1e-9), j
+        assert m["joint_torque_phase_deg"] == pytest.approx(-45.0, abs=1e-7), j
+
+
+def test_locomotion_window_starts_on_its_sample_and_needs_two():
+    # settle_s 0.2 + period 0.2 = 0.4 s, exactly the sample k 40 (both 0.4 in binary; 0.1 + 0.2
+    # would not be 0.3), whose COM x is moved 1 cm back: speed (0.5 - 0.19) / 0.6 over k 40..100
+    log = _loco_log()
+    log.experiment["inputs"]["settle_s"] = 0.2
+    assert log.channels["/truth"]["t_s"][40, 0] == 0.2 + 0.2
+    log.channels["/truth"]["com"][40, 0] -= 0.01
+    assert Locomotion().metrics(log)["speed_mps"] == pytest.approx((0.5 - 0.19) / 0.6, rel=1e-9)
+    m = Locomotion().metrics(_loco_log(n=33))                 # k 31, 32: two samples are enough
+    assert m["speed_mps"] == pytest.approx(0.5) and "upright" in m
+    # pitched 0.6 rad (roll small): not upright either
+    log = _loco_log()
+    log.channels["/truth"]["trunk_quat_wxyz"][80] = [math.cos(0.3), 0, math.sin(0.3), 0]
+    assert Locomotion().metrics(log)["upright"] == 0.0
