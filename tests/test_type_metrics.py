@@ -261,3 +261,13 @@ def test_locomotion_window_starts_on_its_sample_and_needs_two():
     log = _loco_log()
     log.channels["/truth"]["trunk_quat_wxyz"][80] = [math.cos(0.3), 0, math.sin(0.3), 0]
     assert Locomotion().metrics(log)["upright"] == 0.0
+
+
+def test_sine_tracking_of_a_robot_log_has_the_encoder_errors_only():
+    log = _sine_log()
+    del log.channels["/truth"]
+    m = SineTracking().metrics(log)
+    assert m["measured_signals"] == 1.0
+    assert math.isnan(m["tracking_err_max_m"]) and math.isnan(m["tracking_err_rms_m"])
+    assert m["tracking_err_encoder_max_m"] == pytest.approx(0.005) and m["k_vs_mean_Npm"] == pytest.approx(700.0)
+    assert "measured_signals" not in SineTracking().metrics(_sine_log())
