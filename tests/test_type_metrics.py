@@ -271,3 +271,36 @@ def test_sine_tracking_of_a_robot_log_has_the_encoder_errors_only():
     assert math.isnan(m["tracking_err_max_m"]) and math.isnan(m["tracking_err_rms_m"])
     assert m["tracking_err_encoder_max_m"] == pytest.approx(0.005) and m["k_vs_mean_Npm"] == pytest.approx(700.0)
     assert "measured_signals" not in SineTracking().metrics(_sine_log())
+
+
+def test_spring_sweep_selection_on_its_thresholds():
+    """The sweep's samples: force > 0.2 N, true deviation > 5 mm, t <= the ramp's end (strict,
+    strict, inclusive), and at least 10 of them."""
+    base = SpringCharacteristic().metrics(_spring_log()[0])["spring_samples"]          # 20
+    log, _ = _spring_log()
+    f = log.channels["/truth"]["grf"]
+    f[15, 5], f[16, 5] = 0.2, 1.0                   # exactly 0.2 N: out; 1.0 N: in
+    assert SpringCharacteristic().metrics(log)["spring_samples"] == base - 1
+    log, _ = _spring_log()
+    log.channels["/outer"]["r_des"][15, 1] = 0.005   # e_true = 0.005 - 0.0 exactly: out
+    log.channels["/truth"]["r_true"][15, 1] = 0.0
+    assert SpringCharacteristic().metrics(log)["spring_samples"] == base - 1
+    log, _ = _spring_log()
+    t = log.channels["/outer"]["t_s"]
+    t[35, 0] = 0.1 + (0.02 + 0.005) / 0.1           # a sample exactly at the ramp's end: in
+    log.channels["/truth"]["grf"][35, 5] = 1100.0 * 0.0245
+    assert SpringCharacteristic().metrics(log)["spring_samples"] == base + 1
+    ten = SpringCharacteristic().metrics(_spring_log(n=25)[0])        # k 15..24: 10 samples, enough
+    assert ten["spring_samples"] == 10.0 and ten["spring_force_err_rel"] == pytest.approx(0.1, rel=1e-9)
+
+
+def test_spring_error_relative_to_a_small_desired_force():
+    # a 10 N/m controller against the 1100 N/m plate: F_des = 10 e is below 1 N (rms ~0.16 N);
+    # the relative error is (1100 - 10) / 10 = 109, not divided by a floor
+    log, e = _spring_log()
+    log.controller["stiffness"]["k"] = 10.0
+    m = SpringCharacteristic().metrics(log)
+    assert m["spring_force_err_rel"] == pytest.approx(109.0, rel=1e-9)
+    es = e[15:35]
+    want_enc = math.sqrt(np.mean((1100 * es - 10 * (es + 0.001)) ** 2)) / math.sqrt(np.mean((10 * (es + 0.001)) ** 2))
+    assert m["spring_force_err_rel_encoder"] == pytest.approx(want_enc, rel=1e-9)
