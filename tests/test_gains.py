@@ -165,3 +165,90 @@ def test_all_config_controllers_build():
             sched = gs.make_schedule(c[key])
             lo, hi = sched.bounds()
             assert 0 <= lo <= hi, name
+
+
+# ---------------------------------------------------------------- refusals and return types by name
+@pytest.mark.parametrize("cls, names", [(gs.ConstantGain, ("k",)), (gs.SechStiffness, ("k1", "k2", "kc")),
+                                        (gs.ErfDamping, ("k1", "k2", "kc"))])
+def test_every_parameter_refused_by_its_name_and_zero_accepted(cls, names):
+    ok = {n: 0.5 for n in names}
+    for n in names:
+        with pytest.raises(ValueError) as e:
+            cls(**{**ok, n: -1.0})
+        assert str(e.value) == f"{cls.__name__}.{n}: expected a finite number >= 0, got -1.0"
+    cls(**{n: 0.0 for n in names})                           # a zero gain is a gain
+    cls(**ok)                                                # and so is half a unit
+
+
+def test_exponential_spring_lengths_refused_by_name():
+    with pytest.raises(ValueError) as e:
+        gs.ExponentialSpring(-1.0, 0.1)
+    assert str(e.value) == "ExponentialSpring.k: expected a finite number >= 0, got -1.0"
+    with pytest.raises(ValueError) as e:
+        gs.ExponentialSpring(125.0, 0.0)
+    assert str(e.value) == "ExponentialSpring.e_unit_m: expected a finite length > 0 m, got 0.0"
+    for bad in (0.0, -0.1, math.inf, math.nan):
+        with pytest.raises(ValueError) as e:
+            gs.ExponentialSpring(125.0, 0.1, e_max_m=bad)
+        assert str(e.value) == f"ExponentialSpring.e_max_m: expected a length > 0 m or None, got {bad!r}"
+    assert gs.ExponentialSpring(125.0, 0.1, e_max_m=0.05).e_max_m == 0.05
+
+
+@pytest.mark.parametrize("sched", [gs.ConstantGain(7.0), gs.SechStiffness(500, 500, 30), gs.ErfDamping(50, 100, 5),
+                                   gs.ExponentialSpring(125, 0.1)])
+def test_a_scalar_in_gives_a_scalar_out_and_out_is_returned(sched):
+    v = sched.evaluate(0.01)
+    assert not isinstance(v, np.ndarray) and isinstance(v, float)
+    out = np.empty(())
+    assert sched.evaluate(np.float64(0.01), out=out) is out and float(out) == v
+    a = sched.evaluate(np.array([0.01]))
+    assert isinstance(a, np.ndarray) and a.shape == (1,) and a[0] == v
+
+
+def test_wire_compensation_scalar_array_and_first_bad_element():
+    v = gs.wire_compensation(500.0, 3e5)
+    assert not isinstance(v, np.ndarray)
+    a = gs.wire_compensation(np.array([500.0]), 3e5)
+    assert isinstance(a, np.ndarray) and a.shape == (1,)
+    # the first offending element named: 3000 (equal to the wire), not the later 5000
+    with pytest.raises(ValueError, match=r"desired stiffness 3000 N/m is not below the wire's 3000 N/m"):
+        gs.wire_compensation(np.array([500.0, 3000.0, 5000.0]), 3000.0)
+
+
+def test_make_schedule_messages_and_inputs():
+    import dataclasses
+
+    with pytest.raises(ValueError) as e:
+        gs.make_schedule(42)
+    assert str(e.value) == "make_schedule: expected a mapping with a 'type' key, got 42"
+    with pytest.raises(ValueError) as e:
+        gs.make_schedule({"type": "sech", "k1": 1, "k2": 1, "kc": 1, "kd": 2})
+    assert str(e.value) == "make_schedule: 'sech' takes ['k1', 'k2', 'kc']; unknown ['kd']"
+    with pytest.raises(ValueError) as e:
+        gs.make_schedule({"type": "erf", "k1": 1, "k2": 1})
+    assert str(e.value) == "make_schedule: 'erf' takes ['k1', 'k2', 'kc']; missing ['kc']"
+    with pytest.raises(ValueError) as e:
+        gs.make_schedule({"k": 1})
+    assert str(e.value) == ("make_schedule: unknown schedule type None; expected one of "
+                            "['constant', 'erf', 'exponential', 'sech']")
+    with pytest.raises(ValueError) as e:
+        gs.make_schedule({"type": "constant", "k": -3})
+    assert str(e.value) == "make_schedule: 'constant': ConstantGain.k: expected a finite number >= 0, got -3.0"
+    # an optional parameter may be given as None; a dataclass spec (the validated config's)
+
+    @dataclasses.dataclass
+    class Spec:
+        type: str
+        k: float
+        e_unit_m: float
+        e_max_m: float | None = None
+
+    assert gs.make_schedule(Spec("exponential", 125, 0.1)) == gs.ExponentialSpring(125.0, 0.1, None)
+    assert gs.make_schedule({"type": "exponential", "k": 125, "e_unit_m": 0.1, "e_max_m": None}).e_max_m is None
+    assert gs.make_schedule({"type": "exponential", "k": 125, "e_unit_m": 0.1}) == gs.ExponentialSpring(125.0, 0.1)
+
+
+def test_integer_errors_give_float_gains():
+    # errors given as integers (0 and 1 m): the gains are floats, never truncated to the input's dtype
+    np.testing.assert_array_equal(gs.ConstantGain(7.5).evaluate(np.array([0, 1])), [7.5, 7.5])
+    assert gs.SechStiffness(0.5, 0.25, 30).evaluate(np.array([0]))[0] == 0.75
