@@ -204,3 +204,63 @@ def test_arrays_are_stable_references():
     for a, b in zip(refs, [law.x, law.xd, law.e, law.edot, law.e_r, law.edot_r, law.k_vs, law.k_d,
                            law.tau_spring, law.tau_damper, law.tau, law.J]):
         assert a is b
+
+
+# ------------------------------------------------------------------ outputs, refusals (mutation testing)
+def test_every_output_buffer_is_written_in_place():
+    """outputs=: views into one log row receive exactly what the law's own arrays hold."""
+    rng = np.random.default_rng(7)
+    q, dq, x_des, xd_des = _pose(rng)
+    stiff, damp = {"type": "sech", "k1": 500, "k2": 500, "kc": 30}, {"type": "erf", "k1": 50, "k2": 100, "kc": 5}
+    ref = cl.ComplianceLaw(GEOM, stiff, damp, K_w_cart=3e5)
+    ref.compute(q, dq, x_des, xd_des)
+    sizes = {"e_r": 4, "edot_r": 4, "r_des": 4, "rdot_des": 4, "k_vs": 4, "k_d": 4, "tau_spring": 12,
+             "tau_damper": 12, "tau": 12}
+    row = np.zeros(sum(sizes.values()))
+    outs, at = {}, 0
+    for name, n in sizes.items():
+        outs[name] = row[at:at + n]
+        at += n
+    law = cl.ComplianceLaw(GEOM, stiff, damp, K_w_cart=3e5, outputs=outs)
+    law.compute(q, dq, x_des, xd_des)
+    for name in sizes:
+        np.testing.assert_array_equal(outs[name], np.ravel(getattr(ref, name)), err_msg=name)
+        assert np.shares_memory(getattr(law, name), row), name
+
+
+def test_output_and_parameter_refusals_by_message():
+    stiff, damp = {"type": "constant", "k": 1000}, {"type": "constant", "k": 50}
+    with pytest.raises(ValueError) as e:
+        cl.ComplianceLaw(GEOM, stiff, damp, outputs={"tau": np.zeros(12), "torque": np.zeros(12), "q": np.zeros(3)})
+    assert str(e.value) == "ComplianceLaw: unknown outputs ['q', 'torque']"
+    with pytest.raises(ValueError) as e:
+        cl.ComplianceLaw(GEOM, stiff, damp, outputs={"tau": np.zeros((2, 6)).T})   # transposed: no (4, 3) view
+    assert str(e.value) == "ComplianceLaw: output 'tau' cannot be viewed as (4, 3)"
+    with pytest.raises(ValueError) as e:
+        cl.ComplianceLaw(GEOM, stiff, damp, span_damping_const=float("inf"))
+    assert str(e.value) == "ComplianceLaw: span damping must be finite, got inf"
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"^ComplianceLaw: K_w_cart must be finite and > 0 N/m, got "):
+            cl.ComplianceLaw(GEOM, stiff, damp, K_w_cart=np.array([3e5, 3e5, 3e5, bad]))
+    with pytest.raises(ValueError) as e:
+        cl.ComplianceLaw(GEOM, stiff, damp, K_w_cart=1000.0)     # the schedule reaches the wire's 1000 exactly
+    assert str(e.value) == ("ComplianceLaw: the stiffness schedule reaches 1000 N/m, not below the radial wire "
+                            "stiffness 1000 N/m (paper eq. (10) needs K_des < K_w)")
+    law = cl.ComplianceLaw(GEOM, stiff, damp, K_w_cart=1000.5)
+    assert not law.K_w_cart.flags.writeable and law.geom is GEOM
+
+
+def test_span_damping_given_zero_or_below_one_is_kept():
+    damp = {"type": "erf", "k1": 50, "k2": 100, "kc": 5}
+    for c, want in ((0.0, 0.0), (0.5, 0.5), (None, 0.5 * (50 + 150)), (-1.0, 0.5 * (50 + 150))):
+        law = cl.ComplianceLaw(GEOM, {"type": "constant", "k": 1000}, damp, span_damping_const=c)
+        assert law.span_damping_const == want and np.all(law.k_span == want), c
+
+
+def test_radial_wire_stiffness_refuses_a_straight_leg_by_message():
+    q = np.array(ROBOT.leg.stand_q_rad, float)
+    q[2] = 0.0                                                    # knee straight: no radial leverage
+    with pytest.raises(ValueError) as e:
+        cl.radial_wire_stiffness(ROBOT.wire.K_w, GEOM, q)
+    assert str(e.value) == ("radial_wire_stiffness: the knee has no radial leverage at q_nominal "
+                            "(leg straight or fully folded): pick a bent stance")
