@@ -265,7 +265,7 @@ def test_codec_edges_and_their_messages():
         m.MitRanges(-12.5, 12.5, -65.0, 65.0, 0.0, 500.0, 0.0, 5.0, -36.0, math.inf)
     with pytest.raises(ValueError, match="MitRanges: kp_min must be < kp_max"):
         m.MitRanges(-12.5, 12.5, -65.0, 65.0, 5.0, 5.0, 0.0, 5.0, -36.0, 36.0)     # empty range
-    with pytest.raises(ValueError, match="cannot encode NaN"):
+    with pytest.raises(ValueError, match="^cannot encode NaN$"):
         m.float_to_uint(math.nan, 0.0, 1.0, 12)
     for i, name in enumerate(("p", "v", "kp", "kd", "t_ff")):
         args = [0.0] * 5
@@ -280,7 +280,8 @@ def test_codec_edges_and_their_messages():
     with pytest.raises(ValueError, match="MIT motor id must fit one byte, got 256"):
         m.pack_reply(256, 0.0, 0.0, 0.0, r)
     for kw in ({"temperature": 30.0}, {"error": 1}):
-        with pytest.raises(ValueError, match=r"either the bus voltage \(7 bytes\) or temperature/error \(8 bytes\)"):
+        with pytest.raises(ValueError, match=r"^a reply carries either the bus voltage \(7 bytes\) or temperature/error "
+                                             r"\(8 bytes\)$"):
             m.pack_reply(1, 0.0, 0.0, 0.0, r, bus_voltage=24.0, **kw)
     # the temperature byte saturates at 0 and 255 (-40 and 215 degC)
     assert m.pack_reply(1, 0.0, 0.0, 0.0, r, temperature=500.0)[6] == 255

@@ -264,3 +264,17 @@ def test_radial_wire_stiffness_refuses_a_straight_leg_by_message():
         cl.radial_wire_stiffness(ROBOT.wire.K_w, GEOM, q)
     assert str(e.value) == ("radial_wire_stiffness: the knee has no radial leverage at q_nominal "
                             "(leg straight or fully folded): pick a bent stance")
+
+
+def test_a_wire_below_one_newton_per_metre_kinematics_shared_and_no_cap_without_a_wire():
+    law = cl.ComplianceLaw(GEOM, {"type": "constant", "k": 0.1}, {"type": "constant", "k": 5}, K_w_cart=0.5)
+    np.testing.assert_array_equal(law.K_w_cart, 0.5)                 # finite and > 0 is all it takes
+    k = kin.LegKinematics(GEOM)
+    law = cl.ComplianceLaw(GEOM, {"type": "constant", "k": 1000}, {"type": "constant", "k": 50}, kinematics=k)
+    assert law.x is k.p and law.J is k.J                               # the caller's kinematics, shared
+    # an unbounded schedule without a wire: nothing to cap, the exponential stiffness itself
+    exp = cl.ComplianceLaw(GEOM, {"type": "exponential", "k": 125, "e_unit_m": 0.01}, {"type": "constant", "k": 5})
+    far = kin.foot_position(Q_STAND, GEOM)
+    far[:, 2] += 0.03
+    exp.compute(Q_STAND, np.zeros((4, 3)), far, np.zeros((4, 3)))
+    np.testing.assert_allclose(exp.k_vs, 125 * (np.exp(np.abs(exp.e_r) / 0.01) - 1), rtol=1e-12)
