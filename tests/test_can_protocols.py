@@ -507,3 +507,63 @@ def test_a_declared_bgkatz_watchdog_off_or_too_long_refuses_to_enable(watchdog_s
             b.initialize()
     finally:
         b.shutdown()
+
+
+# ------------------------------------------------------------------ vendor edges (mutation testing)
+def test_vendor_reply_packers_refuse_and_clamp_by_message():
+    r = mit.MitRanges.from_mapping(MIT36)
+    assert pack_cubemars_reply(0, 0.0, 0.0, 0.0, r, 30.0)[0] == 0 and pack_cubemars_reply(255, 0.0, 0.0, 0.0, r, 30.0)[0] == 255
+    for bad in (-1, 256):
+        with pytest.raises(ValueError) as e:
+            pack_cubemars_reply(bad, 0.0, 0.0, 0.0, r, 30.0)
+        assert str(e.value) == f"CubeMars motor id must fit one byte, got {bad}"
+    with pytest.raises(ValueError) as e:
+        pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, 30.0, dlc=7)
+    assert str(e.value) == "CubeMars replies are 6 or 8 bytes, got 7"
+    f = pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, 30.0)
+    assert f[7] == 0                                                  # no error by default
+    assert pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, 300.0)[6] == 255 and pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, -5.0)[6] == 0
+    assert pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, 0.5)[6] == 0      # int(0.5): 0, not raised to 1
+    # the current range given: 0 A in [-10, 30] A is code (10 / 40) x 4095 = 1023
+    f = pack_cubemars_reply(1, 0.0, 0.0, 0.0, r, 30.0, i_range=(-10.0, 30.0))
+    assert ((f[4] & 0xF) << 8) | f[5] == 1023
+    assert pack_damiao_reply(1, 0xF, 0.0, 0.0, 0.0, r, 30.0, 40.0)[0] >> 4 == 0xF
+    for bad in (-1, 16):
+        with pytest.raises(ValueError) as e:
+            pack_damiao_reply(1, bad, 0.0, 0.0, 0.0, r, 30.0, 40.0)
+        assert str(e.value) == f"Damiao state must fit a nibble, got {bad}"
+    f = pack_damiao_reply(1, 1, 0.0, 0.0, 0.0, r, 300.0, 0.5)
+    assert (f[6], f[7]) == (255, 0)
+
+
+def test_cubemars_protocol_defaults_forms_filters_and_errors():
+    d = _dict()
+    m, p = _motor(d, "cubemars")
+    assert p.temperature_offset_C == 0.0 and p.reply_id == "master" and p.reply_dlc(m) == 8
+    assert p.reply_form(0, 0) == "master" and p.reply_form(5, 0) == "motor"
+    assert p.reply_filters(m, 0) == [{"can_id": 0, "can_mask": 0x7FF, "extended": False},
+                                     {"can_id": int(m.can_id), "can_mask": 0x7FF, "extended": False}]
+    assert p.describe_error(200) == "motor error code 200 (unknown)"
+    r = mit.MitRanges.from_mapping(MIT36)
+    rep = p.decode_reply(pack_cubemars_reply(int(m.can_id), 0.0, 0.0, 0.0, r, 45.0))
+    assert rep.temperatures_C == (45.0,) and rep.temperature_C == 45.0
+    mm, pm = _model(_dict(torque_limit_Nm=8.0), "ak80-9", temperature_offset_C=-40.0, reply_id="motor")
+    assert pm.temperature_offset_C == -40.0 and pm.reply_id == "motor"
+
+
+def test_damiao_clear_error_classify_and_the_torque_nibble():
+    d = _dict()
+    m, p = _motor(d, "damiao")
+    from scitdog_cli.backends.can.vendors import DAMIAO_CLEAR_ERROR
+    f = p.clear_error()
+    assert f.arbitration_id == p.can_id and bytes(f.data) == DAMIAO_CLEAR_ERROR == bytes([0xFF] * 7 + [0xFB])
+    assert p.classify(DAMIAO_CLEAR_ERROR) == "clear_error" and p.classify(mit.EXIT_MOTOR_MODE) == "exit"
+    with pytest.raises(ValueError) as e:
+        p.decode_reply(bytes(7))
+    assert str(e.value) == "Damiao reply must be 8 bytes, got 7"
+    # torque code 0xABC: its high nibble in byte 4's low nibble, the rest in byte 5; byte 4's high
+    # nibble (0x5) belongs to the velocity
+    frame = bytes([0x11, 0x80, 0x00, 0x80, 0x5A, 0xBC, 30, 40])
+    rep = p.decode_reply(frame)
+    e0, es = p.torque_map
+    assert rep.effort == pytest.approx(0xABC * es + e0, rel=1e-12)
