@@ -232,3 +232,194 @@ def test_contact_knee_peaks_are_the_measured_contacts():
     # the 14 measured contacts in (touchdown, leg) order: k30 FL RR, k40 FR RL, k50 FL RR, k60 FR
     # RL, k70 FL (25) RR, k80 FR RL, k90 FL RR (30)
     np.testing.assert_allclose(contact_knee_peaks(_gait_log()), [20] * 8 + [25, 20, 20, 20, 20, 30])
+
+
+# ------------------------------------------------------------------ defaults and edges (mutation testing)
+def test_gait_start_from_the_protocol_else_settle_s():
+    log = _gait_log()
+    log.experiment["inputs"]["settle_s"] = 0.05              # the protocol's 0.1 s wins
+    assert gait_metrics(log)["t_gait_start_s"] == 0.1 and gait_metrics(log)["n_contacts"] == 14.0
+    del log.protocol["t_gait_start_s"]                       # an older log: the earliest start, settle_s
+    m = gait_metrics(log)
+    # measured gait from 0.05 + 0.2 = 0.25 s: FR's and RL's k-20 stances (at 0.2 s) still out, 14
+    assert m["t_gait_start_s"] == 0.05 and m["n_contacts"] == 14.0
+    assert m["speed_mps"] == pytest.approx(0.9, rel=1e-12)
+
+
+def test_gait_window_of_a_log_without_truth_reads_outer():
+    from scitdog_cli.experiments.gait import _gait_window
+
+    log = _gait_log()
+    log.channels["/outer"] = {"t_s": (np.arange(50) * 0.02)[:, None]}
+    del log.channels["/truth"]
+    assert _gait_window(log) == (0.1, pytest.approx(0.3), pytest.approx(0.98))
+    log.channels["/outer"] = {"t_s": np.zeros((0, 1))}
+    t0, t1, t_end = _gait_window(log)
+    assert (t0, t1) == (0.1, pytest.approx(0.3)) and math.isnan(t_end)
+
+
+def test_contact_merge_default_is_30_ms():
+    log = _gait_log()
+    del log.experiment["inputs"]["contact_merge_s"]
+    assert gait_metrics(log)["n_contacts"] == 14.0           # FR's 20 ms bounce still merged
+    log.experiment["inputs"]["contact_merge_s"] = 0.01       # a 10 ms gap: the bounce is a contact
+    assert gait_metrics(log)["n_contacts"] == 15.0
+
+
+def test_stable_stage_thresholds_and_their_defaults():
+    """Stage 1 (1.5 m/s commanded, 0.9 reached, tilt 0.05 rad): stable with a tilt limit of
+    0.3 rad and a speed ratio of 0.5 (0.9 >= 0.75); not with a 0.04 rad tilt limit; the defaults
+    (0.3 rad, 0.8) make it unstable (0.9 < 1.2), stage 0 (0.9 >= 0.8 x 1.0) stable."""
+    def stable(**inp):
+        log = _gait_log(ramp=True)
+        for k in ("stable_tilt_rad", "stable_speed_ratio"):
+            del log.experiment["inputs"][k]
+        log.experiment["inputs"].update(inp)
+        return gait_metrics(log)["stages_stable"]
+
+    assert stable(stable_tilt_rad=0.3, stable_speed_ratio=0.5) == 2.0
+    assert stable(stable_tilt_rad=0.04, stable_speed_ratio=0.5) == 1.0
+    assert stable(stable_tilt_rad=0.01, stable_speed_ratio=0.5) == 0.0     # stage 0's 0.02 rad
+    assert stable() == 1.0
+    assert stable(stable_tilt_rad=0.3) == 1.0 and stable(stable_speed_ratio=0.5) == 2.0
+
+
+def test_ramp_stage_ending_on_the_last_tick_and_the_top_command():
+    # stages of 0.45 s from 0.1 s: stage 1 ends at 1.0 s, when the last tick (0.99 s, 10 ms long)
+    # ends: completed. A top command of exactly 1.5 m/s still allows stage 1, 1.49 does not
+    log = _gait_log(ramp=True)
+    log.experiment["inputs"]["ramp_stage_s"] = 0.45
+    m = gait_metrics(log)
+    assert m["stages_completed"] == 2.0 and m["stage1_cmd_mps"] == pytest.approx(1.5)
+    log = _gait_log(ramp=True)
+    log.experiment["inputs"]["ramp_max_mps"] = 1.5
+    assert gait_metrics(log)["stages_completed"] == 2.0
+    log.experiment["inputs"]["ramp_max_mps"] = 1.49
+    assert gait_metrics(log)["stages_completed"] == 1.0
+    # no ramp (0 step or 0 stage length): no stage keys at all
+    for k in ("ramp_step_mps", "ramp_stage_s"):
+        log = _gait_log(ramp=True)
+        log.experiment["inputs"][k] = 0.0
+        assert not any(key.startswith(("stage", "speed_top", "speed_cmd_top", "speed_cmd_stable"))
+                       for key in gait_metrics(log))
+
+
+def test_gait_upright_needs_no_fall_and_small_roll_and_pitch_after_the_start():
+    def m_with(k, quat, fall_s=None):
+        log = _gait_log(fall_s=fall_s)
+        log.channels["/truth"]["trunk_quat_wxyz"][k] = quat
+        return gait_metrics(log)
+
+    assert m_with(70, _quat_roll(0.55))["upright"] == 0.0
+    assert m_with(70, _quat_pitch(0.6))["upright"] == 0.0
+    m = m_with(5, _quat_roll(0.9))                           # before the gait start (0.1 s): ignored
+    assert m["upright"] == 1.0 and m["roll_max_rad"] == pytest.approx(0.03)
+    assert m_with(10, _quat_pitch(0.4))["pitch_max_rad"] == pytest.approx(0.4)     # at the start: counted
+    assert m_with(5, _quat_roll(0.0), fall_s=0.95)["upright"] == 0.0              # a fall
+
+
+def test_terrain_not_reached_has_every_key():
+    log = _gait_log(sink=False)
+    log.experiment["inputs"]["terrain_x_m"] = 5.0
+    none = terrain_metrics(log, {})
+    assert sorted(none) == sorted(["t_unplanned_s", "knee_load_unplanned_Nm", "knee_load_terrain_max_Nm",
+                                   "height_dev_max_m", "roll_dev_max_rad", "pitch_dev_max_rad", "recovery_time_s",
+                                   "reached_terrain"])
+
+
+def test_trunk_height_above_the_feet_in_contact():
+    from scitdog_cli.experiments.gait import trunk_height_above_feet
+
+    feet = np.zeros((3, 4, 3))
+    feet[:, :, 2] = [0.01, 0.03, 0.5, 0.7]                   # RL, RR off the ground where not in contact
+    contact = np.array([[1, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]], float)
+    tr = {"t_s": np.arange(3)[:, None] * 0.01, "contact": contact, "foot_pos_world": feet.reshape(3, 12),
+          "com": np.array([[0, 0, 0.30], [0, 0, 0.31], [0, 0, 0.32]])}
+    h = trunk_height_above_feet(tr)
+    assert h[0] == pytest.approx(0.30 - 0.02) and math.isnan(h[1]) and h[2] == pytest.approx(0.32 - 0.7)
+
+
+def test_terrain_line_is_inclusive_and_the_first_touchdown_is_the_event():
+    # the line exactly at FL's k-70 touchdown x: that contact is beyond it (>=); RR's k-70 stance
+    # moved 10 cm back, so the next contact beyond the line is FR's at k 80
+    log = _gait_log(sink=False)
+    feet = log.channels["/truth"]["foot_pos_world"].reshape(N, 4, 3)
+    feet[69:80, RR, 0] -= 0.1
+    log.experiment["inputs"]["terrain_x_m"] = float(feet[70, FL, 0])
+    m = terrain_metrics(log, {})
+    assert m["t_unplanned_s"] == pytest.approx(0.70) and m["knee_load_unplanned_Nm"] == pytest.approx(25.0)
+
+
+def test_terrain_event_before_the_measured_gait_uses_everything_before_it():
+    """The line at x = 0: the first touchdown beyond it is at k 10 (0.1 s), before the measured
+    gait (0.3 s): the reference is every sample before the event (k 0-9, h 0.20 m, level), the
+    event's own sample (COM 0.25 here) is after it. Height: largest |h - 0.20| after = 0.05;
+    envelope [0.195, 0.205] last left at k 80 (0.19): recovered at k 81, 0.71 s after 0.1 s;
+    pitch envelope [-0.02, 0.02] left at k 65 (0.05): 0.56 s."""
+    log = _gait_log(sink=False)
+    log.channels["/truth"]["com"][10, 2] = 0.25
+    log.experiment["inputs"]["terrain_x_m"] = 0.0
+    m = terrain_metrics(log, {})
+    assert m["t_unplanned_s"] == pytest.approx(0.10)
+    assert m["height_dev_max_m"] == pytest.approx(0.05, abs=1e-12)
+    assert m["roll_dev_max_rad"] == pytest.approx(0.03) and m["pitch_dev_max_rad"] == pytest.approx(0.05)
+    assert m["recovery_time_s"] == pytest.approx(0.71)
+
+
+def test_terrain_deviations_envelopes_and_no_recovery():
+    """On the fixture of test_terrain_metrics_known_answers (event at k 70, reference k 30-69):
+    a roll of 0.01 rad at k 75 deviates 0.01 - 0.03/40 from the reference roll; a height of
+    0.232 at k 85 and a pitch of 0.06 at k 90 stay inside their envelopes ([0.195, 0.235] m,
+    [-0.02, 0.07] rad); no foot down at k 95 (h NaN: read as the reference). A pitch still
+    outside at the last sample: not recovered."""
+    log = _gait_log(sink=False)
+    tr = log.channels["/truth"]
+    tr["trunk_quat_wxyz"][75] = _quat_roll(0.01)
+    tr["com"][85, 2] = 0.232
+    tr["trunk_quat_wxyz"][90] = _quat_pitch(0.06)
+    tr["contact"][95] = 0.0
+    m = terrain_metrics(log, {})
+    assert m["roll_dev_max_rad"] == pytest.approx(0.01 - 0.03 / 40, rel=1e-9)
+    assert m["height_dev_max_m"] == pytest.approx(0.232 - 0.201, rel=1e-9)
+    assert m["recovery_time_s"] == pytest.approx(0.11)
+    tr["trunk_quat_wxyz"][99] = _quat_pitch(0.2)
+    assert math.isnan(terrain_metrics(log, {})["recovery_time_s"])
+
+
+def test_gait_metrics_without_settled_after_the_end_and_at_other_commands():
+    log = _gait_log()
+    del log.protocol["settled"]
+    log.protocol["t_gait_start_s"] = 2.0                     # after the log's end: nothing after it
+    m = gait_metrics(log)
+    assert math.isnan(m["settled"]) and m["roll_max_rad"] == 0.0 and m["pitch_max_rad"] == 0.0
+    log = _gait_log()
+    log.experiment["trajectory"]["step_length_m"] = 0.2      # 2.0 m/s commanded, 0.9 reached
+    assert gait_metrics(log)["speed_ratio"] == pytest.approx(0.45, rel=1e-12)
+    log.experiment["trajectory"]["step_length_m"] = 0.0      # standing still: no ratio
+    assert math.isnan(gait_metrics(log)["speed_ratio"])
+    for k in ("ramp_step_mps", "ramp_stage_s"):              # half a ramp is no ramp
+        log = _gait_log(ramp=True)
+        del log.experiment["inputs"][k]
+        assert "stages_completed" not in gait_metrics(log)
+
+
+def test_ramp_stage_speed_over_its_second_half_tilt_from_its_first_sample():
+    """COM x = 0.9 t + 0.5 t^2: the mean speed over [a, b] is 0.9 + 0.5 (a + b): stage 0's second
+    half [0.3, 0.5] -> 1.3, stage 1's [0.7, 0.9] -> 1.7 m/s. A pitch of 0.04 rad at the gait
+    start (k 10) is stage 0's; a stage ending 5 ms after the last tick's end (1.005 s) is not
+    complete; the contacts touching down at the stable stage's end (k 50: 0.5 s, FL peak 40 Nm
+    here) are not the stable stage's."""
+    log = _gait_log(ramp=True)
+    tr = log.channels["/truth"]
+    t = tr["t_s"].ravel()
+    tr["com"][:, 0] = 0.9 * t + 0.5 * t ** 2
+    tr["trunk_quat_wxyz"][10] = _quat_pitch(0.04)
+    m = gait_metrics(log)
+    assert m["stage0_speed_mps"] == pytest.approx(1.3, rel=1e-9) and m["stage1_speed_mps"] == pytest.approx(1.7, rel=1e-9)
+    assert m["stage0_tilt_max_rad"] == pytest.approx(0.04)
+    log.experiment["inputs"]["ramp_stage_s"] = 0.4525
+    assert gait_metrics(log)["stages_completed"] == 1.0
+    log = _gait_log(ramp=True)                               # COM x = 0.9 t: stage 0 stable, to 0.5 s
+    log.channels["/truth"]["tau_wire"][52, FL] = -40.0
+    m = gait_metrics(log)
+    assert m["stages_stable"] == 1.0 and m["knee_load_peak_p95_stable_Nm"] == pytest.approx(20.0)
