@@ -30,10 +30,12 @@ ROOT = CONFIGS.parent
 BTN_TR = 0x137          # linux/input-event-codes.h
 
 
-def _cfg(**operator):
+def _cfg(_paced: bool = False, **operator):
     d = yaml.safe_load((CONFIGS / "can.yaml").read_text())
     d["safety"].update({"soft_start_s": 0.0, "fault_damping_s": 0.004})
-    d["timing"]["pace"] = False
+    d["timing"]["pace"] = _paced
+    if _paced:                              # paced on a shared machine: overrun latching off
+        d["timing"].update(overrun_max_consecutive=100_000, overrun_max_fraction=1.0)
     d["operator"] = {**d["operator"], **operator}
     return can_config_from_dict(d)
 
@@ -103,9 +105,9 @@ def test_keyboard_fallback_on_a_terminal():
 
 
 # ------------------------------------------------------------------------------ in the backend
-def _backend(dm, **operator):
+def _backend(dm, _paced: bool = False, **operator):
     frames = []
-    b = CanBackend(ROBOT, _cfg(**operator), simulate_motors=True, sim_options={"actuator": "ideal"}, deadman=dm,
+    b = CanBackend(ROBOT, _cfg(_paced, **operator), simulate_motors=True, sim_options={"actuator": "ideal"}, deadman=dm,
                    logger=lambda *f: frames.append(f))
     return b, frames
 
@@ -193,34 +195,66 @@ def test_nothing_is_enabled_until_the_deadman_is_held():
     assert not any(f[0] == "tx" and f[4] == mit.ENTER_MOTOR_MODE for f in frames)
 
 
-def test_release_latency_with_the_reader_thread():
-    """The real arrangement: the reader in its thread (10 ms passes, woken at once by an event),
-    the loop checking each cycle. The release reaches the loop through the reader thread, not
-    through the heartbeat: the heartbeat limit here is 5 s, not can.yaml's 0.25 s, because a
-    descheduled reader on a loaded 2-core machine misses 0.25 s (and then the loop latches the
-    heartbeat fault instead, which is safe but not what this checks; the heartbeat limit itself is
-    tested on a fake clock above). The wall-time latency is printed, not asserted tighter."""
+@pytest.mark.parametrize("paced", [False, True])
+def test_release_latency_with_the_reader_thread(paced):
+    """The real arrangement: the reader in its thread (10 ms passes) until the motors are
+    enabled, then the loop reads the device itself at each check (operator module docstring), so
+    a release stops the motors at the very next cycle, paced or not, and the fault is the
+    release, not a missed heartbeat (can.yaml's 0.25 s). Counted in cycles, not wall time.
+
+    Before the hand-over, an unpaced loop starved the reader thread of the GIL for the whole
+    5 s heartbeat limit of a test (CPython's convoy effect): the heartbeat, not the release,
+    stopped the motors. Overrun latching is off in the paced case (a shared 2-core machine is
+    not real time; it is tested on a fake clock in test_can_timing.py)."""
     dev = SimulatedInputDevice(held_keys=(BTN_TR,))
-    dm = Deadman(5.0)
+    dm = Deadman(_cfg().operator.heartbeat_timeout_s)
     reader = EvdevDeadman(dm, dev, BTN_TR)
     reader.start()
-    b, frames = _backend(dm)
+    assert dm.device is reader and dm.poller is None and reader._thread is not None
+    b, frames = _backend(dm, _paced=paced)
     try:
         b.initialize()
+        assert dm.poller is not None and reader._thread is None     # the loop reads the device now
         for _ in range(20):
             b.apply_action(Action(tau_ref_Nm=np.zeros(12)))
+        assert b.fault is None
         t0 = time.perf_counter()
         dev.release(BTN_TR)
-        n = 0
-        while not b.fault and n < 10_000:
-            b.apply_action(Action(tau_ref_Nm=np.zeros(12)))
-            n += 1
+        b.apply_action(Action(tau_ref_Nm=np.zeros(12)))
         latency = time.perf_counter() - t0
-        assert b.fault == "deadman released" and latency < dm.timeout_ns / 1e9, (latency, n)
-        print(f"deadman release -> latched after {n} cycles, {latency * 1e3:.2f} ms")
+        assert b.fault == "deadman released"
+        assert not b.node.motor_mode.any()
+        print(f"deadman release -> latched at the next cycle, {latency * 1e3:.2f} ms")
     finally:
         b.shutdown()
         reader.stop()
+    assert dm.poller is None and dev.closed
+
+
+def test_hand_over_keeps_the_thread_when_there_is_none_or_it_hangs():
+    dm = Deadman(0.1, clock=FakeClock())
+    dev = SimulatedInputDevice(held_keys=(BTN_TR,))
+    reader = EvdevDeadman(dm, dev, BTN_TR)                     # never started: a test drives it
+    assert not dm.poll_in_loop() and dm.poller is None
+    assert not Deadman(0.1).poll_in_loop()                     # no device at all
+
+    class Hung(EvdevDeadman):
+        def poll_once(self, timeout_s):
+            gate.wait(5.0)
+            return True
+
+    import threading
+    gate = threading.Event()
+    dm2 = Deadman(5.0)
+    hung = Hung(dm2, SimulatedInputDevice(held_keys=(BTN_TR,)), BTN_TR)
+    hung.start()
+    try:
+        assert not dm2.poll_in_loop()                            # its pass does not end within 1 s
+        assert dm2.poller is None and hung._thread is not None and not hung._stop.is_set()
+    finally:
+        gate.set()
+        hung.stop()
+    reader.stop()
 
 
 def test_a_run_stopped_by_the_deadman_logs_why_and_stops_every_motor(tmp_path, monkeypatch):
@@ -229,9 +263,7 @@ def test_a_run_stopped_by_the_deadman_logs_why_and_stops_every_motor(tmp_path, m
     from scitdog_cli.runner.run import run_experiment
 
     dev = SimulatedInputDevice(held_keys=(BTN_TR,))
-    # the release, not a late heartbeat, must stop it: 5 s, not can.yaml's 0.25 s, so that a reader
-    # descheduled on a loaded machine does not latch the heartbeat fault first
-    dm = Deadman(5.0)
+    dm = Deadman(_cfg().operator.heartbeat_timeout_s)          # can.yaml's 0.25 s, as scitdog run opens it (paced)
     reader = EvdevDeadman(dm, dev, BTN_TR)
     reader.start()
     real = CanBackend.apply_action

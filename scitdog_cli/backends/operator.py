@@ -13,6 +13,15 @@ The devices (:class:`EvdevDeadman`, :class:`KeyboardDeadman`) run one reader thr
 only report to the :class:`Deadman`; :meth:`EvdevDeadman.poll_once` is one pass of that loop,
 so a test can drive it deterministically.
 
+Once the motors are enabled the control loop reads the device itself: the backend calls
+:meth:`Deadman.poll_in_loop`, the reader thread stops, and every :meth:`Deadman.check` first
+makes one non-blocking pass (``poll_once(0)``, one ``select`` call). A release then stops the
+motors at the next cycle whatever the threads do. In a thread, the reader can be starved: coming
+back from ``select`` it must take the GIL, and a loop that gives the GIL up and takes it back
+every few microseconds (bus queue calls) can keep it for seconds (CPython's convoy effect;
+measured: an unpaced loop held it 5 s); only the heartbeat limit would stop the motors then.
+The thread is kept for the wait before enabling (:meth:`Deadman.wait_armed` sleeps).
+
 ``EvdevDeadman`` reads a Linux input device (a gamepad: ``/dev/input/by-id/...-event-joystick``)
 through python-evdev: key events ``EV_KEY`` (type 1) of the configured button, value 1 =
 pressed, 2 = auto-repeat (held), 0 = released (``linux/input-event-codes.h``). Any object with
@@ -88,6 +97,9 @@ class Deadman:
         self.released_at_ns: int | None = None     # when the device reported the release
         self.stopped_at_ns: int | None = None      # when check() first returned a reason
         self.device: Any = None
+        #: one non-blocking pass of the device, made by check() once the loop reads it
+        #: (:meth:`poll_in_loop`); None while a reader thread (or a test) feeds this deadman
+        self.poller: Callable[[float], bool] | None = None
 
     # ---- device side
     def held(self, is_held: bool, t_ns: int | None = None) -> None:
@@ -110,8 +122,18 @@ class Deadman:
                 self.released_at_ns = self.clock.now_ns()
 
     # ---- control side
+    def poll_in_loop(self) -> bool:
+        """From now on :meth:`check` reads the device (one non-blocking pass) instead of its
+        reader thread, which is stopped (module docstring). False, and nothing changes, when
+        there is no running reader thread (a test driving passes by hand) or it did not stop."""
+        dev = self.device
+        return dev is not None and dev.hand_over()
+
     def check(self, now_ns: int | None = None) -> str | None:
         """None: the motors may run. Else why they must stop (latched by the caller)."""
+        poll = self.poller
+        if poll is not None:
+            poll(0.0)
         now = self.clock.now_ns() if now_ns is None else now_ns
         with self._lock:
             if self._gone is not None:
@@ -230,6 +252,7 @@ class _Reader:
         self.period_s = period_s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        deadman.device = self
 
     def poll_once(self, timeout_s: float) -> bool:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -244,8 +267,26 @@ class _Reader:
             if not self.poll_once(self.period_s):
                 return
 
+    def hand_over(self) -> bool:
+        """Stop the thread and let :meth:`Deadman.check` make the passes (module docstring).
+        False when no thread runs or it did not stop within 1 s (then it keeps reading: two
+        readers of one device could apply its events out of order)."""
+        t = self._thread
+        if t is None or self.deadman.poller is not None:
+            return False
+        self._stop.set()
+        t.join(1.0)
+        if t.is_alive():
+            self._stop.clear()
+            return False
+        self._thread = None
+        self.deadman.poller = self.poll_once
+        return True
+
     def stop(self) -> None:
         self._stop.set()
+        if self.deadman.poller == self.poll_once:
+            self.deadman.poller = None
         if self._thread is not None:
             self._thread.join(1.0)
             self._thread = None

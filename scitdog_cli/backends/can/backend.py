@@ -1077,6 +1077,7 @@ class CanBackend(Backend):
                 raise OperatorStop(f"not enabled: {why} (hold it within operator.arm_timeout_s "
                                    f"{op.arm_timeout_s:g} s)")
             self._emit("INFO", "deadman held: enabling the motors")
+            self.deadman.poll_in_loop()              # from here each cycle reads the device itself
         # enable: enter motor mode (bgkatz keeps the last command: preflight's were zero-torque
         # queries), every motor must answer (Damiao: and say "enabled")
         n = N_JOINTS
