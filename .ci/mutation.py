@@ -45,6 +45,23 @@ def _pattern(module: str, fn: str) -> str:
     return f"{module}.x_{fn}__mutmut_*"
 
 
+NJIT_LINE = re.compile(r"^[ \t]*@njit[ \t]*$", re.M)
+
+
+def _copy_without_njit(w: Path, file: str) -> None:
+    """A module with ``kernels = true``: a copy of the package whose ``file`` has its ``@njit``
+    decorator lines removed. mutmut leaves decorated functions alone, so the paper's equation
+    kernels would not be mutated at all; without the decorator they are plain functions, and the
+    run sets ``SCITDOG_NO_NUMBA=1`` so that every other kernel is the plain Python function too
+    (``njit`` returns it unchanged: the same arithmetic, model/kernel_cache.py)."""
+    shutil.copytree(ROOT / "scitdog_cli", w / "scitdog_cli", ignore=shutil.ignore_patterns("__pycache__"))
+    src = w / file
+    text, n = NJIT_LINE.subn("", src.read_text())
+    if n == 0:
+        raise SystemExit(f"{file}: kernels = true in .ci/mutation.toml but no @njit line in it")
+    src.write_text(text)
+
+
 def _setup(mod: dict) -> Path:
     missing = [t for t in mod["tests"] if not (ROOT / t).exists()]
     if missing:
@@ -54,7 +71,9 @@ def _setup(mod: dict) -> Path:
         shutil.rmtree(w)
     w.mkdir(parents=True)
     for name in LINKS:
-        if (ROOT / name).exists():
+        if name == "scitdog_cli" and mod.get("kernels"):
+            _copy_without_njit(w, mod["file"])
+        elif (ROOT / name).exists():
             (w / name).symlink_to(ROOT / name)
     cfg = {
         "source_paths": ["scitdog_cli"],
@@ -166,6 +185,8 @@ def run_module(mod: dict, equivalent: dict, patterns: list[dict], jobs: int, rer
         module = mod["file"][:-3].replace("/", ".")
         names = [_pattern(module, f) for f in mod.get("functions") or []]
         env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+        if mod.get("kernels"):
+            env["SCITDOG_NO_NUMBA"] = "1"
         with open(w / "mutmut.log", "w") as f:
             r = subprocess.run([str(MUTMUT), "run", "--max-children", str(jobs), *names], cwd=w, stdout=f,
                                stderr=subprocess.STDOUT, env=env)

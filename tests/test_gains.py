@@ -252,3 +252,34 @@ def test_integer_errors_give_float_gains():
     # errors given as integers (0 and 1 m): the gains are floats, never truncated to the input's dtype
     np.testing.assert_array_equal(gs.ConstantGain(7.5).evaluate(np.array([0, 1])), [7.5, 7.5])
     assert gs.SechStiffness(0.5, 0.25, 30).evaluate(np.array([0]))[0] == 0.75
+
+
+# ------------------------------------------------- buffers found by mutation testing (issue 27)
+def test_a_gain_into_a_strided_or_a_float32_buffer_is_written_in_place():
+    """paper eq. (12) by hand (math.erf) into a non-contiguous view and a float32 array: the
+    values land in the caller's buffer, the rest of its base is untouched."""
+    from scitdog_cli.control.gains import ErfDamping
+
+    g = ErfDamping(k1=50.0, k2=100.0, kc=20.0)
+    x = np.array([[-0.1, 0.0, 0.05], [0.2, -0.02, 0.01]])
+    ref = np.vectorize(lambda e: 50.0 + 100.0 * (1.0 + math.erf(-20.0 * e)) / 2.0)(x)
+    base = np.full((2, 6), -1.0)
+    view = base[:, ::2]
+    assert not view.flags.c_contiguous
+    assert g.evaluate(x, out=view) is view
+    np.testing.assert_allclose(base[:, ::2], ref, rtol=1e-12)
+    assert (base[:, 1::2] == -1.0).all()
+    o32 = np.zeros((2, 3), np.float32)
+    assert g.evaluate(x, out=o32) is o32
+    np.testing.assert_allclose(o32, ref.astype(np.float32), rtol=1e-6)
+
+
+def test_wire_compensation_of_a_matrix_by_hand():
+    """paper eq. (10) on a 2 x 3 array of desired stiffnesses against one wire and a 2 x 3 wire
+    array: K_vs = K_des K_w / (K_w - K_des), elementwise."""
+    kd = np.array([[100.0, 500.0, 1000.0], [200.0, 1500.0, 50.0]])
+    kw = np.array([[2000.0, 2000.0, 3000.0], [4000.0, 2000.0, 1000.0]])
+    np.testing.assert_allclose(gs.wire_compensation(kd, 2000.0), kd * 2000.0 / (2000.0 - kd), rtol=1e-12)
+    out = np.empty((2, 3))
+    assert gs.wire_compensation(kd, kw, out=out) is out
+    np.testing.assert_allclose(out, kd * kw / (kw - kd), rtol=1e-12)

@@ -423,3 +423,13 @@ def test_ramp_stage_speed_over_its_second_half_tilt_from_its_first_sample():
     log.channels["/truth"]["tau_wire"][52, FL] = -40.0
     m = gait_metrics(log)
     assert m["stages_stable"] == 1.0 and m["knee_load_peak_p95_stable_Nm"] == pytest.approx(20.0)
+
+
+def test_gait_upright_is_strictly_below_half_a_radian():
+    """A roll or pitch of exactly 0.5 rad (the quaternion of a 0.5 rad turn gives 0.5 exactly)
+    is not upright (issue 27: found by mutation testing)."""
+    for quat, key in ((_quat_roll(0.5), "roll_max_rad"), (_quat_pitch(0.5), "pitch_max_rad")):
+        log = _gait_log()
+        log.channels["/truth"]["trunk_quat_wxyz"][70] = quat
+        m = gait_metrics(log)
+        assert m[key] == 0.5 and m["upright"] == 0.0

@@ -271,6 +271,20 @@ def test_metrics_impact_wire_break_and_no_flight():
               "landing_pitch_rad", "knee_load_settle_time_s", "com_settle_time_s", "wire_torque_max_flight_Nm"):
         assert math.isnan(m[k]), k
     assert m["wire_torque_max_Nm"] == pytest.approx(5.0)
+    # without a flight every key of the flight and the landing is NaN; the stand's, the run's
+    # largest wire torque, the push's and the attitude are measured (5 Nm, 0.20 m, level)
+    measured = {"flight": 0.0, "t_push_start_s": 0.5, "standing_com_height_m": 0.20, "measured_signals": 0.0,
+                "stand_settle_time_s": 0.5, "jump_height_m": 0.0, "knee_load_static_Nm": 5.0,
+                "wire_torque_max_Nm": 5.0, "wire_torque_max_push_Nm": 5.0, "wire_intact_push": 1.0,
+                "wire_intact_flight": 1.0, "wire_intact_landing": 1.0, "wire_intact": 1.0,
+                "com_steady_offset_m": 0.0, "standing_height_kin_m": 0.21, "upright": 1.0, "roll_max_rad": 0.0,
+                "pitch_max_rad": 0.0}
+    for k, v in m.items():
+        if k in measured:
+            assert v == pytest.approx(measured[k], abs=1e-12), k
+        else:
+            assert math.isnan(v), k
+    assert set(measured) <= set(m) and len(m) == 59
     crit = evaluate_criteria({"com_drop_from_ref_max_m": {"min": -math.inf, "max": 0.15, "requires": "flight"},
                               "upright": {"min": 1.0, "max": math.inf}}, m)
     assert crit["com_drop_from_ref_max_m"] == {"value": m["com_drop_from_ref_max_m"], "min": -math.inf,
@@ -691,9 +705,9 @@ def test_hardware_signals_on_one_and_two_samples_and_without_tau_measured():
     np.testing.assert_allclose(impact_signals(short(1))["knee"], [[0.8, 1.8, 2.8, 3.8]], rtol=1e-12)
     log = short(2)
     del log.channels["/outer"]["tau_measured"]
-    with pytest.raises(KeyError, match=r"/outer has no tau_measured \(a log older than the measured-signal "
-                                       r"metrics\) and no /truth"):
+    with pytest.raises(KeyError) as e:
         impact_signals(log)
+    assert e.value.args == ("/outer has no tau_measured (a log older than the measured-signal metrics) and no /truth",)
 
 
 def test_standing_window_edges_and_an_empty_stand():
@@ -791,3 +805,100 @@ def test_a_robot_without_a_wire_strength_never_breaks_it():
     assert m["wire_torque_max_flight_Nm"] == pytest.approx(90.0)
     assert (m["wire_intact_push"], m["wire_intact_flight"], m["wire_intact_landing"], m["wire_intact"]) == \
         (1.0, 1.0, 1.0, 1.0)
+
+
+# ------------------------------------------------- edges found by mutation testing (issue 27)
+def test_push_window_of_a_push_a_log_without_its_start_and_a_drop():
+    from scitdog_cli.experiments.impact import push_window
+
+    log = _landing_log()
+    assert push_window(log) == pytest.approx((0.5, 0.7), abs=1e-15)     # the protocol's start + 0.2 s
+    del log.protocol["t_push_start_s"]
+    assert push_window(log) == pytest.approx((0.2, 0.4), abs=1e-15)     # falls back to inputs.settle_s
+    log.experiment["inputs"]["drop_height_m"] = 0.15
+    assert push_window(log) == (0.0, 0.0)                                # a drop has no push
+
+
+def test_end_stop_exactly_on_the_tolerance_an_empty_interval_and_an_open_bound():
+    from scitdog_cli.experiments.impact import _endstop_in
+
+    def endstop(q, t0=0.7, t1=0.9):
+        log = _landing_log(endstop=False)
+        log.channels["/truth"]["q_load"][800, 8] = q
+        return _endstop_in(log, t0, t1)
+
+    assert endstop(-2.7 + 0.01) == 1.0 and endstop(-0.25 - 0.01) == 1.0    # on lo + tol, hi - tol: counted
+    assert endstop(-2.695, 0.8, 0.8) == 0.0                                # no sample in [0.8, 0.8)
+    assert math.isnan(endstop(-2.695, 0.7, math.nan)) and math.isnan(endstop(-2.695, math.nan, 0.9))
+
+
+def test_a_wire_torque_equal_to_the_strength_breaks_it():
+    """RR's 90 Nm flight spike is the run's largest; a strength of exactly 90 Nm is reached."""
+    m = metrics_impact(_landing_log(strength=90.0))
+    assert m["wire_torque_max_Nm"] == 90.0
+    assert (m["wire_intact_push"], m["wire_intact_flight"], m["wire_intact_landing"], m["wire_intact"]) == \
+        (1.0, 0.0, 1.0, 0.0)
+
+
+def test_upright_is_strictly_below_half_a_radian():
+    for axis in (1, 2):                                   # roll, pitch of exactly 0.5 rad at 1.1 s
+        log = _landing_log()
+        q = log.channels["/truth"]["trunk_quat_wxyz"] = log.channels["/truth"]["trunk_quat_wxyz"].copy()
+        q[1100] = [math.cos(0.25), 0, 0, 0]
+        q[1100, axis] = math.sin(0.25)
+        m = metrics_impact(log)
+        assert m["roll_max_rad" if axis == 1 else "pitch_max_rad"] == 0.5 and m["upright"] == 0.0
+
+
+def test_avg_peak_ratio_needs_a_static_load_above_zero_not_above_one():
+    log = _landing_log()
+    log.channels["/truth"]["tau_wire"] = log.channels["/truth"]["tau_wire"] * 0.125    # L_s 0.5 Nm
+    m = metrics_impact(log)
+    assert m["knee_load_static_Nm"] == pytest.approx(0.5) and m["knee_load_avg_peak_ratio"] == pytest.approx(10.0)
+    log.channels["/truth"]["tau_wire"] = log.channels["/truth"]["tau_wire"] * 0.0      # no static load
+    m = metrics_impact(log)
+    assert m["knee_load_static_Nm"] == 0.0 and math.isnan(m["knee_load_avg_peak_ratio"])
+
+
+def test_oscillation_band_is_relative_to_the_static_load_and_read_from_the_inputs():
+    """Band b L_s about L_s = 4 Nm, b = knee_settle_band_rel. The three lobes after the hump (see
+    _landing_log) peak 8, 3 and 4.8 Nm; a fourth lobe 4 + 0.2 sin at 1.3 s stays inside 0.4 Nm."""
+    log = _landing_log()
+    tw = log.channels["/truth"]["tau_wire"] = log.channels["/truth"]["tau_wire"].copy()
+    j = np.arange(100)
+    tw[1300:1400, :] = -(4.0 + 0.2 * np.sin(np.pi * j / 100))[:, None]
+    assert metrics_impact(log)["knee_load_osc_count"] == 2.0         # as without the small lobe (b 0.1: 0.4 Nm)
+    log.experiment["inputs"]["knee_settle_band_rel"] = 0.3           # 1.2 Nm: the 3 Nm lobe is inside too
+    assert metrics_impact(log)["knee_load_osc_count"] == 1.0
+
+
+def test_landing_window_length_is_read_from_the_inputs_and_ends_with_the_log():
+    log = _landing_log()
+    o = log.channels["/outer"]
+    o["k_vs"] = o["k_vs"].copy()
+    o["k_vs"][1899] = 900.0                                           # inside [0.9, 1.9), outside [0.9, 1.4)
+    o["k_vs"][1999] = 950.0                                           # the log's last sample, 1.999 s
+    log.experiment["inputs"]["landing_window_s"] = 0.5
+    assert metrics_impact(log)["k_vs_max_Npm"] == 700.0
+    log.experiment["inputs"]["landing_window_s"] = 5.0               # longer than the log: to its last sample
+    assert metrics_impact(log)["k_vs_max_Npm"] == 950.0
+
+
+def test_landing_phase_runs_to_the_end_of_the_log():
+    log = _landing_log()
+    tw = log.channels["/truth"]["tau_wire"] = log.channels["/truth"]["tau_wire"].copy()
+    tw[1500, 0] = -45.0                                               # 1.5 s, after the landing window
+    m = metrics_impact(log)
+    assert m["wire_torque_max_landing_Nm"] == 45.0 and m["wire_torque_max_push_Nm"] == 20.0
+
+
+def test_the_stand_window_defaults_to_100_ms_and_an_empty_stand_takes_the_first_sample():
+    log = _landing_log()
+    del log.protocol["settle_window_s"]
+    tw = log.channels["/truth"]["tau_wire"] = log.channels["/truth"]["tau_wire"].copy()
+    tw[:400, :] = -8.0                                                # before [0.4, 0.5): not the stand
+    assert metrics_impact(log)["knee_load_static_Nm"] == pytest.approx(4.0)
+    log = _landing_log()
+    log.protocol["t_push_start_s"] = 0.0
+    log.channels["/truth"]["com"][0, 2] = 0.21                         # the first sample, not the second
+    assert metrics_impact(log)["standing_com_height_m"] == 0.21

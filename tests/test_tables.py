@@ -299,6 +299,8 @@ def test_make_console_width_from_columns_or_200_for_a_pipe(monkeypatch):
     for bad in ("", "0", "wide"):
         monkeypatch.setenv("COLUMNS", bad)
         assert make_console().width == 200                     # pytest's stdout is not a terminal
+    monkeypatch.setenv("COLUMNS", "1")                         # the smallest width is a width, on a pipe too
+    assert make_console().width == 1
 
 
 def _segments(lines: list[str]) -> list[int]:

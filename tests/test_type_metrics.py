@@ -191,6 +191,12 @@ def test_locomotion_metrics_known_answers():
     log = _loco_log()
     log.channels["/truth"]["trunk_quat_wxyz"][80] = [math.cos(0.3), math.sin(0.3), 0, 0]
     assert Locomotion().metrics(log)["upright"] == 0.0
+    for axis in (1, 2):                     # exactly 0.5 rad of roll or pitch: not upright either
+        log = _loco_log()
+        log.channels["/truth"]["trunk_quat_wxyz"][80] = [math.cos(0.25), 0, 0, 0]
+        log.channels["/truth"]["trunk_quat_wxyz"][80, axis] = math.sin(0.25)
+        m = Locomotion().metrics(log)
+        assert m["roll_max_rad" if axis == 1 else "pitch_max_rad"] == 0.5 and m["upright"] == 0.0
     # fewer than two samples after the start: the speed only, NaN
     assert list(Locomotion().metrics(_loco_log(n=32))) == ["speed_mps"]
     assert math.isnan(Locomotion().metrics(_loco_log(n=32))["speed_mps"])
@@ -304,3 +310,16 @@ def test_spring_error_relative_to_a_small_desired_force():
     es = e[15:35]
     want_enc = math.sqrt(np.mean((1100 * es - 10 * (es + 0.001)) ** 2)) / math.sqrt(np.mean((10 * (es + 0.001)) ** 2))
     assert m["spring_force_err_rel_encoder"] == pytest.approx(want_enc, rel=1e-9)
+
+
+def test_sine_tracking_of_a_short_robot_log_is_nan_like_a_short_simulated_one():
+    """A robot log (no /truth) that ends before the metric window (0.75 s, see _sine_log) opens:
+    every metric NaN, as for a simulated one, not an error."""
+    for truth in (True, False):
+        log = _sine_log(n=70)
+        if not truth:
+            del log.channels["/truth"]
+        m = SineTracking().metrics(log)
+        assert sorted(m) == sorted(("tracking_err_max_m", "tracking_err_rms_m", "tracking_err_encoder_max_m",
+                                    "tracking_err_encoder_rms_m", "k_vs_mean_Npm"))
+        assert all(math.isnan(v) for v in m.values())

@@ -125,18 +125,6 @@ class ComplianceLaw:
         self.tau_spring = buf("tau_spring", (N_LEGS, 3))
         self.tau_damper = buf("tau_damper", (N_LEGS, 3))
         self.tau = buf("tau", (N_LEGS, 3))
-        # views for in-place matmul / broadcasting (created once)
-        self._ke = z3()
-        self._ke_row = self._ke[:, None, :]
-        self._edot_row = self.edot[:, None, :]
-        self._tau_spring_row = self.tau_spring[:, None, :]
-        self._tau_damper_row = self.tau_damper[:, None, :]
-        self._k_vs_col = self.k_vs[:, None]
-        self._k_d_col = self.k_d[:, None]
-        self._k_ge = np.zeros(N_LEGS, dtype=bool)
-        self._no_ge = bytes(N_LEGS)
-        self._tau_damper_span = self.tau_damper[:, 0]
-        self._tau_damper_rest = self.tau_damper[:, 1:]
 
     def compute(self, q, dq, x_des, xd_des) -> np.ndarray:
         """One outer cycle of paper eq. (9) (without ``tau_alpha``); returns ``self.tau`` (4, 3)."""
