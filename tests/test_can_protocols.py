@@ -567,3 +567,37 @@ def test_damiao_clear_error_classify_and_the_torque_nibble():
     rep = p.decode_reply(frame)
     e0, es = p.torque_map
     assert rep.effort == pytest.approx(0xABC * es + e0, rel=1e-12)
+
+
+def test_damiao_state_nibble_2_is_an_error_and_unknown_states_are_named_so():
+    """Damiao state nibble (byte 0's high nibble): 0 disabled and 1 enabled are no error; any
+    other value is reported as the error code, a state outside the manual's table as 'unknown'."""
+    d = _dict()
+    m, p = _motor(d, "damiao")
+    frame = bytes([0x21, 0x80, 0x00, 0x80, 0x08, 0x00, 30, 40])        # state 2, motor id 1
+    rep = p.decode_reply(frame)
+    assert rep.error == 2 and rep.key == 1
+    assert p.describe_error(2) == "motor state 0x2 (unknown)"
+    assert p.describe_error(0xA) == "motor state 0xa (over-current)"
+    assert p.decode_reply(bytes([0x11]) + frame[1:]).error == 0        # state 1: enabled
+    assert p.reply_dlc(m) == 8
+
+
+def test_damiao_reply_key_needs_the_master_id_and_8_bytes():
+    from scitdog_cli.backends.can.vendors import DamiaoProtocol
+
+    data = bytes([0x13, 0, 0, 0, 0, 0, 0, 0])
+    assert DamiaoProtocol.reply_key(0x00, data, 0x00) == 3
+    assert DamiaoProtocol.reply_key(0x05, data, 0x00) is None          # not sent to the master
+    assert DamiaoProtocol.reply_key(0x00, data[:7], 0x00) is None      # not a Damiao reply
+
+
+def test_damiao_refuses_a_current_reply_effort_by_name_and_reason():
+    import dataclasses
+
+    from scitdog_cli.backends.can.vendors import DamiaoProtocol
+
+    m, _ = _motor(_dict(), "damiao")
+    assert DamiaoProtocol.validate(m) == []
+    bad = dataclasses.replace(m, reply_effort="current")
+    assert ("reply_effort", "expected torque (Damiao replies carry the torque, T range)") in DamiaoProtocol.validate(bad)

@@ -902,3 +902,12 @@ def test_the_stand_window_defaults_to_100_ms_and_an_empty_stand_takes_the_first_
     log.protocol["t_push_start_s"] = 0.0
     log.channels["/truth"]["com"][0, 2] = 0.21                         # the first sample, not the second
     assert metrics_impact(log)["standing_com_height_m"] == 0.21
+
+
+def test_impact_window_reads_the_signals_itself_when_not_given():
+    """_landing_log: all feet off 0.700-0.899 s, all down again at 0.900 s; push 0.5 + 0.2 s."""
+    from scitdog_cli.experiments.impact import impact_window
+
+    t_all, t_push_end, info = impact_window(_landing_log())
+    assert t_all == pytest.approx(0.900) and t_push_end == pytest.approx(0.700)
+    assert info["flight"] and info["t_takeoff_s"] == pytest.approx(0.700) and info["i_first_touch"] == 900

@@ -276,7 +276,6 @@ class MitProtocol(MotorProtocol):
         self._t_lo, self._t_hi, self._t_span = r.t_min, r.t_max, r.t_max - r.t_min
         # torque mode: p = v = kp = kd = 0 give constant bytes 0-5 and kd's nibble in byte 6
         self._torque_prefix = mit.pack_command(0.0, 0.0, 0.0, 0.0, 0.0, r)[:6]
-        self._t_scale = 4095.0 / self._t_span
         self._t_cmd_max = 4095 - mit.SATURATION_MARGIN_LSB
         self.pos_map = (r.p_min, (r.p_max - r.p_min) / 65535.0)
         self.vel_map = (r.v_min, (r.v_max - r.v_min) / 4095.0)
