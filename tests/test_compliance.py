@@ -99,6 +99,7 @@ def test_radial_errors():
     np.testing.assert_allclose(law.edot_r, speed, atol=1e-12)
     np.testing.assert_allclose(law.r, r, atol=1e-15)
     np.testing.assert_allclose(law.r_des, r + delta, atol=1e-13)
+    np.testing.assert_allclose(law.rdot_des, rdot + speed, atol=1e-12)
 
 
 def _odot(q, dq):
@@ -175,6 +176,14 @@ def test_wire_compensation_in_the_law():
     exp.compute(Q_STAND, np.zeros((4, 3)), far, np.zeros((4, 3)))
     np.testing.assert_allclose(exp.k_des, 5e3)
     np.testing.assert_allclose(exp.k_vs, 1e4)
+    # below the cap the exponential spring is itself: 125 (exp(|e_r| / 0.01) - 1), eq. (10) on it
+    near = kin.foot_position(Q_STAND, GEOM)
+    near[:, 2] += 0.001
+    exp.compute(Q_STAND, np.zeros((4, 3)), near, np.zeros((4, 3)))
+    k = 125.0 * np.expm1(np.abs(exp.e_r) / 0.01)
+    assert np.all(k < 5e3) and np.all(np.abs(exp.e_r) > 5e-4)
+    np.testing.assert_allclose(exp.k_des, k, rtol=1e-12)
+    np.testing.assert_allclose(exp.k_vs, k * 1e4 / (1e4 - k), rtol=1e-12)
 
 
 def test_joint_space_gains_diagonal_of_jtkj():

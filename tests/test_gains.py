@@ -263,12 +263,12 @@ def test_a_gain_into_a_strided_or_a_float32_buffer_is_written_in_place():
     g = ErfDamping(k1=50.0, k2=100.0, kc=20.0)
     x = np.array([[-0.1, 0.0, 0.05], [0.2, -0.02, 0.01]])
     ref = np.vectorize(lambda e: 50.0 + 100.0 * (1.0 + math.erf(-20.0 * e)) / 2.0)(x)
-    base = np.full((2, 6), -1.0)
-    view = base[:, ::2]
-    assert not view.flags.c_contiguous
+    base = np.full((2, 7), -1.0)                      # rows 56 bytes apart: no flat view of the columns
+    view = base[:, 0:6:2]
+    assert not view.flags.c_contiguous and not np.shares_memory(view.reshape(-1), view)
     assert g.evaluate(x, out=view) is view
-    np.testing.assert_allclose(base[:, ::2], ref, rtol=1e-12)
-    assert (base[:, 1::2] == -1.0).all()
+    np.testing.assert_allclose(base[:, 0:6:2], ref, rtol=1e-12)
+    assert (base[:, 1::2] == -1.0).all() and (base[:, 6] == -1.0).all()
     o32 = np.zeros((2, 3), np.float32)
     assert g.evaluate(x, out=o32) is o32
     np.testing.assert_allclose(o32, ref.astype(np.float32), rtol=1e-6)
@@ -283,3 +283,12 @@ def test_wire_compensation_of_a_matrix_by_hand():
     out = np.empty((2, 3))
     assert gs.wire_compensation(kd, kw, out=out) is out
     np.testing.assert_allclose(out, kd * kw / (kw - kd), rtol=1e-12)
+
+
+def test_sech_argument_is_clipped_at_700_exactly():
+    """paper eq. (11) with k1 = 0, k2 = 1, kc = 1 (kc multiplies the error): past |e kc| = 700
+    the argument is 700, so the gain is 1 / cosh(700) (~2e-304) for 700.5 and for 1e3 alike."""
+    g = gs.SechStiffness(k1=0.0, k2=1.0, kc=1.0)
+    for e in (700.5, 1e3, -1e3, float("inf")):
+        assert float(g.evaluate(e)) == 1.0 / math.cosh(700.0), e
+    assert float(g.evaluate(699.0)) == 1.0 / math.cosh(699.0)

@@ -433,3 +433,37 @@ def test_gait_upright_is_strictly_below_half_a_radian():
         log.channels["/truth"]["trunk_quat_wxyz"][70] = quat
         m = gait_metrics(log)
         assert m[key] == 0.5 and m["upright"] == 0.0
+
+
+def test_ramp_stage_windows_thresholds_on_their_edges_and_no_stable_stage():
+    """The ramp of test_speed_ramp_stages_known_answers. A 0.1 rad roll at 0.2 s is stage 0's
+    tilt, not stage 1's; a tilt equal to the limit is not stable, a speed equal to ratio x command
+    is; with no stable stage the stable speeds are NaN."""
+    log = _gait_log(ramp=True)
+    log.channels["/truth"]["trunk_quat_wxyz"][20] = _quat_roll(0.1)
+    m = gait_metrics(log)
+    assert m["stage0_tilt_max_rad"] == pytest.approx(0.1) and m["stage1_tilt_max_rad"] == pytest.approx(0.05)
+
+    def stable(**inp):
+        log = _gait_log(ramp=True)
+        log.experiment["inputs"].update(inp)
+        return gait_metrics(log)
+
+    base = stable(stable_speed_ratio=0.5)
+    assert base["stages_stable"] == 2.0
+    assert stable(stable_speed_ratio=0.5, stable_tilt_rad=base["stage0_tilt_max_rad"])["stages_stable"] == 0.0
+    v0 = base["stage0_speed_mps"]                  # stage 0 is commanded 1.0 m/s: ratio x 1.0 = v0 exactly
+    assert stable(stable_speed_ratio=v0)["stages_stable"] == 1.0
+    none = stable(stable_tilt_rad=0.01)
+    assert none["stages_stable"] == 0.0
+    assert math.isnan(none["speed_cmd_stable_mps"]) and math.isnan(none["speed_stable_mps"])
+
+
+def test_the_stable_tilt_limit_defaults_to_0_3_rad():
+    """A 0.4 rad roll in stage 0 with the default tilt limit (0.3 rad): no stable stage."""
+    log = _gait_log(ramp=True)
+    del log.experiment["inputs"]["stable_tilt_rad"]
+    log.experiment["inputs"]["stable_speed_ratio"] = 0.5
+    assert gait_metrics(log)["stages_stable"] == 2.0
+    log.channels["/truth"]["trunk_quat_wxyz"][20] = _quat_roll(0.4)
+    assert gait_metrics(log)["stages_stable"] == 0.0

@@ -911,3 +911,11 @@ def test_impact_window_reads_the_signals_itself_when_not_given():
     t_all, t_push_end, info = impact_window(_landing_log())
     assert t_all == pytest.approx(0.900) and t_push_end == pytest.approx(0.700)
     assert info["flight"] and info["t_takeoff_s"] == pytest.approx(0.700) and info["i_first_touch"] == 900
+
+
+def test_hardware_touchdown_speed_reads_the_first_height_at_the_touch_not_the_first_finite_one():
+    """The first sample's kinematic height (0 s, before the stand window) changed to 0.25 m: the
+    touchdown speed still uses the height at the touch (0.21 m at 0.900 s)."""
+    log = _hardware_log()
+    log.channels["/outer"]["x"][0, 2::3] = -0.25
+    assert metrics_impact(log)["touchdown_speed_mps"] == pytest.approx(0.981 + 0.1, rel=1e-9)
