@@ -201,8 +201,9 @@ def test_mit_replies_of_each_length_by_hand():
 
 def test_mit_polled_replies_carry_the_headroom_over_the_models_range():
     d = _dict()
-    m, p = _model(d, "mini-cheetah", reply_variant="polled")
+    m, p = _model(d, "mini-cheetah", reply_variant="polled", vb_range_V=[5.0, 55.0])    # not the 0..40 V default
     lo, hi = m.model.vb_range_V
+    assert (lo, hi) == (5.0, 55.0)
     r = p.decode_reply(bytes([m.can_id, 0x80, 0x00, 0x80, 0x08, 0x00, 100]))
     assert r.key == m.can_id and r.bus_voltage_V is None
     assert r.voltage_headroom_V == pytest.approx(lo + 100 * (hi - lo) / 255)
