@@ -175,6 +175,26 @@ def test_bench_sweep_json(tmp_path):
     assert s["rollout_physics_only"]["steps_per_s_5_per_call"] > 0
 
 
+def test_bench_study_json():
+    """`scitdog bench --study N`: N runs of studies/impact_unknowns.yaml's protocol (1.0 s drops
+    from 0.15 m), the five controllers in turn, each run its own seed (6 runs: seeds 0 x 5 and
+    1 for the first controller again), so none is reused; the rates are the runs over the wall
+    and CPU seconds, the projection 2,000 runs at that rate."""
+    from scitdog_cli.cli import main
+
+    r = CliRunner().invoke(main, ["--project", str(ROOT), "bench", "--study", "6", "--jobs", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)["study"]
+    assert (s["runs"], s["distinct_config_hashes"], s["failed"], s["processes"]) == (6, 6, 0, 1)
+    assert s["experiment"] == "drop" and s["controllers"] == ["nonlinear", "linear-hs-ld", "linear-hs-hd",
+                                                              "linear-ls-ld", "linear-ls-hd"]
+    assert s["sim_s"] == pytest.approx(6 * 1.0, abs=6e-3)          # six 1.0 s runs (to a tick each)
+    assert s["runs_per_s"] == pytest.approx(6 / s["wall_s"], rel=2e-3)
+    assert s["runs_per_cpu_s"] == pytest.approx(6 / s["cpu_s"], rel=2e-3)
+    assert s["projected_min"] == pytest.approx(2000 / s["runs_per_s"] / 60, rel=2e-3)
+    assert s["target_min"] == 15.0 and len(s["load_average"]) == 3
+
+
 def _outer_rows(log) -> int:
     """Ticks of /outer already on disk in a log being written (salvaged: no footer yet)."""
     import warnings

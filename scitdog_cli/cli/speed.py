@@ -29,9 +29,12 @@ from .common import emit_json, executor_options, load_project, parse_overrides, 
 @click.option("--logs", "logs_mode", is_flag=True,
               help="instead: one impact run's log size and write cost per tick under each chunk compression "
                    "($SCITDOG_LOG_COMPRESSION: lz4, zstd:1, zstd:3, none) and without /inner")
+@click.option("--study", "study_n", type=click.IntRange(1, 100_000), metavar="N", is_flag=False, flag_value=500,
+              help="instead: N runs (500 without a value) of studies/impact_unknowns.yaml's protocol as "
+                   "`scitdog sensitivity` runs them: runs per second and a 2,000-run study's projected time")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, jobs, threads, lockstep, logs_mode,
-              as_json):
+              study_n, as_json):
     """Throughput of the whole stack against bare MuJoCo, and where the time goes.
 
     For each experiment: simulated seconds per wall second with logging, without logging and
@@ -44,6 +47,10 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     base controller, -c) through the batched engine on --jobs processes x --threads threads,
     metrics from memory, no logs; its aggregate physics steps/s against bare mj_step on one
     core (sweep_vs_raw_core), memory per robot, and mujoco.rollout's physics-alone ceiling.
+
+    With --study [N] instead: N runs (default 500) of the parameter study's drop protocol
+    through the executor as `scitdog sensitivity` runs them; runs per wall and CPU second and
+    the projected time of a 2,000-run study.
     """
     from ..runner.bench import bench
 
@@ -53,6 +60,9 @@ def bench_cmd(experiments, controller, seconds, peak, sets, repeat, sweep_n, job
     project = load_project(ov)
     say = None if as_json else (lambda m: click.echo(m, err=True))
     warn_doc_versions(project.root / "docs" / "BENCHMARKS.md")
+    if study_n is not None:
+        _bench_study(project, study_n, jobs, threads, as_json, say)
+        return
     if sweep_n is not None:
         _bench_sweep(project, sweep_n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say,
                      lockstep)
@@ -129,6 +139,22 @@ def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None
                  notes=("inner_loop = the 5 firmware ticks, physics = the 5 MuJoCo steps; peak RSS: resident set "
                         "size of the process",))
     con.print(f"stack_vs_raw (impact): {res['stack_vs_raw']}  target {res['target_stack_vs_raw']}", style="bold")
+
+
+def _bench_study(project, n, jobs, threads, as_json, say):
+    """``scitdog bench --study N``: a parameter study's runs per second."""
+    from ..runner.bench import bench_study, machine_info
+
+    res = bench_study(project, n, jobs=jobs, threads=threads, progress=say)
+    if as_json:
+        emit_json({"machine": machine_info(), "study": res})
+        return
+    click.echo(f"{res['runs']} {res['experiment']} runs of the {res['study']} study ({', '.join(res['controllers'])}), "
+               f"{res['processes']} processes x {res['threads']} threads, {res['failed']} failed: "
+               f"{res['wall_s']:.1f} s, {res['runs_per_s']:.2f} runs/s, {res['runs_per_cpu_s']:.2f} runs per CPU s "
+               f"(load average {res['load_average'][0]})")
+    click.echo(f"a {res['projected_runs']}-run study: {res['projected_min']:.1f} min at this rate "
+               f"(target {res['target_min']:g} min)")
 
 
 def _bench_sweep(project, n, jobs, threads, seconds, ov, repeat, controller, experiments, as_json, say, lockstep):

@@ -468,3 +468,49 @@ def bench_logs(project, *, experiment: str = "impact", controller: str = "nonlin
             "default": base["compression"], "settings": rows,
             "zstd19_whole_streams_MB": bound / 1e6,
             "zstd19_whole_streams_vs_default": base["size_MB"] / (bound / 1e6)}
+
+
+#: ``scitdog bench --study``: issue 25's target for a 2,000-run study on this machine, minutes
+STUDY_TARGET_MIN = 15.0
+STUDY_PROJECTED_RUNS = 2000
+
+
+def bench_study(project, n: int = 500, *, study: str = "impact_unknowns", jobs: int | None = None,
+                threads: int = 1, progress=None) -> dict:
+    """``scitdog bench --study [N]``: ``n`` runs of a parameter study's protocol (``studies/STUDY.yaml``:
+    a drop of each of its controllers in turn, every run with its own noise seed, so no two share
+    a config hash) through the executor exactly as ``scitdog sensitivity`` runs them (batched
+    engine, ``jobs`` processes x ``threads`` threads, metrics in memory, no MCAP, a throwaway run
+    store). Reports runs per wall second and per CPU second of the process tree, and the wall
+    time a ``STUDY_PROJECTED_RUNS``-run study would take at that rate, against
+    ``STUDY_TARGET_MIN``."""
+    from ..config.study import protocol_overrides, study_experiment
+    from .sensitivity import load
+    from .study_runs import RunStore, StudyRunner, cpu_now
+
+    say = progress or (lambda msg: None)
+    n = max(1, int(n))
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    st, _ = load(project, study)
+    ctrls = [st.controllers.nonlinear, *st.controllers.linear]
+    fixed = list(protocol_overrides(st))
+    with tempfile.TemporaryDirectory(prefix="scitdog-bench-study-") as d:
+        runner = StudyRunner(project, study_experiment(st), RunStore(Path(d) / "runs.jsonl"), jobs=jobs,
+                             threads=threads)
+        reqs = [runner.request(ctrls[i % len(ctrls)], fixed, i // len(ctrls)) for i in range(n)]
+        say(f"{n} runs of the {study} study's protocol ({len(ctrls)} controllers, one seed each), "
+            f"{jobs} processes x {threads} threads ...")
+        t0, c0 = time.perf_counter(), cpu_now()
+        recs = runner.run_requests(reqs)
+        wall, cpu = time.perf_counter() - t0, cpu_now() - c0
+    failed = sum(1 for r in recs if r is None or r.get("error"))
+    sim_s = sum(float(r.get("sim_s") or 0.0) for r in recs if r)
+    rate = n / wall if wall > 0 else float("nan")
+    projected_min = STUDY_PROJECTED_RUNS / rate / 60.0 if rate > 0 else float("nan")
+    return {"study": study, "experiment": study_experiment(st), "controllers": ctrls, "runs": n,
+            "distinct_config_hashes": len({r.config_hash for r in reqs}), "failed": failed,
+            "processes": jobs, "threads": threads, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+            "sim_s": round(sim_s, 3), "runs_per_s": round(rate, 3),
+            "runs_per_cpu_s": round(n / cpu, 3) if cpu > 0 else float("nan"),
+            "projected_runs": STUDY_PROJECTED_RUNS, "projected_min": round(projected_min, 2),
+            "target_min": STUDY_TARGET_MIN, "load_average": [round(x, 2) for x in os.getloadavg()]}
