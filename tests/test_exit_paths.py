@@ -6,6 +6,7 @@ Each ends with zero torque, then exit-motor-mode, to all 12 motors, a finished l
 why, and the exit code of the cause."""
 from __future__ import annotations
 
+import contextlib
 import os
 import pty
 import signal
@@ -17,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import assert_bounded_stop, mit_ranges
 from mcap.reader import make_reader
 
-from helpers import assert_bounded_stop, mit_ranges
 from scitdog_cli.backends.can import mit
 from scitdog_cli.backends.can.backend import CanBackend
 from scitdog_cli.config import Project
@@ -159,20 +160,40 @@ def test_closing_the_controlling_terminal_stops_every_motor(tmp_path):
 
 def test_the_parents_death_stops_every_motor(tmp_path):
     """The process that started the run is killed (SIGKILL: it cannot pass anything on): the
-    run gets SIGHUP from the kernel (PR_SET_PDEATHSIG) and stops."""
-    env = dict(os.environ, SCITDOG_HOME=str(ROOT))
-    parent = ("import subprocess, sys, time; c = subprocess.Popen(sys.argv[1:], stdin=subprocess.DEVNULL, "
-              "stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL); print(c.pid, flush=True); time.sleep(600)")
-    p = subprocess.Popen([sys.executable, "-c", parent, *RUN, "--out", str(tmp_path)], env=env, cwd=ROOT,
+    run gets SIGHUP from the kernel (PR_SET_PDEATHSIG) and stops.
+
+    Once in about thirty runs (one CI run of 2026-12-22) the log was not finished within 30 s;
+    it never came back in 24 runs by hand, idle and under two busy loops. If it does, the
+    failure says what the run was doing: its state and parent from /proc, and the Python stacks
+    of all its threads (faulthandler on SIGABRT, into the run's stderr file)."""
+    env = dict(os.environ, SCITDOG_HOME=str(ROOT), PYTHONFAULTHANDLER="1")
+    err = tmp_path / "run.stderr"
+    parent = ("import subprocess, sys, time; c = subprocess.Popen(sys.argv[2:], stdin=subprocess.DEVNULL, "
+              "stdout=subprocess.DEVNULL, stderr=open(sys.argv[1], 'w')); print(c.pid, flush=True); "
+              "time.sleep(600)")
+    p = subprocess.Popen([sys.executable, "-c", parent, str(err), *RUN, "--out", str(tmp_path)], env=env, cwd=ROOT,
                          stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
     try:
-        p.stdout.readline()
+        child = int(p.stdout.readline())
         log = _wait_for_run(tmp_path)
     finally:
         p.kill()
         p.wait(timeout=10)
         p.stdout.close()
-    _wait_finished(log)
+    try:
+        _wait_finished(log)
+    except AssertionError:
+        status = Path(f"/proc/{child}/status")
+        state = [ln for ln in status.read_text().splitlines() if ln.startswith(("State", "PPid"))] \
+            if status.exists() else ["the run has exited"]
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGABRT)               # faulthandler: every thread's stack to run.stderr
+            time.sleep(2.0)
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGKILL)
+        tail = err.read_text(errors="replace")[-6000:] if err.exists() else "(no stderr file)"
+        raise AssertionError(f"the log was not finished within 30 s of the parent's death; the run: {state}; "
+                             f"its stderr:\n{tail}") from None
     run = read_run(log)
     assert any("SIGHUP" in e["message"] or "parent" in e["message"] for e in run.events)
     assert_bounded_stop(run)
