@@ -414,6 +414,5 @@ def open_deadman(spec: str, *, heartbeat_timeout_s: float, button: str | int = "
         dev = EvdevDeadman(dm, device, button_code(btn or button))
     else:
         raise ScitdogError(f"--deadman {spec}: expected evdev:DEVICE[:BUTTON] or keyboard")
-    dm.device = dev
-    dev.start()
+    dev.start()                      # the reader registered itself as dm.device
     return dm

@@ -120,6 +120,37 @@ def console(stderr: bool = False):
     return make_console(stderr)
 
 
+def can_link_options(*, prefix: str = "", protocol: bool = True,
+                     simulate_help: str = "answer with simulated MIT boards (no hardware)"):
+    """The options that say which CAN map, interface, channels, protocols and motor models a
+    command uses, and whether simulated boards answer (``run``, ``preflight``, ``calibrate``):
+    ``--can-config``, ``--can-interface``, ``--can-channel``, ``--protocol`` (unless
+    ``protocol=False``), ``--model``, ``--simulate-motors``. ``prefix`` starts each help text
+    but the first (``"CAN: "`` where the command also runs in simulation)."""
+    opts = [
+        click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)"),
+        click.option("--can-interface",
+                     help=f"{prefix}every bus's python-can interface (e.g. virtual); channels stay as configured"),
+        click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
+                     help=f"{prefix}move one bus to another channel (repeatable), e.g. FL=can4"),
+    ]
+    if protocol:
+        opts.append(click.option("--protocol", "protocols", multiple=True, metavar="[BUS=]NAME",
+                                 help=f"{prefix}motor protocol of every bus or of one bus (mit, cubemars, damiao)"))
+    opts += [
+        click.option("--model", "models", multiple=True, metavar="[BUS=]NAME",
+                     help=f"{prefix}motor model preset (can.yaml models:) of every bus or of one bus, e.g. FL=ak80-9"),
+        click.option("--simulate-motors", is_flag=True, help=prefix + simulate_help),
+    ]
+
+    def deco(f):
+        for o in reversed(opts):
+            f = o(f)
+        return f
+
+    return deco
+
+
 def executor_options(f):
     """The options that say where a command's runs go (``compare``, ``sweep``): ``--executor``,
     ``--scheduler``, ``--batch``, ``--threads``."""

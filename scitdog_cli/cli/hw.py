@@ -6,19 +6,11 @@ from pathlib import Path
 
 import click
 
-from .common import emit_json, load_project
+from .common import can_link_options, emit_json, load_project
 
 
 @click.command("preflight")
-@click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
-@click.option("--can-interface", help="every bus's python-can interface (e.g. virtual); channels stay as configured")
-@click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
-              help="move one bus to another channel (repeatable), e.g. FL=can4")
-@click.option("--protocol", "protocols", multiple=True, metavar="[BUS=]NAME",
-              help="motor protocol of every bus or of one bus (mit, cubemars, damiao)")
-@click.option("--model", "models", multiple=True, metavar="[BUS=]NAME",
-              help="motor model preset (can.yaml models:) of every bus or of one bus")
-@click.option("--simulate-motors", is_flag=True, help="answer with simulated MIT boards (no hardware)")
+@can_link_options()
 @click.option("--allow-no-watchdog", is_flag=True,
               help="accept motors whose firmware watchdog is off, unknown or too long (reported, logged)")
 @click.option("--jig", is_flag=True, help="also report each joint's deviation from the jig pose (calibration check)")
@@ -149,12 +141,7 @@ def can_bench_cmd(seconds, writers, disk_loads, stall_ms, realtime, out_dir, as_
 
 
 @click.command("calibrate")
-@click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
-@click.option("--can-interface", help="every bus's python-can interface (e.g. virtual); channels stay as configured")
-@click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
-              help="move one bus to another channel (repeatable), e.g. FL=can4")
-@click.option("--model", "models", multiple=True, metavar="[BUS=]NAME", help="motor model preset of every bus or one")
-@click.option("--simulate-motors", is_flag=True, help="simulated boards, the robot in the jig (no hardware)")
+@can_link_options(protocol=False, simulate_help="simulated boards, the robot in the jig (no hardware)")
 @click.option("--allow-no-watchdog", is_flag=True, help="accept motors without a known watchdog in the verification")
 @click.option("--flash-zero", is_flag=True,
               help="also set each motor's zero in its firmware (flash) where the model allows it (asks first)")

@@ -8,6 +8,7 @@ import click
 
 from ..errors import ScitdogError
 from .common import (
+    can_link_options,
     complete_controllers,
     complete_experiments,
     emit_json,
@@ -38,15 +39,7 @@ from .common import (
                                                      "'all': every metric)")
 @click.option("--backend", type=click.Choice(["sim", "can"]), default=None,
               help="sim (MuJoCo, default) or can (motors over python-can; see configs/can.yaml)")
-@click.option("--can-config", type=click.Path(dir_okay=False), help="CAN map (default configs/can.yaml)")
-@click.option("--can-interface", help="CAN: every bus's python-can interface (e.g. virtual); channels stay as configured")
-@click.option("--can-channel", "can_channels", multiple=True, metavar="BUS=CHANNEL",
-              help="CAN: move one bus to another channel (repeatable), e.g. FL=can4")
-@click.option("--protocol", "protocols", multiple=True, metavar="[BUS=]NAME",
-              help="CAN: motor protocol of every bus or of one bus (mit, cubemars, damiao)")
-@click.option("--model", "models", multiple=True, metavar="[BUS=]NAME",
-              help="CAN: motor model preset (can.yaml models:) of every bus or of one bus, e.g. FL=ak80-9")
-@click.option("--simulate-motors", is_flag=True, help="CAN: answer with simulated MIT boards (no hardware)")
+@can_link_options(prefix="CAN: ")
 @click.option("--torque-limit", "torque_limit", type=float, metavar="NM",
               help="CAN bring-up mode: every joint's torque clamped to NM (controller, backend and packer)")
 @click.option("--deadman", metavar="SPEC",
