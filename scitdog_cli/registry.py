@@ -70,3 +70,61 @@ def experiment_type(name: str) -> Any:
 def experiment_types() -> dict[str, Any]:
     discover()
     return dict(_TYPES)
+
+
+class PluginTable:
+    """Classes of one plugin kind by name (the CAN motor protocols, the IMU sources): filled by a
+    class decorator (:meth:`register`), by importing the built-in plugin modules (they register on
+    import, so their package imports them by name here: a name table, not an import circle) and
+    by the installed entry points of ``group`` (a broken plugin never breaks the built-ins).
+
+    ``kind``: how an error names the plugin (``"motor protocol"``); ``base``: the class every
+    plugin subclasses; ``refusal``: the TypeError's message for anything else; ``unknown``: what
+    the KeyError adds to the registered names (``" or none"``)."""
+
+    def __init__(self, kind: str, base: type, *, package: str, builtin: tuple[str, ...], group: str,
+                 refusal: str, unknown: str = ""):
+        self.kind, self.base, self.package, self.builtin, self.group = kind, base, package, builtin, group
+        self.refusal, self.unknown = refusal, unknown
+        self.classes: dict[str, Any] = {}
+
+    def register(self, name: str):
+        """Class decorator: make a subclass of ``base`` available under ``name`` (its ``name``)."""
+
+        def deco(cls):
+            if not (isinstance(cls, type) and issubclass(cls, self.base)):
+                raise TypeError(self.refusal)
+            self.classes[name] = cls
+            cls.name = name
+            return cls
+
+        return deco
+
+    def load_builtin(self) -> None:
+        for m in self.builtin:
+            importlib.import_module(f"{self.package}.{m}")
+
+    def load_entry_points(self) -> None:
+        try:
+            import importlib.metadata
+
+            for ep in importlib.metadata.entry_points(group=self.group):
+                if ep.name not in self.classes:
+                    self.register(ep.name)(ep.load())
+        except Exception:  # pragma: no cover - a broken plugin must not break the built-ins
+            pass
+
+    def names(self) -> list[str]:
+        self.load_builtin()
+        self.load_entry_points()
+        return sorted(self.classes)
+
+    def get(self, name: str):
+        """The plugin class registered as ``name`` (KeyError naming the registered ones if unknown)."""
+        self.load_builtin()
+        if name not in self.classes:
+            self.load_entry_points()
+        if name not in self.classes:
+            raise KeyError(f"expected a registered {self.kind} ({', '.join(sorted(self.classes))}){self.unknown}, "
+                           f"got {name!r}")
+        return self.classes[name]

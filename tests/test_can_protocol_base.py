@@ -89,12 +89,12 @@ def test_the_torque_limit_must_be_above_zero_and_is_a_float():
 
 # ------------------------------------------------------------------------------ the registry
 def test_register_refuses_what_is_not_a_protocol_class_and_names_it(monkeypatch):
-    monkeypatch.setattr(protocol, "_REGISTRY", dict(protocol._REGISTRY))
+    monkeypatch.setattr(protocol.PROTOCOLS, "classes", dict(protocol.PROTOCOLS.classes))
     for bad in (int, object(), "mit"):
         with pytest.raises(TypeError) as e:
             register_protocol("bad")(bad)
         assert str(e.value) == "register_protocol expects a MotorProtocol subclass"
-    assert "bad" not in protocol._REGISTRY
+    assert "bad" not in protocol.PROTOCOLS.classes
 
     class Mine(_Recorder):
         pass
@@ -102,14 +102,14 @@ def test_register_refuses_what_is_not_a_protocol_class_and_names_it(monkeypatch)
     assert register_protocol("mine")(Mine) is Mine and Mine.name == "mine" and get_protocol("mine") is Mine
     with pytest.raises(KeyError) as e:
         get_protocol("nope")
-    assert e.value.args == (f"expected a registered motor protocol ({', '.join(sorted(protocol._REGISTRY))}), "
+    assert e.value.args == (f"expected a registered motor protocol ({', '.join(sorted(protocol.PROTOCOLS.classes))}), "
                             "got 'nope'",)
 
 
 def test_entry_point_plugins_are_loaded_by_their_group_and_never_replace_a_protocol(monkeypatch):
     import importlib.metadata
 
-    monkeypatch.setattr(protocol, "_REGISTRY", dict(protocol._REGISTRY))
+    monkeypatch.setattr(protocol.PROTOCOLS, "classes", dict(protocol.PROTOCOLS.classes))
     loaded, groups = [], []
 
     class Plugin(_Recorder):

@@ -13,10 +13,10 @@ byte 0). The backend builds one ``key -> motor`` table per bus from :attr:`Motor
 from __future__ import annotations
 
 import abc
-import importlib
 from collections.abc import Callable, Mapping
 from typing import ClassVar, NamedTuple, Protocol
 
+from ...registry import PluginTable
 from . import mit
 from .models import FirmwareModel
 
@@ -42,7 +42,7 @@ class MotorConfig(Protocol):
     def model(self) -> FirmwareModel | None: ...
 
 __all__ = ["Frame", "MotorReply", "MotorProtocol", "MitProtocol", "register_protocol",
-           "get_protocol", "protocol_names", "ENTRY_POINT_GROUP"]
+           "get_protocol", "protocol_names", "PROTOCOLS", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "scitdog.can_protocols"
 
@@ -190,59 +190,24 @@ class MotorProtocol(abc.ABC):
         return "command"
 
 
-_REGISTRY: dict[str, type[MotorProtocol]] = {}
+#: the motor protocols by name; the vendor plugins shipped with scitdog (``cubemars``,
+#: ``damiao``) are imported by name on the first lookup (they register on import)
+PROTOCOLS = PluginTable("motor protocol", MotorProtocol, package=__package__, builtin=("vendors",),
+                        group=ENTRY_POINT_GROUP, refusal="register_protocol expects a MotorProtocol subclass")
 
 
 def register_protocol(name: str) -> Callable[[type[MotorProtocol]], type[MotorProtocol]]:
     """Class decorator: make a :class:`MotorProtocol` available under ``name``."""
-
-    def deco(cls: type[MotorProtocol]) -> type[MotorProtocol]:
-        if not (isinstance(cls, type) and issubclass(cls, MotorProtocol)):
-            raise TypeError("register_protocol expects a MotorProtocol subclass")
-        _REGISTRY[name] = cls
-        cls.name = name
-        return cls
-
-    return deco
-
-
-#: the vendor plugins shipped with scitdog (``cubemars``, ``damiao``), imported by name on the
-#: first lookup (they register on import; they import this module: a name table, not a circle)
-BUILTIN_MODULES = ("vendors",)
-
-
-def _load_builtin_vendors() -> None:
-    """Register the vendor plugins shipped with scitdog."""
-    for m in BUILTIN_MODULES:
-        importlib.import_module(f"{__package__}.{m}")
-
-
-def _load_entry_points() -> None:
-    try:
-        from importlib.metadata import entry_points
-
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name not in _REGISTRY:
-                cls = ep.load()
-                register_protocol(ep.name)(cls)
-    except Exception:  # pragma: no cover - a broken plugin must not break the built-ins
-        pass
+    return PROTOCOLS.register(name)
 
 
 def protocol_names() -> list[str]:
-    _load_builtin_vendors()
-    _load_entry_points()
-    return sorted(_REGISTRY)
+    return PROTOCOLS.names()
 
 
 def get_protocol(name: str) -> type[MotorProtocol]:
-    _load_builtin_vendors()
     """The protocol class registered as ``name`` (KeyError with the available names if unknown)."""
-    if name not in _REGISTRY:
-        _load_entry_points()
-    if name not in _REGISTRY:
-        raise KeyError(f"expected a registered motor protocol ({', '.join(sorted(_REGISTRY))}), got {name!r}")
-    return _REGISTRY[name]
+    return PROTOCOLS.get(name)
 
 
 @register_protocol("mit")

@@ -16,7 +16,6 @@ or through the ``scitdog.imus`` entry-point group.
 from __future__ import annotations
 
 import abc
-import importlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -24,9 +23,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ...registry import PluginTable
 from ..can.timing import MONOTONIC, Clock
 
-__all__ = ["ImuSample", "ImuSource", "ImuStats", "register_imu", "get_imu", "imu_names", "quat_mul", "quat_conj",
+__all__ = ["ImuSample", "ImuSource", "ImuStats", "register_imu", "get_imu", "imu_names", "IMUS", "quat_mul", "quat_conj",
            "quat_from_rpy", "rotate", "to_body", "ENTRY_POINT_GROUP", "STANDARD_GRAVITY_MPS2"]
 
 ENTRY_POINT_GROUP = "scitdog.imus"
@@ -171,54 +171,21 @@ class ImuSource(abc.ABC):
         self.stop()
 
 
-_REGISTRY: dict[str, type[ImuSource]] = {}
+#: the IMU plugins by name; the built-in ones (``mip``, ``udp``) are imported by name on the first
+#: lookup (they register on import; they import this module, so a name table, not an import circle)
+IMUS = PluginTable("IMU plugin", ImuSource, package=__package__, builtin=("mip", "udp"), group=ENTRY_POINT_GROUP,
+                   refusal="register_imu expects an ImuSource subclass", unknown=" or none")
 
 
 def register_imu(name: str) -> Callable[[type[ImuSource]], type[ImuSource]]:
     """Class decorator: make an :class:`ImuSource` available under ``name``."""
-
-    def deco(cls: type[ImuSource]) -> type[ImuSource]:
-        if not (isinstance(cls, type) and issubclass(cls, ImuSource)):
-            raise TypeError("register_imu expects an ImuSource subclass")
-        _REGISTRY[name] = cls
-        cls.name = name
-        return cls
-
-    return deco
-
-
-#: the built-in plugins' modules, imported by name on the first lookup (they register on import;
-#: they import this module, so a name table instead of an import circle)
-BUILTIN_MODULES = ("mip", "udp")
-
-
-def _load_builtin() -> None:
-    for m in BUILTIN_MODULES:
-        importlib.import_module(f"{__package__}.{m}")
-
-
-def _load_entry_points() -> None:
-    try:
-        from importlib.metadata import entry_points
-
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            if ep.name not in _REGISTRY:
-                register_imu(ep.name)(ep.load())
-    except Exception:  # pragma: no cover - a broken plugin must not break the built-ins
-        pass
+    return IMUS.register(name)
 
 
 def imu_names() -> list[str]:
-    _load_builtin()
-    _load_entry_points()
-    return sorted(_REGISTRY)
+    return IMUS.names()
 
 
 def get_imu(name: str) -> type[ImuSource]:
     """The IMU plugin registered as ``name`` (KeyError naming the known ones otherwise)."""
-    _load_builtin()
-    if name not in _REGISTRY:
-        _load_entry_points()
-    if name not in _REGISTRY:
-        raise KeyError(f"expected a registered IMU plugin ({', '.join(sorted(_REGISTRY))}) or none, got {name!r}")
-    return _REGISTRY[name]
+    return IMUS.get(name)
