@@ -250,3 +250,24 @@ def test_mit_config_refusals_by_key_and_message():
     assert problems(ranges={**m.ranges, "t": (-20.0, 36.0)}, torque_limit_Nm=30.0) == [
         ("torque_limit_Nm", "expected the torque limit 30 Nm inside the T range -20..35.9726 Nm (max minus the "
                             "2-LSB special-frame margin)")]
+
+
+def test_a_plugin_table_of_its_own_kind():
+    """registry.PluginTable, the table behind the protocols and the IMU sources, built here: its
+    refusal, its names, and an unknown name's message without a suffix by default."""
+    from scitdog_cli.registry import PluginTable
+
+    t = PluginTable("widget", _Recorder, package="scitdog_cli.backends.can", builtin=(), group="scitdog.none",
+                    refusal="widgets only")
+    assert t.names() == [] and t.classes == {}
+
+    class W(_Recorder):
+        pass
+
+    assert t.register("w")(W) is W and W.name == "w" and t.get("w") is W and t.names() == ["w"]
+    with pytest.raises(TypeError) as e:
+        t.register("x")(int)
+    assert str(e.value) == "widgets only"
+    with pytest.raises(KeyError) as e:
+        t.get("nope")
+    assert e.value.args == ("expected a registered widget (w), got 'nope'",)
