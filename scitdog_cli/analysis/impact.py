@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .settle import SettleDetector as SettleDetector  # re-exported: the protocols import it from here
+
 NAN = float("nan")
 
 
@@ -261,43 +263,3 @@ def touchdown_speed(t: np.ndarray, z: np.ndarray, i_touch: int, g_mps2: float, n
     return -(v_k - g_mps2 * float(t[i_touch] - t[k]))
 
 
-class SettleDetector:
-    """Decides, tick by tick, when a standing robot has settled (the impact protocol's start).
-
-    Settled at tick k when, over the last ``window`` ticks (``window_s / dt_s``), the mean COM
-    speed ``|com_k - com_{k-window}| / window_s`` is below ``com_speed_mps`` and every joint
-    speed stayed below ``joint_speed_radps``, and ``t >= min_time_s``. ``com`` may be any
-    position-like vector (true COM in simulation, the kinematic height estimate on hardware).
-    Preallocated ring buffer: no allocation per tick.
-    """
-
-    def __init__(self, dt_s: float, window_s: float, com_speed_mps: float, joint_speed_radps: float,
-                 min_time_s: float = 0.0, dim: int = 3):
-        self.n = max(1, int(round(window_s / dt_s)))
-        self.window_s = self.n * dt_s
-        self.v_max, self.w_max, self.t_min = float(com_speed_mps), float(joint_speed_radps), float(min_time_s)
-        self._com = np.zeros((self.n + 1, dim))
-        self._wmax = np.zeros(self.n + 1)
-        self._d = np.zeros(dim)
-        self._abs: np.ndarray | None = None
-        self._k = 0
-        self.speed_mps = NAN            # the last computed window speed (for messages)
-        self.joint_speed_radps = NAN
-
-    def update(self, t_s: float, com: np.ndarray, joint_speed: np.ndarray) -> bool:
-        """Feed one tick; True once the settle condition holds at this tick."""
-        i = self._k % (self.n + 1)
-        self._com[i] = com
-        a = self._abs
-        if a is None or a.shape != np.shape(joint_speed):
-            a = self._abs = np.zeros(np.shape(joint_speed))
-        np.abs(joint_speed, out=a)
-        self._wmax[i] = float(a.max())
-        self._k += 1
-        if self._k <= self.n:
-            return False
-        j = self._k % (self.n + 1)          # the oldest sample, window ticks ago
-        d = np.subtract(self._com[i], self._com[j], out=self._d)
-        self.speed_mps = math.sqrt(float(d @ d)) / self.window_s
-        self.joint_speed_radps = float(self._wmax.max())
-        return t_s >= self.t_min and self.speed_mps < self.v_max and self.joint_speed_radps < self.w_max

@@ -36,6 +36,7 @@ from ..model.motor_leg import MotorLegParams
 from ..model.transmission import KneeDrive
 from . import outer_tick as _ot
 from .compliance import ComplianceLaw, radial_wire_stiffness
+from .cpg import Hold
 from .estimator import LoadVelocityEstimator
 from .feedforward import FeedForward
 from .gains import make_schedule, wire_compensation
@@ -288,6 +289,35 @@ class LegController:
         _ot.outer_post(sv, fz["off"], fz["P"], fz["W"], f, True, obs.q_motor, obs.dq_motor, contact, self._start,
                           obs.imu_quat, obs.imu_gyro, out)
         return self._action
+
+    def segment_arrays(self, obs: Observation) -> dict | None:
+        """What a compiled run segment (:mod:`scitdog_cli.engine.segment`) needs to run this
+        controller's ticks itself (:func:`~scitdog_cli.control.outer_tick.outer_pre`, the task
+        force, :func:`~scitdog_cli.control.outer_tick.outer_post`), or None: not the fused
+        tick, a trajectory other than a hold (its feet at ``x_nominal``), or a task force
+        without a compiled form (``compiled()`` giving the
+        :func:`~scitdog_cli.experiments.protocol.push_force` vector). The arrays are the
+        controller's own, written in place."""
+        fz = self._fz
+        if not (self.use_fused and fz is not None and self._fused_ok(obs)):
+            return None
+        if not isinstance(self.traj, Hold):
+            return None
+        nominal = self.traj.nominal_foot
+        tf = None
+        if self.task_force is not None:
+            get = getattr(self.task_force, "compiled", None)
+            tf = get() if get is not None else None
+            if tf is None:
+                return None
+        return {"sv": self.sig_vector, "off": fz["off"], "P": fz["P"], "W": fz["W"], "coef": fz["coef"],
+                "state": fz["state"], "prev": self._prev_contact, "start": self._start, "xdd": self._xdd_des,
+                "R": self._R, "out": self._action.tau_ref_Nm, "x_nominal": np.ascontiguousarray(nominal, dtype=float),
+                "o_applied": int(OUTER_SLICES["tau_applied"].start), "TF": tf}
+
+    def raise_fused_error(self, rc: int) -> None:
+        """Raise the error of a fused tick that returned ``rc`` (as :meth:`step` would)."""
+        self._fused_error(rc)
 
     def _fused_error(self, rc: int) -> None:
         """Raise the owner's error for a fused tick that could not finish."""

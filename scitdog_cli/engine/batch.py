@@ -57,9 +57,9 @@ from .run import (
     RunResult,
     RunSetup,
     Terminated,
+    Ticker,
     build_run,
     close_run,
-    engine_tick,
     log_view,
     metrics_from_log,
     metrics_of_view,
@@ -132,19 +132,19 @@ class _Robot:
             self.fail(e)
             return False
         self.n_ticks = s.n_ticks
-        self.dt = s.backend.dt_outer_s
-        self.record = s.rec.ch is not None
-        self.w_prev = time.perf_counter_ns()
+        self.k = 0
+        try:
+            self.ticker = Ticker(s.backend, s.world, s.ctrl, s.hooks, s.rec, s.obs, s.n_ticks)
+        except Exception as e:
+            self.fail(e)
+            return False
         return self.n_ticks > 0 or self.finish(0)
 
-    def tick(self, k: int) -> bool:
-        """Tick ``k`` of this robot (:func:`~scitdog_cli.engine.run.engine_tick`, as a single
-        run ticks); True when the run is over."""
-        s = self.s
-        assert s is not None                # built, not finished
-        s.obs, self.w_prev = engine_tick(k, k * self.dt, s.obs, s.backend, s.world, s.ctrl, s.hooks, s.rec,
-                                         self.record, self.w_prev)
-        return s.hooks.done or k + 1 >= self.n_ticks
+    def step(self) -> bool:
+        """This robot's next ticks (:meth:`~scitdog_cli.engine.run.Ticker.advance`: a compiled
+        segment, or one tick, as a single run ticks); True when the run is over."""
+        self.k, over = self.ticker.advance(self.k)
+        return over
 
     def finish(self, n_done: int) -> bool:
         """The run is over after ``n_done`` ticks: finish its log, compute its metrics, free it."""
@@ -208,12 +208,12 @@ def _drive(chunk: list[_Robot], stop: threading.Event, why: list, sample=None, l
         nxt = []
         for r in active:
             try:
-                over = r.tick(k)
+                over = r.step()
             except Exception as e:
                 r.fail(e)
                 continue
             if over:
-                r.finish(k + 1)
+                r.finish(r.k)
             else:
                 nxt.append(r)
         active = nxt

@@ -567,6 +567,19 @@ class MemoryRecorder:
             inner[k * ns:(k + 1) * ns] = world.inner_buf
         self.n_rows = k + 1
 
+    def segment_arrays(self) -> dict | None:
+        """The row arrays a compiled run segment (:mod:`scitdog_cli.engine.segment`) writes
+        tick ``k``'s rows into, as :meth:`tick`'s fast path does (``/outer`` = the controller's
+        vector, ``/truth`` = time, the truth vector and the true radial coordinates from the
+        knee angles, ``/inner`` the period's rows); None when the recorder does not record or
+        its producers declare no vectors. Allocated here if the first tick has not come yet."""
+        if self.ch is None or not self._fast:
+            return None
+        a = self._arr if self._arr is not None else self._allocate()
+        g = self._geom
+        return {"outer": a["/outer"], "truth": a["/truth"], "inner": a.get("/inner"), "nt": int(self._nt),
+                "c_r2": 2.0 * g.l1_m * g.l2_m, "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m}
+
     def _allocate(self) -> dict:
         """The channels' arrays, made at the first tick (``np.empty``: untouched rows cost no
         memory; robots run one after the other then reuse a finished robot's freed memory)."""

@@ -28,6 +28,14 @@ from .assembly import assemble
 from .guard import RunGuard, Terminated, ThreadFailed
 from .recorder import Recorder
 from .resolve import ResolvedRun, controller_spec, resolve, run_params
+from .segment import BEFORE as SEG_BEFORE  # noqa: F401  (the codes Ticker.advance handles)
+from .segment import CTRL_ERROR as SEG_CTRL_ERROR
+from .segment import DIVERGED as SEG_DIVERGED
+from .segment import END as SEG_END
+from .segment import EVENTS as SEG_EVENTS
+from .segment import I_ARG, I_K, Segment
+from .segment import LIMIT as SEG_LIMIT
+from .segment import SETTLE as SEG_SETTLE
 from .verdict import results_md_of, strict_ok, verdict
 
 __all__ = ["Terminated", "ThreadFailed", "RunGuard", "ResolvedRun", "controller_spec", "resolve", "run_experiment",
@@ -302,20 +310,78 @@ def run_resolved(run: ResolvedRun, *, out_dir: Path | None = None, out_path: Pat
 def tick_loop(backend, world, ctrl, hooks, rec, obs, n_ticks: int, bar, poll=None) -> int:
     """The run engine: :func:`engine_tick` for ``n_ticks`` ticks; returns the ticks run (the
     hooks may end the run early). ``poll()`` (the :class:`RunGuard`'s) runs before every tick
-    and raises what ended the run from elsewhere (a thread's exception, the parent gone)."""
-    dt = backend.dt_outer_s
+    (before every compiled segment, :class:`Ticker`) and raises what ended the run from
+    elsewhere (a thread's exception, the parent gone)."""
     prof = getattr(backend, "profiler", None)          # scitdog bench instrumentation
-    record = rec.ch is not None
-    w_prev = time.perf_counter_ns()
-    for k in range(n_ticks):
+    tk = Ticker(backend, world, ctrl, hooks, rec, obs, n_ticks, prof)
+    k, shown = 0, -1
+    while k < n_ticks:
         if poll is not None:
             poll()
-        obs, w_prev = engine_tick(k, k * dt, obs, backend, world, ctrl, hooks, rec, record, w_prev, prof)
-        if k % 100 == 0:
-            bar.update(k)
-        if hooks.done:
-            return k + 1
+        k, over = tk.advance(k)
+        if (k - 1) // 100 > shown:
+            shown = (k - 1) // 100
+            bar.update(k - 1)
+        if over:
+            return k
     return n_ticks
+
+
+class Ticker:
+    """One run's ticks, from any tick on: through compiled segments
+    (:class:`~scitdog_cli.engine.segment.Segment`) when the run has them (``segments``), else
+    one :func:`engine_tick` at a time. The same ticks either way (bit-identical)."""
+
+    #: run ticks in compiled segments where a run's parts allow (False: always tick by tick)
+    segments = True
+
+    def __init__(self, backend, world, ctrl, hooks, rec, obs, n_ticks: int, prof=None):
+        self.backend, self.world, self.ctrl, self.hooks, self.rec, self.obs = backend, world, ctrl, hooks, rec, obs
+        self.n_ticks, self.prof = int(n_ticks), prof
+        self.dt = backend.dt_outer_s
+        self.record = rec.ch is not None
+        self.w_prev = time.perf_counter_ns()
+        self.seg = (Segment.build(backend, ctrl, hooks, rec, obs, n_ticks)
+                    if (self.segments and prof is None) else None)
+
+    def tick(self, k: int) -> None:
+        """Tick ``k`` in Python (:func:`engine_tick`)."""
+        self.obs, self.w_prev = engine_tick(k, k * self.dt, self.obs, self.backend, self.world, self.ctrl, self.hooks,
+                                            self.rec, self.record, self.w_prev, self.prof)
+
+    def advance(self, k: int) -> tuple[int, bool]:
+        """Run from tick ``k``: one compiled segment and the tick in Python it stopped for, or
+        one tick. Returns the next tick and whether the run is over (the hooks' ``done`` or
+        the last tick run)."""
+        seg = self.seg
+        if seg is None:
+            self.tick(k)
+            k += 1
+            return k, self.hooks.done or k >= self.n_ticks
+        code = seg.run(k, self.dt)
+        k = int(seg.I[I_K])
+        if code == SEG_LIMIT:
+            return k, False
+        if code == SEG_END:
+            return k, True
+        if code == SEG_EVENTS:
+            self.hooks.report_after((k - 1) * self.dt, int(seg.I[I_ARG]))
+            return k, self.hooks.done or k >= self.n_ticks
+        if code == SEG_SETTLE:          # the detector has this tick already: its result goes to before()
+            t = k * self.dt
+            w0 = time.perf_counter_ns()
+            self.hooks.before(t, self.obs, settle_ok=bool(seg.I[I_ARG]))
+            self.obs, self.w_prev = tick_rest(k, t, self.obs, self.backend, self.world, self.ctrl, self.hooks,
+                                              self.rec, self.record, w0, self.w_prev, self.prof)
+        elif code == SEG_CTRL_ERROR:
+            self.ctrl.raise_fused_error(int(seg.I[I_ARG]))
+        elif code == SEG_DIVERGED:
+            self.backend.check_divergence()
+            raise SimulationDiverged(f"simulation diverged at t = {k * self.dt:.4f} s")   # pragma: no cover
+        else:                           # SEG_BEFORE: the hooks need Python for this tick
+            self.tick(k)
+        k += 1
+        return k, self.hooks.done or k >= self.n_ticks
 
 
 def engine_tick(k: int, t: float, obs, backend, world, ctrl, hooks, rec, record: bool, w_prev_ns: int,
@@ -327,11 +393,17 @@ def engine_tick(k: int, t: float, obs, backend, world, ctrl, hooks, rec, record:
     ``/truth`` row k is the state at t_k, the instant the observation of tick k describes: it is
     read before the step (the backend's truth arrays hold it until the next ``truth()``).
     """
-    pc = time.perf_counter_ns
-    w0 = pc()
+    w0 = time.perf_counter_ns()
     if prof is not None:
         prof.tick = k
     hooks.before(t, obs)
+    return tick_rest(k, t, obs, backend, world, ctrl, hooks, rec, record, w0, w_prev_ns, prof)
+
+
+def tick_rest(k: int, t: float, obs, backend, world, ctrl, hooks, rec, record: bool, w0: int, w_prev_ns: int,
+              prof=None):
+    """:func:`engine_tick` after ``hooks.before`` (``w0``: the tick's start)."""
+    pc = time.perf_counter_ns
     action = ctrl.step(obs, t)
     w1 = pc()
     truth = world.truth() if (record and world is not None) else None

@@ -115,6 +115,32 @@ class Hooks:
     def after(self, t: float, obs) -> None:
         pass
 
+    def compiled(self) -> CompiledHooks | None:
+        """What a compiled run segment (:mod:`scitdog_cli.engine.segment`) needs to run these
+        hooks without Python from this tick on, or None (the ticks then run in Python). Hooks
+        that do nothing per tick: :data:`HOOKS_NONE`."""
+        if type(self).before is Hooks.before and type(self).after is Hooks.after:
+            return CompiledHooks(HOOKS_NONE)
+        return None
+
+
+#: kinds of :class:`CompiledHooks`: nothing per tick; the impact protocol
+#: (:mod:`scitdog_cli.experiments.protocol`: the settle test, the push's events, the landing)
+HOOKS_NONE, HOOKS_IMPACT = 0, 1
+
+
+@dataclass(frozen=True)
+class CompiledHooks:
+    """A protocol's per-tick state for the compiled run segment: its kind and its arrays (the
+    protocol's ``H`` and, for a settle test, :class:`~scitdog_cli.analysis.settle.SettleDetector`'s
+    state and rings), all written in place."""
+
+    kind: int
+    H: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    settle_state: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    com_ring: np.ndarray = field(default_factory=lambda: np.zeros((1, 3)))
+    wmax_ring: np.ndarray = field(default_factory=lambda: np.zeros(1))
+
 
 class ExperimentType:
     """Defaults for a type; a type module subclasses it and registers an instance."""

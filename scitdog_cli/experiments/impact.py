@@ -36,7 +36,11 @@ from ..config.spec import POS, Bool, List, Num, Obj, Str
 from ..errors import ConfigError, ScitdogError
 from ..model.motor_leg import MotorLegParams, load_torque
 from ..registry import register
+from . import protocol as P
 from .base import (
+    HOOKS_IMPACT,
+    HOOKS_NONE,
+    CompiledHooks,
     Condition,
     ExperimentType,
     Hooks,
@@ -45,8 +49,9 @@ from .base import (
     gravity_mps2,
     log_gravity_mps2,
     plain_ns,
-    stance_body_forces,
 )
+
+_EYE3 = np.eye(3)     # a level trunk (no attitude given)
 
 
 def push_window(log: LogView) -> tuple[float, float]:
@@ -394,18 +399,26 @@ class ImpactPush:
     """
 
     def __init__(self, robot, inputs):
-        self.t0 = math.inf
-        self.T = float(inputs.push_duration_s)
-        self.peak = float(inputs.peak_N) * (N_LEGS if inputs.push_peak_per == "leg" else 1)
-        self.profile = inputs.profile
         weight = float(robot.body.total_mass_kg) * gravity_mps2(robot)
-        self.w_body = float(inputs.body_weight_ff) * weight
-        self.w_push = weight if bool(inputs.push_weight_term) else 0.0    # added with the profile's shape
+        peak = float(inputs.peak_N) * (N_LEGS if inputs.push_peak_per == "leg" else 1)
+        w_push = weight if bool(inputs.push_weight_term) else 0.0    # added with the profile's shape
+        #: the push's parameters and state (:mod:`scitdog_cli.experiments.protocol`'s ``TF``)
+        self.TF = np.zeros(P.TF_SIZE)
+        self.TF[P.TF_T0], self.TF[P.TF_T], self.TF[P.TF_PEAK] = math.inf, float(inputs.push_duration_s), peak + w_push
+        self.TF[P.TF_WBODY] = float(inputs.body_weight_ff) * weight
+        self.TF[P.TF_RECT] = float(inputs.profile == "rect")
+        self.shares = self.TF[P.TF_SHARE:P.TF_SHARE + N_LEGS]
+        self.shares[:] = 1.0 / N_LEGS
         self.f = np.zeros((N_LEGS, 3))
-        self.F_now = 0.0
-        self.shares = np.full(N_LEGS, 1.0 / N_LEGS)
-        self._world = np.zeros((N_LEGS, 3))
-        self._body = np.zeros((N_LEGS, 3))
+
+    @property
+    def t0(self) -> float:
+        return float(self.TF[P.TF_T0])
+
+    @property
+    def F_now(self) -> float:
+        """The profile's force at the last call (N)."""
+        return float(self.TF[P.TF_FNOW])
 
     def set_shares(self, shares: np.ndarray) -> None:
         """Each leg's fraction of the push (normalised to sum 1; all must be positive)."""
@@ -416,7 +429,7 @@ class ImpactPush:
 
     def start(self, t0_s: float) -> None:
         """Start the push profile at ``t0_s`` (s, controller time); the shares apply from then."""
-        self.t0 = float(t0_s)
+        self.TF[P.TF_T0] = float(t0_s)
 
     def apply_protocol(self, protocol: dict) -> None:
         """Set the start and shares a run recorded (``scitdog.protocol`` metadata), for reruns."""
@@ -428,23 +441,15 @@ class ImpactPush:
 
     @property
     def started(self) -> bool:
-        return math.isfinite(self.t0)
+        return math.isfinite(self.TF[P.TF_T0])
 
     def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
-        self.f.fill(0.0)
-        F = 0.0
-        if self.started:
-            shape = half_sine(t_s, self.t0, self.T, 1.0, self.profile)
-            F = shape * (self.peak + self.w_push)
-        self.F_now = F
-        if not contact.any():
-            return self.f
-        w = self._world
-        if self.started:
-            np.multiply(self.shares, -(F + self.w_body), out=w[:, 2])
-        else:       # standing before the push: the body-weight share is a quarter per leg
-            w[:, 2] = -self.w_body / N_LEGS
-        return stance_body_forces(w, R, contact, self._body, self.f)
+        P.push_force(self.TF, float(t_s), contact, _EYE3 if R is None else R, self.f)
+        return self.f
+
+    def compiled(self) -> np.ndarray:
+        """The ``TF`` vector a compiled run segment hands to :func:`~scitdog_cli.experiments.protocol.push_force`."""
+        return self.TF
 
 
 class StanceWeightSupport:
@@ -455,16 +460,17 @@ class StanceWeightSupport:
 
     def __init__(self, robot, fraction: float):
         self.w_body = float(fraction) * float(robot.body.total_mass_kg) * gravity_mps2(robot)
+        self.TF = np.zeros(P.TF_SIZE)          # a push that never starts: the stand's share only
+        self.TF[P.TF_T0], self.TF[P.TF_WBODY] = math.inf, self.w_body
         self.f = np.zeros((N_LEGS, 3))
-        self._world = np.zeros((N_LEGS, 3))
-        self._world[:, 2] = -self.w_body / N_LEGS
-        self._body = np.zeros((N_LEGS, 3))
 
     def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
-        self.f.fill(0.0)
-        if not contact.any():
-            return self.f
-        return stance_body_forces(self._world, R, contact, self._body, self.f)
+        P.push_force(self.TF, float(t_s), contact, _EYE3 if R is None else R, self.f)
+        return self.f
+
+    def compiled(self) -> np.ndarray:
+        """The ``TF`` vector a compiled run segment hands to :func:`~scitdog_cli.experiments.protocol.push_force`."""
+        return self.TF
 
 
 def static_load_shares(x_des: np.ndarray, x: np.ndarray, k_vs: np.ndarray) -> np.ndarray:
@@ -497,62 +503,88 @@ class ImpactHooks(Hooks):
                                      dim=3 if world is not None else 1)
         self.protocol.update(settle_window_s=self.settle.window_s, settle_com_speed_mps=self.settle.v_max,
                              settle_joint_speed_radps=self.settle.w_max)
-        self.t_push0 = math.inf
-        self.push_logged = [False, False]
-        self.impact_seen = self.airborne = False
-        self.t_touch = math.inf          # first touch after the flight (the controller's contact)
-        # the run ends the landing window (+ 0.2 s for the final stand) after the first touch
-        self.after_touch_s = float(getattr(exp.inputs, "landing_window_s", 1.0)) + 0.25
+        #: the protocol's state (:mod:`scitdog_cli.experiments.protocol`'s ``H``), written in place
+        self.H = np.zeros(P.H_SIZE)
+        H = self.H
+        H[P.H_TPUSH0] = H[P.H_TTOUCH] = math.inf      # no push yet; no first touch after a flight
+        H[P.H_T], H[P.H_AFTER_PUSH], H[P.H_DT] = float(i.push_duration_s), float(i.after_push_s), self.dt
+        # the run ends the landing window (+ 0.25 s for the final stand) after the first touch
+        H[P.H_AFTER_TOUCH] = float(getattr(exp.inputs, "landing_window_s", 1.0)) + 0.25
+        H[P.H_TIMEOUT] = float(i.settle_timeout_s)
 
-    def before(self, t, obs):
+    @property
+    def t_push0(self) -> float:
+        return float(self.H[P.H_TPUSH0])
+
+    @property
+    def done(self) -> bool:       # type: ignore[override]
+        return bool(self.H[P.H_DONE])
+
+    @property
+    def airborne(self) -> bool:
+        return bool(self.H[P.H_AIR])
+
+    @property
+    def impact_seen(self) -> bool:
+        return bool(self.H[P.H_IMPACT])
+
+    @property
+    def t_touch(self) -> float:
+        return float(self.H[P.H_TTOUCH])
+
+    def compiled(self):
+        """What a compiled run segment needs to run this protocol without Python
+        (:class:`~scitdog_cli.experiments.base.CompiledHooks`), or None: the push through the
+        feed-forward path in simulation only (an external force goes through the world)."""
+        if self.exp.inputs.mode != "feedforward" or self.world is None:
+            return None
+        st = self.settle
+        return CompiledHooks(HOOKS_IMPACT, self.H, st.state, st.com_ring, st.wmax_ring)
+
+    def before(self, t, obs, settle_ok: bool | None = None):
+        """Before the step of ``t``: the settle test (``settle_ok``: its result when a compiled
+        segment already fed this tick to the detector), then the push's events."""
         i = self.exp.inputs
-        if not math.isfinite(self.t_push0):
-            self._settle_step(t, obs)
-        if not self.push_logged[0] and t >= self.t_push0 - 1e-9:
-            self.push_logged[0] = True
+        if not math.isfinite(self.H[P.H_TPUSH0]):
+            self._settle_step(t, obs, settle_ok)
+        ev = P.impact_before_events(self.H, float(t))
+        if ev & P.E_PUSH_START:
+            self.H[P.H_LOG_START] = 1.0
             how = ("each leg its share while its foot is down (feed-forward)" if i.mode == "feedforward"
                    else "external force through the COM")
             self.event(t, "INFO", f"push start: {i.profile} {i.peak_N:g} N peak for {i.push_duration_s:g} s ({how})")
         if i.mode == "external" and self.world is not None:
-            F = half_sine(t, self.t_push0, i.push_duration_s, i.peak_N, i.profile) if self.push_logged[0] else 0.0
+            F = (half_sine(t, self.t_push0, i.push_duration_s, i.peak_N, i.profile) if self.H[P.H_LOG_START]
+                 else 0.0)
             self.world.set_external_force(np.array([0.0, 0.0, F]), through_com=True)
-        if not self.push_logged[1] and t >= self.t_push0 + i.push_duration_s - 1e-9:
-            self.push_logged[1] = True
+        if ev & P.E_PUSH_END:
+            self.H[P.H_LOG_END] = 1.0
             self.event(t, "INFO", "push end")
 
     def after(self, t, obs):
-        i = self.exp.inputs
-        if not math.isfinite(self.t_push0):
-            return
-        if (t + self.dt >= self.t_push0 + float(i.after_push_s) - 1e-9
-                or t + self.dt >= self.t_touch + self.after_touch_s - 1e-9):
-            self.done = True
-        if self.airborne and not math.isfinite(self.t_touch) and obs.foot_contact.any():
-            self.t_touch = t
-        if not self.impact_seen:
-            if t > self.t_push0 and not obs.foot_contact.any():
-                if not self.airborne:
-                    self.event(t, "INFO", "flight: all feet off the ground")
-                self.airborne = True
-            if self.airborne and obs.foot_contact.all() and t >= self.t_push0 + i.push_duration_s:
-                self.impact_seen = True
-                self.event(t, "INFO", "impact detected: all four feet touch")
+        self.report_after(t, P.impact_after(self.H, float(t), obs.foot_contact))
 
-    def _settle_step(self, t, obs):
+    def report_after(self, t, events: int) -> None:
+        """The events :func:`~scitdog_cli.experiments.protocol.impact_after` returned for ``t``."""
+        if events & P.E_FLIGHT:
+            self.event(t, "INFO", "flight: all feet off the ground")
+        if events & P.E_IMPACT:
+            self.event(t, "INFO", "impact detected: all four feet touch")
+
+    def _settle_step(self, t, obs, ok: bool | None = None):
         """One tick of the settle phase, before the controller's step of tick ``t``: the state at
         ``t`` (true COM and joint speeds in simulation; kinematic height and motor speeds on
-        hardware) decides whether the push starts now."""
+        hardware) decides whether the push starts now (``ok``: already decided)."""
         i = self.exp.inputs
-        if self.world is not None:
+        if ok is None and self.world is not None:
             tr = self.world.truth()
             ok = self.settle.update(t, tr["com_m"], tr["dq_load"])
-        else:   # hardware: the robot's own estimate of its height, the motor speeds
-
+        elif ok is None:   # hardware: the robot's own estimate of its height, the motor speeds
             sig = self.ctrl.sig
             h = kinematic_height(sig["x"][None, :], obs.imu_quat[None, :], obs.foot_contact[None, :])[0]
             ok = self.settle.update(t, np.array([h if np.isfinite(h) else 0.0]), obs.dq_motor)
         if ok:
-            self.t_push0 = t
+            self.H[P.H_TPUSH0] = t
             if self.task is not None and hasattr(self.task, "start"):
                 if i.push_shares == "static_load":
                     sig = self.ctrl.sig
@@ -587,6 +619,10 @@ class DropHooks(Hooks):
         if not self.logged:
             self.logged = True
             self.event(t, "INFO", f"drop from {self.exp.inputs.drop_height_m:g} m above standing height")
+
+    def compiled(self):
+        """Nothing to do per tick once the drop is logged (the first tick)."""
+        return CompiledHooks(HOOKS_NONE) if self.logged else None
 
 
 # -------------------------------------------------------------------------------- types

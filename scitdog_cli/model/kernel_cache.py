@@ -53,7 +53,7 @@ KERNEL_SOURCES = ("model/kinematics.py", "model/leg_dynamics.py", "model/motor_e
                   "model/transmission.py", "control/gains.py", "control/estimator.py",
                   "control/feedforward.py", "control/compliance.py", "control/contact.py",
                   "control/inner_loop.py", "control/leg_controller.py", "control/outer_tick.py",
-                  "backends/sim/tick.py")
+                  "backends/sim/tick.py", "analysis/settle.py", "experiments/protocol.py", "engine/segment.py")
 #: the kernels every simulated run calls, by source (the fused ticks and what they call)
 CORE_KERNELS = {"control/outer_tick.py": ("outer_pre", "outer_post"),
                 "backends/sim/tick.py": ("fw_tick", "substep", "period_end", "period", "truth"),

@@ -771,6 +771,62 @@ class SimBackend(Backend):
             _profile_row(prof, t0, t_fw, t2)
         return self._applied
 
+    def segment_arrays(self) -> dict | None:
+        """What a compiled run segment (:mod:`scitdog_cli.engine.segment`) needs to run this
+        backend's periods itself, or None when the periods do not run as :func:`.tick.period`
+        (no compiled period, an external force, the bench's profiler). Built once; the arrays
+        are the backend's own (written in place); the scalar state is passed in and out
+        (:meth:`segment_state`, :meth:`set_segment_state`)."""
+        if not (self.use_fused and self._fz is not None and self._cp is not None and self.compiled_period):
+            return None
+        if self._fext_on or self.profiler is not None:
+            return None
+        if not self._initialized:
+            self.initialize()
+        fz, cp = self._fz, self._cp
+        robot_sensors = not self.ideal_sensors
+        n = self._cur_noise.size
+        ce = self.contact_estimator
+        return {"C": cp["C"], "dflags": cp["dflags"], "dsbl": int(self._dsbl_sensor), "n_phys": int(self.n_phys),
+                "merged": bool(self.merged_steps), "B": fz["B"], "FW": self.inner_loop.state_rows, "EN": self._en,
+                "sat": self.inner_loop.saturated, "qpos": self._qpos, "qvel": self._qvel, "ctrl": self._ctrl,
+                "NZ": fz["NZ"], "ibuf": self.inner_buf, "IX": fz["IX"], "applied": self._applied.tau_ref_Nm,
+                "sdata": self._sd, "imu": self._imu_held, "meas": self._meas, "grf": self._grf, "ring": self._ring,
+                "obs_flat": self._obs_flat, "foot": self._obs.foot_contact, "est_contact": ce.contact,
+                "est_fn": ce.normal_force_N, "cw": fz["cw"], "warn": self._warn_number,
+                "n_cur": n if self._sigma_i > 0.0 else 0, "cur_size": n, "n_enc": int(fz["n_enc"]),
+                "n_dq": 12 if (robot_sensors and self._sd_dq > 0.0) else 0,
+                "n_imu": 3 * ((self._sd_tilt > 0.0) + (self._sd_gyro > 0.0) + (self._sd_acc > 0.0)),
+                "timestep_s": float(self.timestep_s), "dt_outer_s": float(self.dt_outer_s),
+                "imu_period_s": float(self._imu_period), "latency": int(self._latency),
+                "rng_current": self._rng_il, "rng_sensors": self._rng,
+                "tv": self.truth_vector, "toff": fz["toff"], "last_load": self._last_load, "s_com": int(fz["s_com"]),
+                "xpos": fz["xpos"], "xquat": fz["xquat"], "body": int(self.ix.trunk_body), "site_xpos": self._site_xpos,
+                "foot_site": fz["foot_site"], "contact_N": float(self._contact_N), "truth_contact": self._truth["contact"],
+                "dq_load_at": int(self.truth_slices["dq_load"].start), "q_load_at": int(self.truth_slices["q_load"].start)}
+
+    def segment_state(self) -> tuple[int, int, float, int, bool]:
+        """The scalar state a compiled segment carries: physics steps so far, the latency ring's
+        write slot, the next IMU sample time, MuJoCo's warning count, and whether the truth
+        arrays hold the state now. The parameter vector gets the IMU's tilt bias, as every IMU
+        sample of the period's path copies it (drawn per seed by :meth:`initialize`)."""
+        fz = self._fz
+        if fz is not None:
+            fz["B"][_tk.B_TILT:_tk.B_TILT + 4] = self._tilt_bias
+        return (self._steps, self._ring_w, self._imu_next_t, self._warn_count,
+                self._truth_at == (self._steps, self._epoch))
+
+    def set_segment_state(self, steps: int, ring_w: int, imu_next_t: float, truth_now: bool) -> None:
+        """Take back the scalar state after a compiled segment (see :meth:`segment_state`)."""
+        self._steps, self._ring_w, self._imu_next_t = int(steps), int(ring_w), float(imu_next_t)
+        self._obs.t_s = max(0.0, self._steps * self.timestep_s - self._latency * self.dt_outer_s)
+        self._truth_at = (self._steps, self._epoch) if truth_now else None
+
+    def check_divergence(self) -> None:
+        """Raise :class:`~scitdog_cli.errors.SimulationDiverged` with the diagnosis if the state
+        after the last period is not sound (what every period checks)."""
+        self._check_divergence()
+
     def _period_end_bookkeeping(self, imu_sample: bool, t_end: float, B: np.ndarray) -> tuple[int, int]:
         """What the period's end needs before its compiled part, in the block path's order: the
         IMU's advance to ``t_end`` (with its tilt bias into ``B``) and the latency ring's slots
