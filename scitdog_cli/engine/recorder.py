@@ -207,6 +207,19 @@ def _write_rows(ch, sig, truth, kin_true, backend, t_ns, sub_ns, t):
             inner.commit(t_ns + i * sub_ns)
 
 
+def _commit_block(handle, rows: np.ndarray, first_ns: int, step_ns: int) -> None:
+    """Rows (n, values) into a channel at ``first_ns + i step_ns``, filling its batch as row by
+    row commits would (a batch handed on when full)."""
+    n, a = rows.shape[0], 0
+    while a < n:
+        room = handle.batch_rows - handle.pending
+        m = min(n - a, room if room > 0 else handle.batch_rows)
+        i = handle.reserve(m)
+        handle.floats[i:i + m] = rows[a:a + m]
+        handle.commit_rows(m, first_ns + a * step_ns, step_ns)
+        a += m
+
+
 TIMING_BLOCK = 100   # ticks collected before their /timing rows are handed to the log
 
 
@@ -360,6 +373,7 @@ class Recorder:
         self.events: list[tuple[float, str, str, str]] = []
         self.frames: list = []
         self.tblock = np.zeros((TIMING_BLOCK, 4))   # wall time per tick: controller, backend, logging, period
+        self._stage: dict = {}                       # a compiled segment's rows (segment_arrays)
 
     def frame_logger(self, kind, t_ns, bus, arbitration_id, data) -> None:
         """The CAN backend's raw-frame callback (in the control thread)."""
@@ -425,6 +439,66 @@ class Recorder:
             write_frames(ch["can"], self.frames)
         if self.view is not None and k % self.tf_every == 0:
             self.view.log(t_ns, truth)         # /tf of every link, /scene force arrows
+
+    def segment_arrays(self, max_ticks: int) -> dict | None:
+        """Staging rows for a compiled run segment (:mod:`scitdog_cli.engine.segment`): the
+        kernel writes the rows of its ticks ``k0 ..`` there (row ``k - k0``) as :meth:`tick`'s
+        fast path would, and :meth:`segment_rows` hands them to the log. None when the log is
+        not written this way (off, CAN, no declared vectors)."""
+        ch = self.ch
+        if ch is None or self.use_can or self.can_ch is not None or "fast" not in ch or ch.get("vectors"):
+            return None
+        f = ch["fast"]
+        m = int(max_ticks)
+        g = f.geom
+        inner = None if f.inner is None else np.zeros((m * f.ibuf.shape[0], f.ibuf.shape[1]))
+        self._stage = {"outer": np.zeros((m, f.ovec.shape[0])), "truth": np.zeros((m, f.truth.floats.shape[1])),
+                       "inner": inner, "nt": int(f.tvec.shape[0]), "c_r2": 2.0 * g.l1_m * g.l2_m,
+                       "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m, "staged": True}
+        return self._stage
+
+    def segment_begin(self, k0: int, k1: int, world) -> int:
+        """Where a compiled segment from tick ``k0`` must end (at most ``k1``): after the next
+        tick with a /tf, which :meth:`segment_rows` then logs as :meth:`tick` does."""
+        if self.view is None:
+            return k1
+        e = self.tf_every
+        return min(k1, -(-k0 // e) * e + 1)
+
+    def segment_rows(self, k0: int, k_end: int, wall_ns: int, world) -> None:
+        """Hand the staged rows of ticks ``k0 .. k_end - 1`` to the log (:meth:`segment_arrays`)
+        and their /timing rows: each tick of a segment gets the segment's mean wall time
+        (``wall_ns`` in all), counted as backend time. Then the /tf of the last tick if due
+        (the truth the segment read at that tick, the contact forces after its step, as
+        :meth:`tick` logs them)."""
+        n = k_end - k0
+        if n <= 0:
+            return
+        t0 = time.perf_counter_ns()
+        assert self.ch is not None and self.writer is not None      # segment_arrays gave the staging
+        st, f = self._stage, self.ch["fast"]
+        t_ns = self.writer.t0_epoch_ns + k0 * self.period_ns
+        _commit_block(f.outer, st["outer"][:n], t_ns, self.period_ns)
+        _commit_block(f.truth, st["truth"][:n], t_ns, self.period_ns)
+        if f.inner is not None:
+            ns = f.ibuf.shape[0]
+            if self.sub_ns * ns == self.period_ns:        # the 5 kHz rows evenly spaced: one block
+                _commit_block(f.inner, st["inner"][:n * ns], t_ns, self.sub_ns)
+            else:
+                for i in range(n):
+                    _commit_block(f.inner, st["inner"][i * ns:(i + 1) * ns], t_ns + i * self.period_ns, self.sub_ns)
+        log_us = (time.perf_counter_ns() - t0) * 1e-3 / n
+        per = wall_ns * 1e-3 / n
+        for k in range(k0, k_end):
+            j = k % TIMING_BLOCK
+            row = self.tblock[j]
+            row[0], row[1], row[2], row[3] = 0.0, per, log_us, per + log_us
+            if self.timing_ch is not None and j == TIMING_BLOCK - 1:
+                _write_timing(self.timing_ch, self.tblock, k + 1 - TIMING_BLOCK, self.dt, self.writer, self.period_ns,
+                              self.use_can)
+        k = k_end - 1
+        if self.view is not None and k % self.tf_every == 0:
+            self.view.log(self.writer.t0_epoch_ns + k * self.period_ns, world.truth_arrays())
 
     def timing(self, k: int, controller_ns: int, backend_ns: int, logging_ns: int, period_ns: int) -> None:
         j = k % TIMING_BLOCK
@@ -567,7 +641,15 @@ class MemoryRecorder:
             inner[k * ns:(k + 1) * ns] = world.inner_buf
         self.n_rows = k + 1
 
-    def segment_arrays(self) -> dict | None:
+    def segment_begin(self, k0: int, k1: int, world) -> int:
+        """Nothing to log before a segment (no /tf in memory)."""
+        return k1
+
+    def segment_rows(self, k0: int, k_end: int, wall_ns: int, world) -> None:
+        """The rows are in place already (:meth:`segment_arrays`)."""
+        self.n_rows = k_end
+
+    def segment_arrays(self, max_ticks: int = 0) -> dict | None:
         """The row arrays a compiled run segment (:mod:`scitdog_cli.engine.segment`) writes
         tick ``k``'s rows into, as :meth:`tick`'s fast path does (``/outer`` = the controller's
         vector, ``/truth`` = time, the truth vector and the true radial coordinates from the
@@ -578,7 +660,7 @@ class MemoryRecorder:
         a = self._arr if self._arr is not None else self._allocate()
         g = self._geom
         return {"outer": a["/outer"], "truth": a["/truth"], "inner": a.get("/inner"), "nt": int(self._nt),
-                "c_r2": 2.0 * g.l1_m * g.l2_m, "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m}
+                "c_r2": 2.0 * g.l1_m * g.l2_m, "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m, "staged": False}
 
     def _allocate(self) -> dict:
         """The channels' arrays, made at the first tick (``np.empty``: untouched rows cost no

@@ -341,7 +341,7 @@ class Ticker:
         self.dt = backend.dt_outer_s
         self.record = rec.ch is not None
         self.w_prev = time.perf_counter_ns()
-        self.seg = (Segment.build(backend, ctrl, hooks, rec, obs, n_ticks)
+        self.seg = (Segment.build(backend, world, ctrl, hooks, rec, obs, n_ticks)
                     if (self.segments and prof is None) else None)
 
     def tick(self, k: int) -> None:

@@ -33,6 +33,7 @@ controller with a hold trajectory, the sim backend's compiled period, hooks with
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -82,8 +83,8 @@ def segment(k0, k1, n_ticks, dt_s, I, X,
             # truth
             tv, toff, last_load, s_com, xpos, xquat, body, site_xpos, foot_site, contact_N, truth_contact,
             o_dql, o_qload,
-            # recorder
-            record, orows, trows, irows, has_inner, nt, c_r2, c_r0):
+            # recorder (row of tick k: k - row0)
+            record, row0, orows, trows, irows, has_inner, nt, c_r2, c_r0):
     """Ticks ``k0`` .. ``k1 - 1`` of a run of ``n_ticks`` (tick k at ``t = k dt_s``) as
     :func:`~scitdog_cli.engine.run.engine_tick` runs them, until one needs Python (module
     docstring). ``I``/``X``: the scalar state in and out; ``I[I_K]`` the tick to continue
@@ -171,17 +172,18 @@ def segment(k0, k1, n_ticks, dt_s, I, X,
             sv[o_applied + i] = applied[i]
         # --- recorder.tick (before hooks.after: neither reads what the other writes)
         if record:
+            row = k - row0
             for i in range(sv.shape[0]):
-                orows[k, i] = sv[i]
-            trows[k, 0] = t
+                orows[row, i] = sv[i]
+            trows[row, 0] = t
             for i in range(nt):
-                trows[k, 1 + i] = tv[i]
+                trows[row, 1 + i] = tv[i]
             for l in range(4):
-                trows[k, 1 + nt + l] = radial_r(math.cos(tv[o_qload + 3 * l + 2]), c_r2, c_r0)
+                trows[row, 1 + nt + l] = radial_r(math.cos(tv[o_qload + 3 * l + 2]), c_r2, c_r0)
             if has_inner:
                 for s in range(n_sub):
                     for i in range(ibuf.shape[1]):
-                        irows[k * n_sub + s, i] = ibuf[s, i]
+                        irows[row * n_sub + s, i] = ibuf[s, i]
         # --- hooks.after
         ev = 0
         done = False
@@ -208,8 +210,9 @@ class Segment:
     #: ticks per segment at most (the run guard, signals and progress are served between them)
     max_ticks = 250
 
-    def __init__(self, backend, obs, rec, ctrl_a: dict, back_a: dict, rec_a: dict | None, hooks, n_ticks: int):
-        self.backend, self.obs, self.rec = backend, obs, rec
+    def __init__(self, backend, world, obs, rec, ctrl_a: dict, back_a: dict, rec_a: dict | None, hooks,
+                 n_ticks: int):
+        self.backend, self.world, self.obs, self.rec = backend, world, obs, rec
         self.c, self.b, self.r, self.hooks_obj, self.n_ticks = ctrl_a, back_a, rec_a, hooks, n_ticks
         self.tf_on = ctrl_a["TF"] is not None
         self.I = np.zeros(I_SIZE, dtype=np.int64)
@@ -219,12 +222,13 @@ class Segment:
         e = np.zeros((1, 1))
         r = rec_a
         #: the recorder's arguments of :func:`segment` (record, rows of /outer, /truth, /inner, ...)
-        self.rec_args = ((False, e, e, e, False, 0, 0.0, 0.0) if r is None else
-                         (True, r["outer"], r["truth"], e if r["inner"] is None else r["inner"], r["inner"] is not None,
+        self.staged = bool(r is not None and r["staged"])       # rows from 0 per segment (a log's staging)
+        self.rec_args = ((e, e, e, False, 0, 0.0, 0.0) if r is None else
+                         (r["outer"], r["truth"], e if r["inner"] is None else r["inner"], r["inner"] is not None,
                           int(r["nt"]), float(r["c_r2"]), float(r["c_r0"])))
 
     @classmethod
-    def build(cls, backend, ctrl, hooks, rec, obs, n_ticks: int) -> Segment | None:
+    def build(cls, backend, world, ctrl, hooks, rec, obs, n_ticks: int) -> Segment | None:
         """The segments of this run, or None when a part has no compiled form (module docstring)."""
         if not AVAILABLE:
             return None
@@ -241,10 +245,10 @@ class Segment:
         ra = None
         if rec.ch is not None:
             get = getattr(rec, "segment_arrays", None)
-            ra = get() if get is not None else None
+            ra = get(cls.max_ticks) if get is not None else None
             if ra is None:
                 return None
-        return cls(backend, obs, rec, ca, ba, ra, hooks, int(n_ticks))
+        return cls(backend, world, obs, rec, ca, ba, ra, hooks, int(n_ticks))
 
     def run(self, k0: int, dt_s: float) -> int:
         """Run from tick ``k0`` until something needs Python: the hooks' current compiled form
@@ -257,6 +261,9 @@ class Segment:
             return BEFORE
         c, b = self.c, self.b
         k1 = min(self.n_ticks, k0 + self.max_ticks)
+        rec = self.r is not None
+        if rec:
+            k1 = self.rec.segment_begin(k0, k1, self.world)
         backend_steps, ring_w, imu_next, warn_count, truth_now = self.backend.segment_state()
         m = k1 - k0
         ri, rs = b["rng_current"], b["rng_sensors"]
@@ -271,6 +278,7 @@ class Segment:
         I[I_TRUTH] = backend_steps if truth_now else -1
         self.X[X_IMU_NEXT] = imu_next
         obs = self.obs
+        w0 = time.perf_counter_ns()
         segment(k0, k1, self.n_ticks, float(dt_s), I, self.X,
                 c["sv"], c["off"], c["P"], c["W"], c["coef"], c["state"], c["prev"], c["start"], c["xdd"], c["R"],
                 c["out"], c["x_nominal"], c["o_applied"], self.tf_on, self.TF, self.f,
@@ -283,7 +291,8 @@ class Segment:
                 b["n_imu"], b["timestep_s"], b["imu_period_s"], b["latency"], B_T_BASE,
                 b["tv"], b["toff"], b["last_load"], b["s_com"], b["xpos"], b["xquat"], b["body"], b["site_xpos"],
                 b["foot_site"], b["contact_N"], b["truth_contact"], b["dq_load_at"], b["q_load_at"],
-                *self.rec_args)
+                rec, k0 if self.staged else 0, *self.rec_args)
+        wall = time.perf_counter_ns() - w0
         used_i, used_s = int(I[I_USED_I]), int(I[I_USED_S])
         if st_i is not None and used_i != need_i:      # stopped early: the generator as if drawn per period
             ri.bit_generator.state = st_i
@@ -295,6 +304,6 @@ class Segment:
                 rs.standard_normal(out=pool_s[:used_s])
         self.backend.set_segment_state(int(I[I_STEPS]), int(I[I_RING_W]), float(self.X[X_IMU_NEXT]),
                                        int(I[I_TRUTH]) == int(I[I_STEPS]))
-        if self.r is not None:
-            self.rec.n_rows = int(I[I_K])
+        if rec:
+            self.rec.segment_rows(k0, int(I[I_K]), wall, self.world)
         return int(I[I_CODE])

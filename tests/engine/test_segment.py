@@ -144,3 +144,48 @@ def test_a_single_run_without_a_log_takes_segments(project, monkeypatch):
     assert n == s.n_ticks == 400
     assert calls == [0]
     assert shown[0] == 0 and shown == sorted(shown) and shown[-1] >= 300
+
+
+def _messages(path):
+    """Every message of an MCAP log by topic: (log time, bytes), in log-time order."""
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as fh:
+        for _, ch, m in make_reader(fh).iter_messages(log_time_order=True):
+            out.setdefault(ch.topic, []).append((m.log_time, m.data))
+    return out
+
+
+def test_a_logged_run_in_segments_writes_the_same_log(project, monkeypatch, tmp_path):
+    """``scitdog run`` with its log: every message of /outer, /truth, /inner, /tf, /scene and
+    /events is the same, byte for byte at the same log time (the log's clock fixed for both);
+    /timing has a row per tick either way (a segment's ticks carry its mean wall time)."""
+    import scitdog_cli.logs.writer as lw
+
+    class _Clock:
+        def __getattr__(self, name):
+            return getattr(__import__("time"), name)
+
+        def time_ns(self):
+            return 1_700_000_000_000_000_000
+
+    monkeypatch.setattr(lw, "time", _Clock())
+    req = make_request(project, "impact", "nonlinear", [*QUICK_IMPACT, ("inputs.peak_N", 800.0)])
+    logs = {}
+    for segs in (False, True):
+        monkeypatch.setattr(Ticker, "segments", segs)
+        res = engine_run.run_resolved(req.run, out_path=tmp_path / f"{segs}.mcap", progress=False)
+        logs[segs] = (res, _messages(tmp_path / f"{segs}.mcap"))
+    (ra, a), (rb, b) = logs[False], logs[True]
+    assert ra.metrics == rb.metrics or all(
+        ra.metrics[k] == rb.metrics[k] or (ra.metrics[k] != ra.metrics[k] and rb.metrics[k] != rb.metrics[k])
+        for k in ra.metrics)
+    assert sorted(a) == sorted(b)
+    for topic in a:
+        if topic == "/timing":
+            assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]]
+            continue
+        assert len(a[topic]) == len(b[topic]), topic
+        assert a[topic] == b[topic], topic
+    assert len(a["/tf"]) > 10 and len(a["/inner"]) == 5 * len(a["/outer"])

@@ -822,6 +822,11 @@ class SimBackend(Backend):
         self._obs.t_s = max(0.0, self._steps * self.timestep_s - self._latency * self.dt_outer_s)
         self._truth_at = (self._steps, self._epoch) if truth_now else None
 
+    def truth_arrays(self) -> dict[str, np.ndarray]:
+        """The truth arrays as :meth:`truth` last filled them (not recomputed: after a compiled
+        segment's tick, the state at that tick's start, as a tick's recorder sees them)."""
+        return self._truth
+
     def check_divergence(self) -> None:
         """Raise :class:`~scitdog_cli.errors.SimulationDiverged` with the diagnosis if the state
         after the last period is not sound (what every period checks)."""
