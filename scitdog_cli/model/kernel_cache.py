@@ -59,7 +59,8 @@ CORE_KERNELS = {"control/outer_tick.py": ("outer_pre", "outer_post"),
                 "backends/sim/tick.py": ("fw_tick", "substep", "period_end", "period", "truth"),
                 "control/inner_loop.py": ("firmware_tick", "winding_advance"),
                 "control/estimator.py": ("estimator_zoh",),
-                "control/contact.py": ("contact_normal",)}
+                "control/contact.py": ("contact_normal",),
+                "engine/segment.py": ("segment",)}
 STAMP = "scitdog_kernels.sha256"
 
 
