@@ -167,8 +167,9 @@ def executor_options(f):
         click.option("--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address"),
         click.option("--batch", type=click.IntRange(1, 1024), default=None, metavar="N",
                      help="robots per process in the batched engine (default 32; 1 = one process per run)"),
-        click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
-                     help="threads per batch (MuJoCo's steps run outside the GIL)"),
+        click.option("--threads", type=click.IntRange(1, 64), default=None,
+                     help="threads per batch process (default: one process with a thread per core when every "
+                          "run ticks in compiled segments, which release the GIL; else one process per core)"),
     ]
     for o in reversed(opts):
         f = o(f)

@@ -27,8 +27,9 @@ from .common import console, emit_json, executor_options, load_project, parse_ov
               help="instead: the aggregate physics steps/s of an N-point impact sweep through the batched engine "
                    "(all cores, metrics in memory) against bare mj_step on one core (sweep_vs_raw_core)")
 @click.option("--jobs", "-j", "jobs", type=click.IntRange(1, 64), help="--sweep: worker processes (default: CPUs)")
-@click.option("--threads", type=click.IntRange(1, 64), default=1, show_default=True,
-              help="--sweep: threads per worker process")
+@click.option("--threads", type=click.IntRange(1, 64), default=None,
+              help="--sweep/--study: threads per worker process (default: as the executor lays them out: "
+                   "threads in one process for compiled runs, else a process per core)")
 @click.option("--lockstep", is_flag=True,
               help="--sweep: tick every robot of a thread in lockstep (default: one robot's run after the other)")
 @click.option("--logs", "logs_mode", is_flag=True,

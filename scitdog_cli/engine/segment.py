@@ -45,7 +45,7 @@ from ..experiments.protocol import H_DONE, H_TIMEOUT, H_TPUSH0, impact_after, im
 from ..model.kernel_cache import AVAILABLE, njit
 from ..model.kinematics import radial_r
 
-__all__ = ["AVAILABLE", "segment", "Segment", "END", "LIMIT", "BEFORE", "SETTLE", "EVENTS", "CTRL_ERROR",
+__all__ = ["AVAILABLE", "segment", "Segment", "compiled_run", "END", "LIMIT", "BEFORE", "SETTLE", "EVENTS", "CTRL_ERROR",
            "DIVERGED", "I_K", "I_CODE", "I_STEPS", "I_RING_W", "I_USED_I", "I_USED_S", "I_ARG", "I_TRUTH",
            "I_SIZE"]
 
@@ -201,6 +201,16 @@ def segment(k0, k1, n_ticks, dt_s, I, X,
             return
     I[I_K], I[I_CODE] = k, LIMIT
     I[I_USED_I], I[I_USED_S] = ci, cs
+
+
+def compiled_run(run) -> bool:
+    """Whether the resolved run (:class:`~scitdog_cli.engine.resolve.ResolvedRun`) will tick in
+    compiled segments, known before it is built: numba, the simulated backend, a leg
+    controller, and an experiment type that says its ticks compile
+    (:meth:`~scitdog_cli.experiments.base.ExperimentType.compiled_ticks`). The executor lays
+    its processes and threads out by it."""
+    return bool(AVAILABLE and getattr(run.exp, "backend", "sim") == "sim" and not run.backend_opts
+                and run.spec is not None and run.etype.compiled_ticks(run.exp))
 
 
 class Segment:

@@ -151,6 +151,12 @@ class ExperimentType:
     inputs: Any = None
     #: False: the run has no leg controller (the firmware is driven directly)
     needs_controller = True
+
+    def compiled_ticks(self, exp) -> bool:
+        """Whether a simulated run of ``exp`` ticks in compiled segments
+        (:mod:`scitdog_cli.engine.segment`: its trajectory, task force and hooks have compiled
+        forms); a test builds every type's runs and checks the claim. Default: no."""
+        return False
     #: True: the run needs the simulated world (e.g. a press plate): not on bare hardware
     needs_world = False
     #: metrics the run tables show, in order

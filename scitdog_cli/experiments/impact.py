@@ -849,6 +849,10 @@ class Impact(_Landing):
     def task_force(self, exp, robot):
         return ImpactPush(robot, exp.inputs) if exp.inputs.mode == "feedforward" else None
 
+    def compiled_ticks(self, exp) -> bool:
+        """The push through the feed-forward path, the feet held: every tick compiles."""
+        return exp.trajectory.type == "hold" and exp.inputs.mode == "feedforward"
+
     def hooks(self, exp, world, robot, *, ctrl, event, dt_s, label=""):
         return ImpactHooks(exp, world, robot, ctrl, event, dt_s, label)
 
@@ -897,6 +901,10 @@ class Drop(_Landing):
     def task_force(self, exp, robot):
         f = float(exp.inputs.body_weight_ff)
         return StanceWeightSupport(robot, f) if f > 0 else None
+
+    def compiled_ticks(self, exp) -> bool:
+        """The feet held, the stance support (if any) through the feed-forward path."""
+        return exp.trajectory.type == "hold"
 
     def hooks(self, exp, world, robot, *, ctrl, event, dt_s, label=""):
         return DropHooks(exp, event)

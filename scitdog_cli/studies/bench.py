@@ -47,7 +47,7 @@ from ..logs.reader import read_run
 from ..logs.versions import package_versions
 from ..logs.writer import LOG_COMPRESSION_ENV
 from ..model.kernel_cache import AVAILABLE as fused_available
-from .executor import LocalExecutor, task_for
+from .executor import LocalExecutor, batches, task_for
 from .plan import make_request, plan
 from .sensitivity import load
 from .study_runs import RunStore, StudyRunner, cpu_now
@@ -282,7 +282,7 @@ def sweep_requests(project, n: int, *, base: str = "linear-hs-ld", overrides=(),
             for v in vals]
 
 
-def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, seconds: float | None = None,
+def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int | None = None, seconds: float | None = None,
                 overrides=(), base: str = "linear-hs-ld", experiment: str = "impact", repeat: int = 3,
                 rollout: bool = True, lockstep: bool = False, progress=None) -> dict:
     """``scitdog bench --sweep N``: the aggregate physics steps per wall second of an ``n``-point
@@ -326,8 +326,10 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     raw_before = raw_core()
     batch = -(-n // min(jobs, n))
     ex = LocalExecutor(jobs, batch=max(2, batch), threads=threads, lockstep=lockstep)
+    procs, threads_used, why = ex.layout(tasks)
+    procs = min(procs, len(batches(tasks, procs, ex.batch)))
     tmp = Path(tempfile.mkdtemp(prefix="scitdog-bench-sweep-"))
-    say(f"sweep: {n} {experiment} runs, {min(jobs, n)} processes x {threads} threads")
+    say(f"sweep: {n} {experiment} runs, {procs} processes x {threads_used} threads ({why})")
     try:
         t0 = time.perf_counter()
         results = dict(ex.run(tasks, tmp))
@@ -346,8 +348,8 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int = 1, s
     # show no growth at all, never less than none
     per_robot = [max(0.0, s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
     out = {
-        "experiment": experiment, "base": base, "points": n, "processes": min(jobs, n), "threads": threads,
-        "lockstep": bool(lockstep),
+        "experiment": experiment, "base": base, "points": n, "processes": procs, "threads": threads_used,
+        "layout": why, "lockstep": bool(lockstep),
         "robots_per_batch": [s["robots"] for s in ex.stats], "failed": n - len(ok),
         "errors": sorted({r.get("error", "") for r in results.values() if not r.get("ok")})[:3],
         "sim_s": round(sum(r["sim_s"] for r in ok), 3), "physics_steps": steps, "wall_s": round(wall, 3),
@@ -477,7 +479,7 @@ STUDY_PROJECTED_RUNS = 2000
 
 
 def bench_study(project, n: int = 500, *, study: str = "impact_unknowns", jobs: int | None = None,
-                threads: int = 1, progress=None) -> dict:
+                threads: int | None = None, progress=None) -> dict:
     """``scitdog bench --study [N]``: ``n`` runs of a parameter study's protocol (``studies/STUDY.yaml``:
     a drop of each of its controllers in turn, every run with its own noise seed, so no two share
     a config hash) through the executor exactly as ``scitdog sensitivity`` runs them (batched
@@ -495,8 +497,9 @@ def bench_study(project, n: int = 500, *, study: str = "impact_unknowns", jobs: 
         runner = StudyRunner(project, study_experiment(st), RunStore(Path(d) / "runs.jsonl"), jobs=jobs,
                              threads=threads)
         reqs = [runner.request(ctrls[i % len(ctrls)], fixed, i // len(ctrls)) for i in range(n)]
+        procs, n_threads, why = LocalExecutor(jobs, 2, threads).layout([(i, {"run": r.run}) for i, r in enumerate(reqs)])
         say(f"{n} runs of the {study} study's protocol ({len(ctrls)} controllers, one seed each), "
-            f"{jobs} processes x {threads} threads ...")
+            f"{procs} processes x {n_threads} threads ({why}) ...")
         t0, c0 = time.perf_counter(), cpu_now()
         recs = runner.run_requests(reqs)
         wall, cpu = time.perf_counter() - t0, cpu_now() - c0
@@ -506,7 +509,7 @@ def bench_study(project, n: int = 500, *, study: str = "impact_unknowns", jobs: 
     projected_min = STUDY_PROJECTED_RUNS / rate / 60.0 if rate > 0 else float("nan")
     return {"study": study, "experiment": study_experiment(st), "controllers": ctrls, "runs": n,
             "distinct_config_hashes": len({r.config_hash for r in reqs}), "failed": failed,
-            "processes": jobs, "threads": threads, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+            "processes": procs, "threads": n_threads, "layout": why, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
             "sim_s": round(sim_s, 3), "runs_per_s": round(rate, 3),
             "runs_per_cpu_s": round(n / cpu, 3) if cpu > 0 else float("nan"),
             "projected_runs": STUDY_PROJECTED_RUNS, "projected_min": round(projected_min, 2),

@@ -237,7 +237,7 @@ def compare(project, args: list[str], *, experiment: str | None = None, peaks=No
             out_dir: Path | None = None, fig_dir: Path | None = None, figures: bool = True, reuse: bool = True,
             jobs: int = 2, ci: bool = False, seed: int | None = None, progress: bool = True, quiet: bool = False,
             seeds: int | None = None, match: tuple[str, float] | None = None, reference: str | None = None,
-            executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int = 1,
+            executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int | None = None,
             note: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Plan, run (or reuse) and tabulate a comparison; with ``seeds`` a study with intervals.
 

@@ -234,7 +234,7 @@ def analyse(study, trials: dict[str, list[dict]], per_seed: dict[str, dict[int, 
 # ----------------------------------------------------------------------- the command
 def design(project, name: str, *, storage: str | None = None, out_dir: Path | None = None, fresh: bool = False,
            jobs: int = 2, executor: str = "local", scheduler: str | None = None, batch: int | None = None,
-           threads: int = 1, logs: bool = False, figures: bool = True, progress: bool = False,
+           threads: int | None = None, logs: bool = False, figures: bool = True, progress: bool = False,
            note: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``scitdog design``: the study's families searched on the simulator (module docstring);
     the result also goes to ``data/studies/NAME/design.json``."""

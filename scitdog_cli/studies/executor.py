@@ -24,6 +24,7 @@ from .. import __version__
 from ..engine.batch import RobotRun, run_batch
 from ..engine.recorder import git_commit
 from ..engine.run import Terminated, run_resolved, sigterm_raises
+from ..engine.segment import compiled_run
 from ..engine.warmup import ensure_compiled
 from ..errors import ScitdogError
 from .clean import record_use
@@ -160,19 +161,36 @@ class LocalExecutor:
 
     name = "local"
 
-    def __init__(self, jobs: int = 2, batch: int = 1, threads: int = 1, lockstep: bool = False):
+    def __init__(self, jobs: int = 2, batch: int = 1, threads: int | None = 1, lockstep: bool = False):
         self.jobs = max(1, int(jobs))
-        self.batch, self.threads, self.lockstep = max(1, int(batch)), max(1, int(threads)), bool(lockstep)
+        self.batch, self.lockstep = max(1, int(batch)), bool(lockstep)
+        #: threads per batch; None: :meth:`layout` chooses
+        self.threads = None if threads is None else max(1, int(threads))
         self.stats: list[dict] = []
 
-    def describe(self, n_tasks: int) -> str:
-        """How ``n_tasks`` runs will be run, for the command's note."""
+    def layout(self, tasks: list[tuple[int, dict]] | None) -> tuple[int, int, str]:
+        """``(processes, threads per process, why)`` for the batched runs of ``tasks``. With
+        ``threads`` given: ``jobs`` processes of that many threads. Else measured
+        (docs/BENCHMARKS.md, issue 25): runs that tick in compiled segments
+        (:func:`~scitdog_cli.engine.segment.compiled_run`) hold the GIL only between segments,
+        and one process with a thread per core beat one process per core (``sweep_vs_raw_core``
+        1.64-1.70 against 1.21-1.41 at 64 robots: no worker start, imports or model compiles
+        per process); runs that tick in Python hold it every tick, and processes win."""
+        if self.threads is not None:
+            return self.jobs, self.threads, "as asked"
+        if self.jobs > 1 and tasks and all(compiled_run(t["run"]) for _, t in tasks):
+            return 1, self.jobs, "compiled segments: threads share one process"
+        return self.jobs, 1, "the ticks run in Python: one process per core"
+
+    def describe(self, n_tasks: int, tasks: list[tuple[int, dict]] | None = None) -> str:
+        """How ``n_tasks`` runs (``tasks``, when known) will be run, for the command's note."""
         if self.batch > 1 and n_tasks:
-            groups = len(batches(list(range(n_tasks)), self.jobs, self.batch))
-            procs = 1 if groups == 1 or self.jobs <= 1 else min(self.jobs, groups)
-            return (f"batched engine, {procs} process{'es' if procs != 1 else ''} x {self.threads} "
-                    f"thread{'s' if self.threads != 1 else ''}, up to {self.batch} robots per batch "
-                    "(one process per core is faster than threads here: docs/BENCHMARKS.md)")
+            jobs, threads, why = self.layout(tasks)
+            groups = len(batches(list(range(n_tasks)), jobs, self.batch))
+            procs = 1 if groups == 1 or jobs <= 1 else min(jobs, groups)
+            return (f"batched engine, {procs} process{'es' if procs != 1 else ''} x {threads} "
+                    f"thread{'s' if threads != 1 else ''}, up to {self.batch} robots per batch ({why}; "
+                    "docs/BENCHMARKS.md)")
         procs = 1 if n_tasks <= 1 or self.jobs <= 1 else min(self.jobs, n_tasks)
         return f"one process per run, {procs} at a time"
 
@@ -188,15 +206,16 @@ class LocalExecutor:
         yield from _pool_results(min(self.jobs, len(tasks)), _pool_call, [(i, t, str(out_dir)) for i, t in tasks])
 
     def _run_batches(self, tasks, out_dir: Path):
-        groups = batches(tasks, self.jobs, self.batch)
-        if len(groups) == 1 or self.jobs <= 1:
+        jobs, threads, _ = self.layout(tasks)
+        groups = batches(tasks, jobs, self.batch)
+        if len(groups) == 1 or jobs <= 1:
             for g in groups:
-                res, st = run_batch_tasks(g, str(out_dir), self.threads, lockstep=self.lockstep)
+                res, st = run_batch_tasks(g, str(out_dir), threads, lockstep=self.lockstep)
                 self.stats.append(st)
                 yield from res
             return
-        for res, st in _pool_results(min(self.jobs, len(groups)), _pool_batch,
-                                     [(g, str(out_dir), self.threads, self.lockstep) for g in groups]):
+        for res, st in _pool_results(min(jobs, len(groups)), _pool_batch,
+                                     [(g, str(out_dir), threads, self.lockstep) for g in groups]):
             self.stats.append(st)
             yield from res
 
@@ -216,15 +235,16 @@ def _pool_results(n_procs: int, fn, args: list):
 
 
 def make_executor(name: str = "local", *, jobs: int = 2, scheduler: str | None = None, batch: int = 1,
-                  threads: int = 1):
+                  threads: int | None = None):
     """The executor called ``name``: ``local`` (default) or ``dask`` (needs ``scheduler``);
-    ``batch`` robots per batched run (1 = one process per run), ``threads`` per batch."""
+    ``batch`` robots per batched run (1 = one process per run), ``threads`` per batch (None:
+    the local executor's :meth:`LocalExecutor.layout`, one on dask)."""
     if name == "local":
         return LocalExecutor(jobs, batch, threads)
     if name == "dask":       # by name: dask_executor builds on this module (no import circle)
         DaskExecutor = importlib.import_module(f"{__package__}.dask_executor").DaskExecutor
 
-        return DaskExecutor(scheduler, batch=batch, threads=threads)
+        return DaskExecutor(scheduler, batch=batch, threads=threads or 1)
 
     raise ScitdogError(f"--executor {name!r}: expected local or dask")
 
@@ -277,7 +297,7 @@ class Outcome:
 def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool = True, jobs: int = 2,
             progress: bool = True, quiet: bool = False, code_version: str | None = None,
             note: Callable[[str], None] | None = None, executor: str = "local",
-            scheduler: str | None = None, batch: int = DEFAULT_BATCH, threads: int = 1,
+            scheduler: str | None = None, batch: int = DEFAULT_BATCH, threads: int | None = None,
             logs: bool = True, on_outcome: Callable[[Outcome], None] | None = None) -> list[Outcome]:
     """A log for every request: reused when a complete one with the same config hash exists
     (and, if ``code_version`` is given, written by that code version), else run by the
@@ -313,7 +333,8 @@ def execute(project, requests: list[RunRequest], out_dir: Path, *, reuse: bool =
     ex = make_executor(executor, jobs=jobs, scheduler=scheduler, batch=batch, threads=threads)
     tasks = [(i, task_for(project, requests[i], log=logs or batch <= 1)) for i in todo]
     if note and todo and hasattr(ex, "describe"):
-        note(f"running {len(todo)} on the {ex.name} executor: {ex.describe(len(todo))}")
+        desc = ex.describe(len(todo), tasks) if isinstance(ex, LocalExecutor) else ex.describe(len(todo))
+        note(f"running {len(todo)} on the {ex.name} executor: {desc}")
     bar = RunProgress(len(todo), enabled=progress, quiet_lines=quiet)
     try:
         for i, res in ex.run(tasks, out_dir):

@@ -314,7 +314,7 @@ def study_dir(project, study, out_dir: Path | None = None) -> Path:
 
 
 def sensitivity(project, name: str, *, out_dir: Path | None = None, fresh: bool = False, jobs: int = 2,
-                executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int = 1,
+                executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int | None = None,
                 logs: bool = False, figures: bool = True, phases: tuple[str, ...] = ("morris", "sobol"),
                 progress: bool = False, note: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``scitdog sensitivity``: the study ``name`` on the simulator, stored and resumable under

@@ -140,12 +140,12 @@ class StudyRunner:
     """Runs :class:`Job` objects of one study through the executor (see the module docstring)."""
 
     def __init__(self, project, experiment: str, store: RunStore, *, protocol=None, jobs: int = 2,
-                 executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int = 1,
+                 executor: str = "local", scheduler: str | None = None, batch: int | None = None, threads: int | None = None,
                  logs: bool = False, log_dir: Path | None = None, progress: bool = False,
                  note: Callable[[str], None] | None = None):
         self.project, self.experiment, self.store = project, experiment, store
         self.protocol = protocol
-        self.exec_kw: dict[str, Any] = {"jobs": int(jobs), "executor": executor, "scheduler": scheduler, "threads": int(threads)}
+        self.exec_kw: dict[str, Any] = {"jobs": int(jobs), "executor": executor, "scheduler": scheduler, "threads": None if threads is None else int(threads)}
 
         self.batch = DEFAULT_BATCH if batch is None else max(1, int(batch))
         self.logs = bool(logs)

@@ -204,7 +204,7 @@ def run_sweep(project, exp_name: str, grid: list[tuple[str, list[float]]], *, ba
               overrides=(), ci: bool = False, jobs: int = 2, keep_logs: bool = False,
               out_dir: Path | None = None, named: list[str] | None = None, progress=None,
               executor: str = "local", scheduler: str | None = None, batch: int | None = None,
-              threads: int = 1) -> dict:
+              threads: int | None = None) -> dict:
     """Run the sweep through the one executor; returns points, named controllers, Pareto front
     and throughput. ``batch``: robots per process of the batched engine (default
     :data:`.executor.DEFAULT_BATCH`; 1 = one process per run), ``threads`` per batch; without

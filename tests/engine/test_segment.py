@@ -189,3 +189,33 @@ def test_a_logged_run_in_segments_writes_the_same_log(project, monkeypatch, tmp_
         assert len(a[topic]) == len(b[topic]), topic
         assert a[topic] == b[topic], topic
     assert len(a["/tf"]) > 10 and len(a["/inner"]) == 5 * len(a["/outer"])
+
+
+def test_compiled_run_says_which_runs_take_segments(project):
+    """The executor's layout reads :func:`compiled_run` before anything is built: for the first
+    controller of every experiment file it must say what building the run finds."""
+    from scitdog_cli.engine.segment import compiled_run
+    from scitdog_cli.studies.executor import LocalExecutor
+
+    seen = {}
+    for name in sorted(project.experiment_files()):
+        exp, _ = project.experiment(name)
+        if exp.backend != "sim":
+            continue
+        ctrl = (exp.controllers or [None])[0]
+        req = make_request(project, name, ctrl, [("duration_s", 0.01)])
+        s = build_run(req.run, log_enabled=False, progress=False)
+        start_run(s)
+        try:
+            tk = Ticker(s.backend, s.world, s.ctrl, s.hooks, s.rec, s.obs, s.n_ticks)
+            tk.tick(0)              # the drop's hooks compile from its second tick (the first logs the drop)
+            built = tk.seg is not None and s.hooks.compiled() is not None
+        finally:
+            close_run(s)
+        assert compiled_run(req.run) == built, name
+        seen[name] = built
+        tasks = [(0, {"run": req.run}), (1, {"run": req.run})]
+        jobs, threads, _ = LocalExecutor(2, 8, None).layout(tasks)
+        assert (jobs, threads) == ((1, 2) if built else (2, 1)), name
+        assert LocalExecutor(2, 8, 3).layout(tasks)[:2] == (2, 3)
+    assert seen["impact"] and seen["drop"] and not seen["trot"]
