@@ -343,7 +343,9 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int | None
     raw, raw_cpu = max(raw_before[0], raw_after[0]), max(raw_before[1], raw_after[1])
     agg = steps / wall if wall > 0 else 0.0
     cpu = sum(s["cpu_s"] for s in ex.stats)
-    tick_wall = max((s["wall_s"] - s["build_s"] for s in ex.stats), default=0.0)
+    # the slowest process's ticking; batches of one process run one after the other: their sum
+    ticks_of = [s["wall_s"] - s["build_s"] for s in ex.stats]
+    tick_wall = sum(ticks_of) if procs <= 1 else max(ticks_of, default=0.0)
     # resident memory can be handed back (freed signals, allocator trimming): a tiny batch can
     # show no growth at all, never less than none
     per_robot = [max(0.0, s["rss_peak_MB"] - s["rss_after_first_MB"]) / s["robots"] for s in ex.stats if s["robots"]]
