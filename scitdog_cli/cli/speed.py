@@ -132,7 +132,9 @@ def print_bench(res: dict, repeat: int, con=None, *, wide: bool = False) -> None
     print_fitted(con, "cost per 1 kHz tick: median (mean) of the instrumented run, microseconds",
                  "experiment (controller)", labels, cols, wide=wide,
                  notes=("inner_loop = the 5 firmware ticks, physics = the 5 MuJoCo steps; peak RSS: resident set "
-                        "size of the process",))
+                        "size of the process; the instrumented run ticks in Python (timing each part needs the "
+                        "ticks apart: no compiled segments), the throughput runs tick in compiled segments where "
+                        "the run allows",))
     con.print(f"stack_vs_raw (impact): {res['stack_vs_raw']}  target {res['target_stack_vs_raw']}; "
               f"without logging {res.get('no_logging_vs_raw')}  target {res.get('target_no_logging_vs_raw')}",
               style="bold")
