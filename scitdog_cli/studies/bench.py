@@ -363,7 +363,7 @@ def bench_sweep(project, n: int, *, jobs: int | None = None, threads: int | None
         # the same without each process's start and its robots' builds: the engine's ticking
         # alone (the slowest batch from its first tick to its last metric), what a sweep
         # approaches as N grows; the difference to sweep_vs_raw_core is the fixed cost
-        "ticking_s": round(tick_wall, 3),
+        "ticking_s": round(tick_wall, 4),
         "ticking_vs_raw_core": round(steps / tick_wall / raw, 4) if raw > 0 and tick_wall > 0 else None,
         # the same per CPU second the workers got: what a core achieves when it is not shared
         # (this machine is; wall-clock figures then drop with the other processes' load)

@@ -33,9 +33,11 @@ def test_divergence_stops_with_message_event_and_exit_code(tmp_path):
 
 
 def _run_and_signal(tmp_path, sig):
+    """A run signalled mid-way: a 120 s drop (no protocol end; ~20 s of wall time even in compiled
+    segments, an impact run's protocol ends within ~2 s of wall time now)."""
     env = dict(os.environ, SCITDOG_HOME=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "run", "impact", "-c", "nonlinear", "--no-progress",
-                          "--out", str(tmp_path), "--set", "duration_s=30", "--set", "inputs.after_push_s=28", "--set", "inputs.landing_window_s=9"],
+    p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "run", "drop", "-c", "nonlinear", "--no-progress",
+                          "--out", str(tmp_path), "--set", "duration_s=120"],
                          env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
