@@ -46,6 +46,7 @@ exception is re-raised.
 from __future__ import annotations
 
 import os
+import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -225,12 +226,93 @@ def _drive(chunk: list[_Robot], stop: threading.Event, why: list, sample=None, l
 def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) -> tuple[list[RobotResult], dict]:
     """Run every robot (:class:`RobotRun`) in this process on ``threads`` threads; returns one
     :class:`RobotResult` per robot, in order, and the batch's statistics (robots, threads,
-    wall time, CPU time of the process (every thread), physics steps, resident memory before,
-    after the first robot was built (the one-time costs: imports, compiled kernels) and at its
-    sampled peak). ``lockstep``: every robot of a thread's chunk one tick after the other,
-    else (default) one robot's run after the other (see :func:`_drive`)."""
+    wall time, CPU time of the process (every thread), physics steps, the builds' time,
+    resident memory before, after the first robot was built (the one-time costs: imports,
+    compiled kernels) and at its sampled peak).
+
+    Default: the main thread builds the robots one after the other (config parsing and lazy
+    tables are not thread-safe) and hands each to a queue as soon as it is built; each worker
+    thread takes the next robot and runs its whole run (compiled segments release the GIL, so
+    the builds overlap the runs and no thread idles while another has robots left).
+    ``build_s``: the time before the first robot could start (the rest of the building
+    overlaps); ``build_total_s``: all of it. ``lockstep``: every robot built first, then fixed
+    chunks, every robot of a chunk one tick after the other (see :func:`_drive`)."""
     rs = [_Robot(r) for r in robots]
     threads = max(1, min(int(threads), len(rs) or 1))
+    if lockstep:
+        return _run_lockstep(rs, threads)
+    rss0 = rss_bytes()
+    cpu0 = time.process_time()
+    t_start = time.perf_counter()
+    peak = [rss0]
+
+    def sample():
+        peak[0] = max(peak[0], rss_bytes())
+
+    stop = threading.Event()
+    why: list[BaseException] = []
+    done = [threading.Event() for _ in range(threads)]
+    todo: queue.SimpleQueue[_Robot | None] = queue.SimpleQueue()
+
+    def work(i):
+        try:
+            while True:
+                r = todo.get()
+                if r is None:
+                    return
+                if stop.is_set():
+                    r.fail(why[0] if why else Terminated("terminated: the batch was stopped"))
+                    continue
+                _drive([r], stop, why, sample if i == 0 else None, lockstep=False)
+        finally:
+            done[i].set()
+
+    workers = [threading.Thread(target=work, args=(i,), daemon=True, name=f"scitdog-batch-{i}")
+               for i in range(threads)]
+    for w in workers:
+        w.start()
+    rss1 = rss0
+    t_first = t_build = 0.0
+    queued: set[int] = set()
+    # the main thread waits on Events, not Thread.join: a signal handler raising inside join()
+    # can leave the thread marked as finished while it still runs (CPython 3.11)
+    try:
+        for j, r in enumerate(rs):
+            tb = time.perf_counter()
+            r.build()
+            t_build += time.perf_counter() - tb
+            if j == 0:
+                rss1 = rss_bytes()      # after the one-time costs (imports, compiled kernels)
+                t_first = time.perf_counter() - t_start
+            if r.s is not None:
+                queued.add(j)
+                todo.put(r)
+        for _ in workers:
+            todo.put(None)
+        for d in done:
+            while not d.wait(0.2):
+                pass
+    except BaseException as e:          # a signal: every run ends with its log finished, then it goes on
+        why.append(e)
+        stop.set()
+        for j, r in enumerate(rs):      # built, not handed to a worker yet
+            if j not in queued and r.s is not None:
+                r.fail(e)
+        for _ in workers:
+            todo.put(None)
+        for d in done:
+            while not d.wait(0.2):
+                pass
+        raise
+    for w in workers:
+        w.join()
+    sample()
+    wall = time.perf_counter() - t_start
+    return _results(rs, threads, False, wall, time.process_time() - cpu0, t_first, t_build, rss0, rss1, peak[0])
+
+
+def _run_lockstep(rs: list[_Robot], threads: int) -> tuple[list[RobotResult], dict]:
+    """:func:`run_batch` with ``lockstep``: every robot built first, then fixed chunks."""
     chunks = [rs[i::threads] for i in range(threads)]     # fixed chunks; robots sorted longest first stay spread
     rss0 = rss_bytes()
     cpu0 = time.process_time()
@@ -258,15 +340,13 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
 
     def work(i, chunk):
         try:
-            _drive(chunk, stop, why, sample if i == 0 else None, lockstep)
+            _drive(chunk, stop, why, sample if i == 0 else None, True)
         finally:
             done[i].set()
 
     t0 = time.perf_counter() - t_build
     workers = [threading.Thread(target=work, args=(i, c), daemon=True, name=f"scitdog-batch-{i}")
                for i, c in enumerate(chunks)]
-    # the main thread waits on Events, not Thread.join: a signal handler raising inside join()
-    # can leave the thread marked as finished while it still runs (CPython 3.11)
     try:
         for w in workers:
             w.start()
@@ -284,11 +364,16 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
         w.join()
     sample()
     wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
+    return _results(rs, threads, True, wall, time.process_time() - cpu0, t_build, t_build, rss0, rss1, peak[0])
+
+
+def _results(rs: list[_Robot], threads: int, lockstep: bool, wall: float, cpu: float, t_first: float,
+             t_build: float, rss0: int, rss1: int, peak: int) -> tuple[list[RobotResult], dict]:
     out = [r.out for r in rs]
     steps = sum(int(round(o.result.duration_s / o.timestep_s)) for o in out
                 if o.ok and o.result is not None and o.timestep_s > 0)
     stats = {"robots": len(rs), "threads": threads, "lockstep": bool(lockstep), "wall_s": wall, "cpu_s": cpu,
-             "build_s": t_build, "physics_steps": steps, "failed": sum(1 for o in out if not o.ok),
-             "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20, "rss_peak_MB": peak[0] / 2 ** 20}
+             "build_s": t_first, "build_total_s": t_build, "physics_steps": steps,
+             "failed": sum(1 for o in out if not o.ok),
+             "rss_before_MB": rss0 / 2 ** 20, "rss_after_first_MB": rss1 / 2 ** 20, "rss_peak_MB": peak / 2 ** 20}
     return out, stats
