@@ -217,9 +217,10 @@ def _outer_rows(log) -> int:
 def test_a_signal_finishes_every_log_of_a_batch(tmp_path, sig, code, word):
     """Ctrl-C or SIGTERM during a batched comparison: every robot's log is finished and says why."""
     env = dict(os.environ, SCITDOG_HOME=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "compare", "nonlinear", "linear-hs-ld", "--peak", "500",
+    # 120 s drops (no protocol end): ~20 s of wall time each even in compiled segments
+    p = subprocess.Popen([sys.executable, "-m", "scitdog_cli", "compare", "nonlinear", "linear-hs-ld", "-e", "drop",
                           "--jobs", "1", "--no-progress", "--no-figures", "--out", str(tmp_path), "--set",
-                          "duration_s=30", "--set", "inputs.after_push_s=28", "--set", "inputs.landing_window_s=9"], env=env, stdout=subprocess.PIPE,
+                          "duration_s=120", "--set", "inputs.compare_heights_m=[0.15]"], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     # wait for a state, not for a time: both logs exist and the first has more than 100 ticks on
     # disk (read back as an unfinished file); the deadline only guards against a hang

@@ -188,13 +188,15 @@ def test_replay_errors_are_one_line(tmp_path):
 
 
 # ------------------------------------------------------------------------------ salvage
+# a 30 s drop: no protocol end, so the run is still going when it is killed (compiled segments
+# run it at ~6x real time)
 KILL_SCRIPT = textwrap.dedent("""
     import sys
     from pathlib import Path
     from scitdog_cli.config import Project
     from scitdog_cli.engine.run import run_experiment
     p = Project.load(Path(sys.argv[1]))
-    run_experiment(p, "impact", "nonlinear", overrides=[("duration_s", 30.0)], out_path=Path(sys.argv[2]),
+    run_experiment(p, "drop", "nonlinear", overrides=[("duration_s", 30.0)], out_path=Path(sys.argv[2]),
                    progress=False)
 """)
 
@@ -227,7 +229,7 @@ def test_killed_run_is_salvaged_by_replay(killed_log, tmp_path):
     out = cli_json("replay", killed_log, "--salvage-to", copy, "--rerun")
     assert out["salvaged"] and not out["complete"]
     assert out["warnings"] and "unfinished" in out["warnings"][0]
-    assert out["experiment"] == "impact" and out["controller"] == "nonlinear" and out["duration_s"] == 30.0
+    assert out["experiment"] == "drop" and out["controller"] == "nonlinear" and out["duration_s"] == 30.0
     n = out["channels"]["/outer"]["messages"]
     assert 200 < n < 30_000 and 0 < out["logged_duration_s"] < 30.0
     assert out["rerun"]["passed"]  # the salvaged observations still reproduce the commands
