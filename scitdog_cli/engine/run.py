@@ -28,7 +28,7 @@ from .assembly import assemble
 from .guard import RunGuard, Terminated, ThreadFailed
 from .recorder import Recorder
 from .resolve import ResolvedRun, controller_spec, resolve, run_params
-from .segment import BEFORE as SEG_BEFORE  # noqa: F401  (the codes Ticker.advance handles)
+from .segment import BEFORE as SEG_BEFORE
 from .segment import CTRL_ERROR as SEG_CTRL_ERROR
 from .segment import DIVERGED as SEG_DIVERGED
 from .segment import END as SEG_END
@@ -378,8 +378,10 @@ class Ticker:
         elif code == SEG_DIVERGED:
             self.backend.check_divergence()
             raise SimulationDiverged(f"simulation diverged at t = {k * self.dt:.4f} s")   # pragma: no cover
-        else:                           # SEG_BEFORE: the hooks need Python for this tick
+        elif code == SEG_BEFORE:        # the hooks need Python for this tick
             self.tick(k)
+        else:                                                           # pragma: no cover
+            raise RuntimeError(f"compiled segment: unknown stop code {code}")
         k += 1
         return k, self.hooks.done or k >= self.n_ticks
 
