@@ -274,8 +274,6 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
     rss1 = rss0
     t_first = t_build = 0.0
     queued: set[int] = set()
-    # the main thread waits on Events, not Thread.join: a signal handler raising inside join()
-    # can leave the thread marked as finished while it still runs (CPython 3.11)
     try:
         for j, r in enumerate(rs):
             tb = time.perf_counter()
@@ -289,9 +287,7 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
                 todo.put(r)
         for _ in workers:
             todo.put(None)
-        for d in done:
-            while not d.wait(0.2):
-                pass
+        _wait_all(done)
     except BaseException as e:          # a signal: every run ends with its log finished, then it goes on
         why.append(e)
         stop.set()
@@ -300,9 +296,7 @@ def run_batch(robots: list[RobotRun], threads: int = 1, lockstep: bool = False) 
                 r.fail(e)
         for _ in workers:
             todo.put(None)
-        for d in done:
-            while not d.wait(0.2):
-                pass
+        _wait_all(done)
         raise
     for w in workers:
         w.join()
@@ -350,21 +344,26 @@ def _run_lockstep(rs: list[_Robot], threads: int) -> tuple[list[RobotResult], di
     try:
         for w in workers:
             w.start()
-        for d in done:
-            while not d.wait(0.2):
-                pass
+        _wait_all(done)
     except BaseException as e:
         why.append(e)
         stop.set()            # every chunk finishes its robots' logs, then the signal goes on
-        for d in done:
-            while not d.wait(0.2):
-                pass
+        _wait_all(done)
         raise
     for w in workers:
         w.join()
     sample()
     wall = time.perf_counter() - t0
     return _results(rs, threads, True, wall, time.process_time() - cpu0, t_build, t_build, rss0, rss1, peak[0])
+
+
+def _wait_all(done: list[threading.Event]) -> None:
+    """Wait until every worker has set its event. The main thread waits on Events, not on
+    Thread.join: a signal handler raising inside join() can leave the thread marked as
+    finished while it still runs (CPython 3.11)."""
+    for d in done:
+        while not d.wait(0.2):
+            pass
 
 
 def _results(rs: list[_Robot], threads: int, lockstep: bool, wall: float, cpu: float, t_first: float,
