@@ -30,6 +30,7 @@ from ..model.kinematics import (
     LegGeometry,
     joint_acceleration_from_foot,  # noqa: F401  (re-exported)
     joint_velocity_from_foot,  # noqa: F401  (re-exported)
+    radial_coefficients,
 )
 from ..model.leg_dynamics import LegMassModel, LegModelKinematics, coriolis_torque, gravity_torque  # noqa: F401
 from ..model.motor_leg import MotorLegParams
@@ -217,7 +218,7 @@ class LegController:
         P[F.P_ST_KIND:F.P_ST_3 + 1] = sched[0]
         P[F.P_DA_KIND:F.P_DA_3 + 1] = sched[1]
         P[F.P_L1], P[F.P_L2], P[F.P_D] = g.l1_m, g.l2_m, g.span_offset_m
-        P[F.P_CR2], P[F.P_CR0], P[F.P_CRD] = 2.0 * g.l1_m * g.l2_m, g.l1_m * g.l1_m + g.l2_m * g.l2_m, -g.l1_m * g.l2_m
+        P[F.P_CR2], P[F.P_CR0], P[F.P_CRD] = radial_coefficients(g.l1_m, g.l2_m)
         mk = m.masses_kg
         P[F.P_MA], P[F.P_MB], P[F.P_MSD:F.P_MSD + 4] = m.weighted_point
         P[F.P_G] = -self._g_world[2]

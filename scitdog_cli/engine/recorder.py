@@ -32,7 +32,7 @@ from ..logs.robot_view import RobotView
 from ..logs.schema import ChannelSpec, Field
 from ..logs.versions import package_versions
 from ..logs.writer import RunLogWriter, compression_options
-from ..model.kinematics import LegGeometry, LegKinematics, radial_of_knee
+from ..model.kinematics import LegGeometry, LegKinematics, radial_coefficients, radial_of_knee
 from ..registry import experiment_type
 from .hardware import open_can_log
 
@@ -450,11 +450,10 @@ class Recorder:
             return None
         f = ch["fast"]
         m = int(max_ticks)
-        g = f.geom
+        c_r2, c_r0, _ = radial_coefficients(f.geom.l1_m, f.geom.l2_m)
         inner = None if f.inner is None else np.zeros((m * f.ibuf.shape[0], f.ibuf.shape[1]))
         self._stage = {"outer": np.zeros((m, f.ovec.shape[0])), "truth": np.zeros((m, f.truth.floats.shape[1])),
-                       "inner": inner, "nt": int(f.tvec.shape[0]), "c_r2": 2.0 * g.l1_m * g.l2_m,
-                       "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m, "staged": True}
+                       "inner": inner, "nt": int(f.tvec.shape[0]), "c_r2": c_r2, "c_r0": c_r0, "staged": True}
         return self._stage
 
     def segment_begin(self, k0: int, k1: int, world) -> int:
@@ -487,15 +486,10 @@ class Recorder:
             else:
                 for i in range(n):
                     _commit_block(f.inner, st["inner"][i * ns:(i + 1) * ns], t_ns + i * self.period_ns, self.sub_ns)
-        log_us = (time.perf_counter_ns() - t0) * 1e-3 / n
-        per = wall_ns * 1e-3 / n
+        log_ns = (time.perf_counter_ns() - t0) // n
+        per_ns = wall_ns // n
         for k in range(k0, k_end):
-            j = k % TIMING_BLOCK
-            row = self.tblock[j]
-            row[0], row[1], row[2], row[3] = 0.0, per, log_us, per + log_us
-            if self.timing_ch is not None and j == TIMING_BLOCK - 1:
-                _write_timing(self.timing_ch, self.tblock, k + 1 - TIMING_BLOCK, self.dt, self.writer, self.period_ns,
-                              self.use_can)
+            self.timing(k, 0, per_ns, log_ns, per_ns + log_ns)
         k = k_end - 1
         if self.view is not None and k % self.tf_every == 0:
             self.view.log(self.writer.t0_epoch_ns + k * self.period_ns, world.truth_arrays())
@@ -658,9 +652,9 @@ class MemoryRecorder:
         if self.ch is None or not self._fast:
             return None
         a = self._arr if self._arr is not None else self._allocate()
-        g = self._geom
+        c_r2, c_r0, _ = radial_coefficients(self._geom.l1_m, self._geom.l2_m)
         return {"outer": a["/outer"], "truth": a["/truth"], "inner": a.get("/inner"), "nt": int(self._nt),
-                "c_r2": 2.0 * g.l1_m * g.l2_m, "c_r0": g.l1_m * g.l1_m + g.l2_m * g.l2_m, "staged": False}
+                "c_r2": c_r2, "c_r0": c_r0, "staged": False}
 
     def _allocate(self) -> dict:
         """The channels' arrays, made at the first tick (``np.empty``: untouched rows cost no

@@ -41,6 +41,7 @@ from .. import LEGS, N_LEGS
 from .kernel_cache import njit
 
 __all__ = [
+    "radial_coefficients",
     "LegGeometry",
     "LegKinematics",
     "foot_position",
@@ -174,11 +175,17 @@ def point_kernel(T, a, b, sd, pos, jac) -> None:
     point_array(T, np.array([a], dtype=float), np.array([b], dtype=float), sd2, pos[:, None, :], jv, jac is not None)
 
 
+def radial_coefficients(l1: float, l2: float) -> tuple[float, float, float]:
+    """The constants of :func:`radial_r` / :func:`radial_leg` for links ``l1``, ``l2`` (m):
+    ``(c_r2, c_r0, c_rd) = (2 l1 l2, l1^2 + l2^2, -l1 l2)``, so ``r^2 = c_r2 cos q2 + c_r0``."""
+    return 2.0 * l1 * l2, l1 * l1 + l2 * l2, -l1 * l2
+
+
 def radial_kernel(T, dq2, l1, l2, r, rdot) -> None:
     """:func:`radial_leg` of every leg from the trig rows ``T``, in place (``rdot`` None: ``r``
     only; then ``dq2`` is ignored)."""
     w2 = _ZERO4 if rdot is None else dq2
-    radial_array(T[_C2], T[_S2], w2, 2.0 * l1 * l2, l1 * l1 + l2 * l2, -l1 * l2, rdot is not None, r,
+    radial_array(T[_C2], T[_S2], w2, *radial_coefficients(l1, l2), rdot is not None, r,
                  _scratch4() if rdot is None else rdot)
 
 
@@ -412,8 +419,7 @@ class LegKinematics:
         # the point kernel's (4, 1) batch: views of the buffers above
         self._pargs = (self._T, np.array([geom.l1_m]), np.array([geom.l2_m]), self._sd[:, None],
                        self.p[:, None, :], self.J[:, None], True)
-        l1, l2 = geom.l1_m, geom.l2_m
-        self._rargs = (self._T[_C2], self._T[_S2], self.dq[:, 2], 2.0 * l1 * l2, l1 * l1 + l2 * l2, -l1 * l2, True,
+        self._rargs = (self._T[_C2], self._T[_S2], self.dq[:, 2], *radial_coefficients(geom.l1_m, geom.l2_m), True,
                        self.r, self.rdot)
 
     def update(self, q, dq) -> None:
@@ -433,8 +439,8 @@ class LegKinematics:
 def radial_of_knee(q_knee, geom: LegGeometry, out) -> np.ndarray:
     """:func:`radial`'s ``r`` (4,) from the knee angles alone (``q_knee`` (4,), any strides),
     into ``out``, through :func:`radial_of_knee_array` (no allocation)."""
-    l1, l2 = geom.l1_m, geom.l2_m
-    radial_of_knee_array(np.asarray(q_knee, dtype=float), 2.0 * l1 * l2, l1 * l1 + l2 * l2, out)
+    c_r2, c_r0, _ = radial_coefficients(geom.l1_m, geom.l2_m)
+    radial_of_knee_array(np.asarray(q_knee, dtype=float), c_r2, c_r0, out)
     return out
 
 
