@@ -370,7 +370,24 @@ def half_sine(t: float, t0: float, T: float, peak: float, profile: str) -> float
     return peak * math.sin(math.pi * (t - t0) / T)
 
 
-class ImpactPush:
+class _PushForce:
+    """A task force given by :func:`~scitdog_cli.experiments.protocol.push_force` on the
+    subclass's ``TF`` vector (into ``f``): called tick by tick from Python, or its ``TF``
+    handed to a compiled run segment (:meth:`compiled`)."""
+
+    TF: np.ndarray
+    f: np.ndarray
+
+    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
+        P.push_force(self.TF, float(t_s), contact, _EYE3 if R is None else R, self.f)
+        return self.f
+
+    def compiled(self) -> np.ndarray:
+        """The ``TF`` vector a compiled run segment hands to :func:`~scitdog_cli.experiments.protocol.push_force`."""
+        return self.TF
+
+
+class ImpactPush(_PushForce):
     """The impact experiment's vertical force profile, applied through the feed-forward path
     (paper Sec. 4.C): each leg i pushes the ground with its fixed share ``-s_i F(t)`` (plus the
     same share of ``body_weight_ff`` x the body weight) while its own foot is in contact; a leg
@@ -443,16 +460,8 @@ class ImpactPush:
     def started(self) -> bool:
         return math.isfinite(self.TF[P.TF_T0])
 
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
-        P.push_force(self.TF, float(t_s), contact, _EYE3 if R is None else R, self.f)
-        return self.f
 
-    def compiled(self) -> np.ndarray:
-        """The ``TF`` vector a compiled run segment hands to :func:`~scitdog_cli.experiments.protocol.push_force`."""
-        return self.TF
-
-
-class StanceWeightSupport:
+class StanceWeightSupport(_PushForce):
     """A share of the body weight through the feed-forward path for a drop (``inputs.body_weight_ff``):
     each leg whose foot is down (the controller's contact) pushes ``-w m g / 4`` along the world
     vertical, as every leg does in the impact experiment's stand before the push; a leg in the
@@ -463,14 +472,6 @@ class StanceWeightSupport:
         self.TF = np.zeros(P.TF_SIZE)          # a push that never starts: the stand's share only
         self.TF[P.TF_T0], self.TF[P.TF_WBODY] = math.inf, self.w_body
         self.f = np.zeros((N_LEGS, 3))
-
-    def __call__(self, t_s: float, contact: np.ndarray, R: np.ndarray | None = None, *_state) -> np.ndarray:
-        P.push_force(self.TF, float(t_s), contact, _EYE3 if R is None else R, self.f)
-        return self.f
-
-    def compiled(self) -> np.ndarray:
-        """The ``TF`` vector a compiled run segment hands to :func:`~scitdog_cli.experiments.protocol.push_force`."""
-        return self.TF
 
 
 def static_load_shares(x_des: np.ndarray, x: np.ndarray, k_vs: np.ndarray) -> np.ndarray:
